@@ -1,0 +1,10 @@
+# Seed 000, Fig. 2 curve 2: equatorial base, m21 = -m22 = mc1 = 0.1: no cycle.
+gyro_sim:
+  ros__parameters:
+    model: esg
+    latitude_deg: 55.8
+    base: equatorial
+    m21: 0.1
+    m22: -0.1
+    mc1: 0.1
+    rho0_deg: 60.0

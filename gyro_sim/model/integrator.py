@@ -1,0 +1,147 @@
+"""Fixed-step 8th-order integration of the gimbal angles, through gimbal lock.
+
+The simulator needs the state on a uniform grid of ``samples_per_revolution``
+points per 2*pi of tau, so a fixed step that divides the sample interval is
+the natural scheme: no dense output, no step-size controller, no wasted
+stages on rejected steps.  The tableau is the 8th-order part of Dormand &
+Prince's DOP853 (Hairer, Norsett & Wanner, *Solving ODEs I*, II.5), taken
+from scipy so that it is not retyped by hand.
+
+Gimbal angles are singular where ``cos(alpha2) = 0`` (k along the outer-ring
+axis).  The integrator therefore carries the state in one of two charts
+(see :class:`~gyro_sim.model.esg.EsgRhs`): the real gimbal's angles while
+``|cos(alpha2)| >= CHART_ENTER`` and a virtual gimbal's whose lock lies 90
+degrees away otherwise, with hysteresis.  The angles it reports are always
+those of the real gimbal.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Tuple
+
+from scipy.integrate._ivp import dop853_coefficients as _dop853
+
+from .esg import EsgParams, EsgRhs, Vec3, alpha_from_k, chart_to_zeta, k_from_alpha, zeta_to_chart
+
+__all__ = ["AlphaIntegrator", "DEFAULT_MAX_STEP", "CHART_ENTER", "CHART_LEAVE", "STAGES", "rk8_step"]
+
+#: Largest step in tau.  With it the error in mu stays below 1e-8 over 100
+#: revolutions at torques up to 0.1 (test_integrator.py measures it).
+DEFAULT_MAX_STEP = 2.0 * math.pi / 180.0
+#: Enter the auxiliary chart when |cos(alpha2)| drops below this ...
+CHART_ENTER = 0.3
+#: ... and go back to the real gimbal's chart once it is above this.
+CHART_LEAVE = 0.45
+
+_N = _dop853.N_STAGES
+#: Right-hand-side evaluations per step.
+STAGES = _N
+
+
+def _generate_step():
+    """Build the 8th-order step for a 2-state system with the tableau unrolled.
+
+    A loop over the sparse tableau costs more than the right-hand side
+    itself; the generated function has the coefficients as literals.
+    """
+    a, b = _dop853.A, _dop853.B
+    lines = ["def rk8_step(f, y0, y1, h):", "    p0, q0 = f(y0, y1)"]
+    for i in range(1, _N):
+        terms = [(j, float(a[i, j])) for j in range(i) if a[i, j] != 0.0]
+        s0 = " + ".join(f"{c!r} * p{j}" for j, c in terms)
+        s1 = " + ".join(f"{c!r} * q{j}" for j, c in terms)
+        lines.append(f"    p{i}, q{i} = f(y0 + h * ({s0}), y1 + h * ({s1}))")
+    terms = [(j, float(c)) for j, c in enumerate(b) if c != 0.0]
+    lines.append("    return (y0 + h * (" + " + ".join(f"{c!r} * p{j}" for j, c in terms) + "),")
+    lines.append("            y1 + h * (" + " + ".join(f"{c!r} * q{j}" for j, c in terms) + "))")
+    namespace: dict = {}
+    exec("\n".join(lines), namespace)  # noqa: S102 - our own generated source
+    step = namespace["rk8_step"]
+    step.__doc__ = "One explicit 8th-order Runge-Kutta step (DOP853 tableau) of ``(y0, y1)' = f(y0, y1)``."
+    return step
+
+
+rk8_step = _generate_step()
+
+
+class AlphaIntegrator:
+    """Owns the state (chart, angles, tau) and steps it on a fixed grid."""
+
+    def __init__(self, params: EsgParams, alpha1: float, alpha2: float, max_step: float = DEFAULT_MAX_STEP):
+        if not (math.isfinite(max_step) and max_step > 0.0):
+            raise ValueError(f"max_step must be a positive finite number, got {max_step!r}")
+        self.max_step = max_step
+        self.rhs = EsgRhs(params)
+        self._rates = (self.rhs.alpha_rate_fn(0), self.rhs.alpha_rate_fn(1))
+        #: right-hand-side evaluations so far (integration work only)
+        self.calls = 0
+        self.tau = 0.0
+        self.chart = 0
+        self._y = (float(alpha1), float(alpha2))
+        self._alpha1_real = float(alpha1)
+        self.chart_switches = 0
+        self._update_chart()
+
+    # -- parameters -------------------------------------------------------
+    @property
+    def params(self) -> EsgParams:
+        return self.rhs.params
+
+    def set_params(self, params: EsgParams) -> None:
+        """New torques take effect at the next step; the state is kept."""
+        self.rhs = EsgRhs(params)
+        self._rates = (self.rhs.alpha_rate_fn(0), self.rhs.alpha_rate_fn(1))
+
+    # -- state ------------------------------------------------------------
+    def k_zeta(self) -> Vec3:
+        return chart_to_zeta(k_from_alpha(*self._y), self.chart)
+
+    def alpha(self) -> Tuple[float, float]:
+        """The real gimbal's ``(alpha1, alpha2)``, alpha1 continuous (unwrapped)."""
+        if self.chart == 0:
+            return self._y
+        return self._alpha1_real, alpha_from_k(self.k_zeta())[1]
+
+    def alpha_rates(self) -> Tuple[float, float]:
+        """The real gimbal's angular rates (per unit tau).
+
+        At gimbal lock alpha1's rate is unbounded: it is reported with
+        ``cos(alpha2)`` limited to 1e-12, never as inf or NaN.
+        """
+        a1, a2 = self.alpha()
+        c2 = math.cos(a2)
+        if abs(c2) < 1e-12:
+            a2 = math.copysign(math.pi / 2 - 1e-12, a2)
+        return self._rates[0](a1, a2)
+
+    # -- stepping ---------------------------------------------------------
+    def advance(self, dtau: float) -> None:
+        """Integrate forward by ``dtau`` in equal steps no longer than max_step."""
+        if dtau <= 0.0:
+            raise ValueError(f"dtau must be positive, got {dtau!r}")
+        n = max(1, math.ceil(dtau / self.max_step - 1e-12))
+        h = dtau / n
+        for _ in range(n):
+            self._y = rk8_step(self._rates[self.chart], self._y[0], self._y[1], h)
+            self._update_chart()
+        self.calls += n * STAGES
+        self.tau += dtau
+
+    def _update_chart(self) -> None:
+        if self.chart == 0:
+            self._alpha1_real = self._y[0]
+            if abs(math.cos(self._y[1])) < CHART_ENTER:
+                k = self.k_zeta()
+                self.chart = 1
+                self._y = alpha_from_k(zeta_to_chart(k, 1))
+                self.chart_switches += 1
+        else:
+            # Follow the real alpha1 on every step so that its branch stays
+            # continuous however seldom the state is read.
+            k = self.k_zeta()
+            self._alpha1_real = alpha_from_k(k, self._alpha1_real)[0]
+            if math.hypot(k[1], k[2]) > CHART_LEAVE:  # |cos alpha2| of the real gimbal
+                self._y = (self._alpha1_real, alpha_from_k(k)[1])
+                self.chart = 0
+                self.chart_switches += 1

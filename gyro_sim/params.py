@@ -1,0 +1,283 @@
+"""The simulator's parameters: one table serves the node, the CLIs and the docs.
+
+Pure Python (no rclpy): the node turns each :class:`ParamSpec` into a
+declared ROS parameter with a descriptor; ``gyro_predict`` and
+``gyro_stack`` read the same ROS params files through
+:func:`load_params_file`; the README's table is generated from
+:data:`SIM_PARAMS` and tested against what the live node declares.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+
+import yaml
+
+from .errors import ParamsError
+
+__all__ = [
+    "ParamSpec",
+    "SIM_PARAMS",
+    "SIM_NODE",
+    "check_value",
+    "check_values",
+    "load_params_file",
+    "node_section",
+    "resolve",
+    "spec_table",
+]
+
+SIM_NODE = "gyro_sim"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: its type, default, bounds and meaning."""
+
+    name: str
+    default: Any
+    description: str
+    min: Optional[float] = None
+    max: Optional[float] = None
+    choices: Tuple[str, ...] = ()
+    read_only: bool = False
+    #: which models read it ("esg", "gyrocompass"); empty means all
+    models: Tuple[str, ...] = ()
+    #: array length for list-valued parameters
+    length: int = 0
+
+    @property
+    def kind(self) -> str:
+        if self.length:
+            return "double[]"
+        if isinstance(self.default, bool):
+            return "bool"
+        if isinstance(self.default, int):
+            return "integer"
+        if isinstance(self.default, float):
+            return "double"
+        return "string"
+
+    def check(self, value: Any) -> Optional[str]:
+        """``None`` if ``value`` is acceptable, else the reason, naming the value."""
+        kind = self.kind
+        if kind == "double[]":
+            if not isinstance(value, (list, tuple)) or len(value) != self.length:
+                return f"{self.name} must be a list of {self.length} numbers, got {value!r}"
+            for v in value:
+                reason = _check_number(self, v, float)
+                if reason:
+                    return reason
+            return None
+        if kind == "string":
+            if not isinstance(value, str):
+                return f"{self.name} must be a string, got {type(value).__name__} {value!r}"
+            if self.choices and value not in self.choices:
+                return f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}"
+            return None
+        if kind == "bool":
+            if not isinstance(value, bool):
+                return f"{self.name} must be true or false, got {value!r}"
+            return None
+        return _check_number(self, value, int if kind == "integer" else float)
+
+    def coerce(self, value: Any) -> Any:
+        """The stored form of an accepted value (ints given for doubles become floats)."""
+        if self.kind == "double":
+            return float(value)
+        if self.kind == "double[]":
+            return [float(v) for v in value]
+        return value
+
+    def range_text(self) -> str:
+        if self.choices:
+            return " | ".join(self.choices)
+        if self.min is None and self.max is None:
+            return ""
+        lo = "-inf" if self.min is None else _fmt(self.min)
+        hi = "inf" if self.max is None else _fmt(self.max)
+        return f"[{lo}, {hi}]"
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+def _check_number(spec: ParamSpec, value: Any, kind: type) -> Optional[str]:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        want = "an integer" if kind is int else "a number"
+        return f"{spec.name} must be {want}, got {type(value).__name__} {value!r}"
+    if kind is int and not isinstance(value, int):
+        return f"{spec.name} must be an integer, got {value!r}"
+    if not math.isfinite(value):
+        return f"{spec.name} must be finite, got {value!r}"
+    if spec.min is not None and value < spec.min:
+        return f"{spec.name} must be >= {_fmt(spec.min)}, got {value!r}"
+    if spec.max is not None and value > spec.max:
+        return f"{spec.name} must be <= {_fmt(spec.max)}, got {value!r}"
+    return None
+
+
+_T = 1e3  # torques are dimensionless and O(0.01..0.1); allow far more, refuse nonsense
+
+SIM_PARAMS: Tuple[ParamSpec, ...] = (
+    ParamSpec("model", "esg", "which gyroscope: esg (seed 000) or gyrocompass (seed 002)",
+              choices=("esg", "gyrocompass"), read_only=True),
+    ParamSpec("latitude_deg", 55.8, "latitude of the test site, degrees", -90.0, 90.0, read_only=True),
+    ParamSpec("base", "polar", "gimbal base orientation: polar (scheme 1), equatorial (scheme 2), "
+              "custom (base_rpy_deg)", choices=("polar", "equatorial", "custom"), read_only=True, models=("esg",)),
+    ParamSpec("base_rpy_deg", [0.0, 0.0, 0.0], "custom base: roll, pitch, yaw of the base frame "
+              "relative to the Earth frame xi, degrees", -360.0, 360.0, read_only=True, models=("esg",), length=3),
+    ParamSpec("m11", 0.0, "conservative drift torque, sin(gamma) term (seed eq. 4.2), dimensionless",
+              -_T, _T, models=("esg",)),
+    ParamSpec("m12", 0.0, "conservative drift torque, sin(2 gamma) term (seed eq. 4.2), dimensionless",
+              -_T, _T, models=("esg",)),
+    ParamSpec("m21", 0.1, "non-conservative drift torque, sin(gamma) term (seed eq. 4.2), dimensionless",
+              -_T, _T, models=("esg",)),
+    ParamSpec("m22", 0.1, "non-conservative drift torque, sin(2 gamma) term (seed eq. 4.2), dimensionless",
+              -_T, _T, models=("esg",)),
+    ParamSpec("mc1", 0.0, "body torque about platform axis x1 (seed eq. 7.2), dimensionless", -_T, _T, models=("esg",)),
+    ParamSpec("mc2", 0.0, "body torque about platform axis x2 (seed eq. 7.2), dimensionless", -_T, _T, models=("esg",)),
+    ParamSpec("rho0_deg", 60.0, "initial cone angle of the spin axis around Earth's axis, degrees",
+              0.0, 180.0, read_only=True, models=("esg",)),
+    ParamSpec("sigma0_deg", 0.0, "initial phase sigma of the spin axis, degrees", -360.0, 360.0,
+              read_only=True, models=("esg",)),
+    ParamSpec("earth_rate", 7.292115e-5, "Earth's angular rate U, rad/s (sets seconds = tau / U)",
+              1e-9, 1.0, read_only=True),
+    ParamSpec("samples_per_revolution", 360, "samples published per 2 pi of tau (one sidereal day)",
+              4, 100000, read_only=True),
+    ParamSpec("real_time_factor", 0.0, "sim seconds per wall second; 0 = as fast as the "
+              "acknowledging subscribers keep up, losslessly", 0.0, 1e9),
+    ParamSpec("revolutions", 0, "stop after this many revolutions (2 pi of tau); 0 = run until stopped",
+              0, 10_000_000, read_only=True),
+    ParamSpec("max_step", 2.0 * math.pi / 180.0, "largest integration step in tau (fixed-step "
+              "8th-order Runge-Kutta); the default keeps the error in mu below 1e-8 over 100 revolutions",
+              1e-6, 1.0, read_only=True),
+    ParamSpec("ack_window", 200, "flow control: samples the simulator may run ahead of the slowest "
+              "subscriber that acknowledges on /gyro/ack (below the topics' queue depth, so none is lost)",
+              1, 900, read_only=True),
+    ParamSpec("wait_for_ackers", 0, "do not start before this many acknowledging subscribers "
+              "(monitor, recorder) are on the graph", 0, 100, read_only=True),
+    # -- gyrocompass, seed 002 ----------------------------------------------
+    ParamSpec("gamma", 1.0, "gyrocompass: kinetic moment of the rotor, N m s", 1e-12, 1e12,
+              read_only=True, models=("gyrocompass",)),
+    ParamSpec("k", 0.0, "gyrocompass: pendulum coefficient k = p l, N m (0 with period_north_s > 0: "
+              "k is set from the period)", 0.0, 1e12, models=("gyrocompass",)),
+    ParamSpec("h", 0.0, "gyrocompass: damping coefficient h = p l l2 / l1, N m", 0.0, 1e12,
+              models=("gyrocompass",)),
+    ParamSpec("period_north_s", 0.0, "gyrocompass: undamped period about north, s; if > 0 it sets k "
+              "(seed 002: T = 2 pi / sqrt((Gamma w' + k) w' / Gamma))", 0.0, 1e9,
+              read_only=True, models=("gyrocompass",)),
+    ParamSpec("alpha0_deg", 10.0, "gyrocompass: initial azimuth of the outer ring, degrees",
+              -360.0, 360.0, read_only=True, models=("gyrocompass",)),
+    ParamSpec("beta0_deg", 0.0, "gyrocompass: initial elevation of the spin axis, degrees",
+              -90.0, 90.0, read_only=True, models=("gyrocompass",)),
+)
+
+_BY_NAME: Dict[str, ParamSpec] = {s.name: s for s in SIM_PARAMS}
+
+
+def check_value(name: str, value: Any, specs: Mapping[str, ParamSpec] = _BY_NAME) -> Optional[str]:
+    spec = specs.get(name)
+    if spec is None:
+        return f"unknown parameter {name!r}"
+    return spec.check(value)
+
+
+def check_values(values: Mapping[str, Any], specs: Mapping[str, ParamSpec] = _BY_NAME) -> Optional[str]:
+    """The first reason any of ``values`` is unacceptable, or ``None``."""
+    for name, value in values.items():
+        reason = check_value(name, value, specs)
+        if reason:
+            return reason
+    return None
+
+
+def resolve(overrides: Mapping[str, Any], specs: Sequence[ParamSpec] = SIM_PARAMS) -> Dict[str, Any]:
+    """Defaults updated by ``overrides``, every value checked and coerced.
+
+    Raises :class:`ParamsError` naming the first bad value.
+    """
+    table = {s.name: s for s in specs}
+    reason = check_values(overrides, table)
+    if reason:
+        raise ParamsError(reason)
+    out = {s.name: s.coerce(s.default) for s in specs}
+    out.update({k: table[k].coerce(v) for k, v in overrides.items()})
+    return out
+
+
+def node_section(doc: Any, node: str, source: str) -> Dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in a ROS params document.
+
+    Accepts ``node``, ``/node`` and the wildcards ``/**`` and ``**`` as
+    rcl does; a node's own section overrides a wildcard one.
+    """
+    if doc is None:
+        return {}
+    if not isinstance(doc, dict):
+        raise ParamsError(f"{source}: expected a mapping of node names to ros__parameters, got {type(doc).__name__}")
+    merged: Dict[str, Any] = {}
+    for key in ("/**", "**", node, "/" + node):
+        if key not in doc:
+            continue
+        section = doc[key]
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise ParamsError(f"{source}: section {key!r} has no 'ros__parameters' mapping")
+        params = section["ros__parameters"]
+        if params is None:
+            continue
+        if not isinstance(params, dict):
+            raise ParamsError(f"{source}: {key}.ros__parameters must be a mapping, got {type(params).__name__}")
+        for name, value in params.items():
+            if value is None:
+                raise ParamsError(f"{source}: {key}.ros__parameters.{name} has no value")
+        merged.update(params)
+    return merged
+
+
+def load_params_file(path: "str | Path", node: str = SIM_NODE,
+                     specs: Sequence[ParamSpec] = SIM_PARAMS, strict: bool = True) -> Dict[str, Any]:
+    """Read and check one node's parameters from a ROS 2 params file.
+
+    Returns only the values the file sets (see :func:`resolve` for the full
+    set).  Unknown names are refused when ``strict``.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ParamsError(f"{path}: no such parameter file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParamsError(f"{path}: cannot read: {exc}") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ParamsError(f"{path}: not valid YAML{where}: {problem}") from None
+    values = node_section(doc, node, str(path))
+    table = {s.name: s for s in specs}
+    if strict:
+        for name in values:
+            if name not in table:
+                raise ParamsError(f"{path}: unknown parameter {name!r} for node {node}")
+    values = {k: v for k, v in values.items() if k in table}
+    reason = check_values(values, table)
+    if reason:
+        raise ParamsError(f"{path}: {reason}")
+    return values
+
+
+def spec_table(specs: Iterable[ParamSpec] = SIM_PARAMS) -> List[Tuple[str, str, str, str, str]]:
+    """Rows ``(name, type, default, range, description)`` for documentation."""
+    rows = []
+    for s in specs:
+        default = s.default if not isinstance(s.default, str) else s.default
+        desc = s.description + (" (read-only)" if s.read_only else "")
+        rows.append((s.name, s.kind, repr(default) if isinstance(default, str) else f"{default}", s.range_text(), desc))
+    return rows

@@ -1,0 +1,69 @@
+"""Theory of seed 000's gyroscope (pure: numpy/scipy/math only).
+
+* :mod:`.first_order` -- the seed's averaging: f(mu), its zeros and their stability.
+* :mod:`.exact`       -- the full model's limit cycles as fixed points of the
+  return map on the section sigma = const (mod 2 pi).
+* :mod:`.polar`       -- section 8: the focus near the pole on a polar base.
+
+The result types live here so that the monitor and the CLIs depend on one
+small module.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA"]
+
+#: The Poincare section used throughout: the half-plane sigma = 0 of the
+#: Earth frame (k2 = 0, k1 > 0), crossed with sigma decreasing.
+SECTION_SIGMA = 0.0
+
+
+@dataclass(frozen=True)
+class FirstOrderCycle:
+    """A zero of the averaged rate f(mu) in (-1, 1) (seed 000, eqs. 6.1, 7.7)."""
+
+    mu: float
+    rho_deg: float
+    #: df/dmu at the zero; negative means stable
+    slope: float
+
+    @property
+    def stable(self) -> bool:
+        return self.slope < 0.0
+
+
+@dataclass(frozen=True)
+class ExactCycle:
+    """A closed orbit of the full model: a fixed point of the return map."""
+
+    #: mu = cos(rho) where the orbit crosses the section
+    section_mu: float
+    section_rho_deg: float
+    #: time-weighted mean of rho over one period
+    mean_rho_deg: float
+    #: return time, in tau (2 pi is one sidereal day)
+    period_tau: float
+    #: derivative of the return map at the fixed point
+    multiplier: float
+
+    @property
+    def stable(self) -> bool:
+        return abs(self.multiplier) < 1.0
+
+
+@dataclass(frozen=True)
+class PolarFocus:
+    """Section 8 of seed 000: the linearised motion near the pole, polar base."""
+
+    alpha1c: float
+    alpha2c: float
+    #: decay rate in tau; > 0 is a stable focus
+    lam: float
+    #: angular frequency of the spiral in tau
+    nu: float
+
+    @property
+    def stable(self) -> bool:
+        return self.lam > 0.0

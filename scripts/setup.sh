@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Creates ./.venv (or $GYRO_VENV) with ROS 2 Jazzy from PyPI and installs gyro_sim into it.
+#   scripts/setup.sh          runtime only
+#   scripts/setup.sh --test   also what the tests and benchmarks need
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv=${GYRO_VENV:-.venv}
+python=${PYTHON:-python3}
+extra=()
+case "${1:-}" in
+  --test) extra=(-r requirements-test.txt) ;;
+  "") ;;
+  *) echo "usage: scripts/setup.sh [--test]" >&2; exit 2 ;;
+esac
+if [ ! -x "$venv/bin/python" ]; then
+  "$python" -m venv "$venv"
+fi
+# pip's status is kept (pipefail); only its noise about absent local indexes is dropped.
+pip_install() {
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$@" 2>&1 \
+    | { grep -v "^WARNING: Location .* is ignored" || true; }
+}
+pip_install -r requirements-ros.txt "${extra[@]}" .
+pip_install --force-reinstall --no-deps .
+"$venv/bin/python" -c "import rclpy, gyro_sim" || { echo "setup: the venv $venv cannot import rclpy and gyro_sim" >&2; exit 1; }
+echo "setup: ready in $venv" >&2

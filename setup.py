@@ -1,0 +1,41 @@
+"""ament_python package gyro_sim; also installs with plain pip into a venv."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "gyro_sim"
+
+EXECUTABLES = {
+    "gyro_sim": "gyro_sim.sim_node:main",
+    "gyro_monitor": "gyro_monitor.cli:main",
+    "gyro_record": "gyro_sim.recording.record_node:main",
+    "gyro_replay": "gyro_sim.recording.replay_node:main",
+    "gyro_stack": "gyro_sim.stack:main",
+    "gyro_predict": "gyro_sim.predict:main",
+    "gyro_plot": "gyro_sim.plot:main",
+}
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench"]),
+    package_data={PACKAGE: ["py.typed"], "gyro_monitor": ["py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+    ],
+    # The ROS 2 wheels (rclpy, message packages, an RMW) are deliberately not
+    # listed: a machine with ROS from its distribution has them already.
+    # requirements-ros.txt installs them from PyPI for a plain venv.
+    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap>=1.1", "zstandard", "matplotlib"],
+    python_requires=">=3.10",
+    zip_safe=True,
+    maintainer="gyro_sim developers",
+    maintainer_email="dev@gyro-sim.invalid",
+    description="Gyroscopes on the rotating Earth: simulator, monitor and recorder for ROS 2 Jazzy",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
+)
