@@ -1,0 +1,78 @@
+"""What every executable's front end shares: argument parsing, scenarios, errors.
+
+Contract: ``--help`` works; a bad argument or parameter file gives one clear
+line on stderr and exit status 2, never a traceback.  Parsing happens before
+``rclpy.init`` so that a typo never starts DDS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, Callable, Dict, List, NoReturn, Optional, Sequence
+
+from .errors import GyroSimError
+from .params import SIM_NODE, load_params_file
+from .resources import scenario_file
+
+__all__ = ["ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
+
+EXIT_USAGE = 2
+
+
+def fail(prog: str, message: str) -> NoReturn:
+    """One line on stderr, exit status 2."""
+    first = " ".join(str(message).split())
+    print(f"{prog}: error: {first}", file=sys.stderr)
+    raise SystemExit(EXIT_USAGE)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with the contract's error form: one line, exit 2 (not usage + message)."""
+
+    def error(self, message: str) -> NoReturn:
+        fail(self.prog, f"{message} (see {self.prog} --help)")
+
+
+def add_scenario_args(parser: argparse.ArgumentParser, default: Optional[str] = None) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--scenario", metavar="NAME", default=None,
+                       help="a scenario file config/NAME.yaml" + (f" (default: {default})" if default else ""))
+    group.add_argument("--params", metavar="FILE", type=Path, default=None,
+                       help="a ROS 2 params file (the section gyro_sim: ros__parameters: ...)")
+    parser.set_defaults(_default_scenario=default)
+
+
+def params_path(args: argparse.Namespace) -> Optional[Path]:
+    """The params file that ``--scenario`` or ``--params`` names (None: defaults only)."""
+    if args.params is not None:
+        return args.params
+    name = args.scenario or getattr(args, "_default_scenario", None)
+    return scenario_file(name) if name else None
+
+
+def scenario_values(args: argparse.Namespace, node: str = SIM_NODE, **kwargs: Any) -> Dict[str, Any]:
+    """Values the scenario or params file sets for ``node`` (checked)."""
+    path = params_path(args)
+    return load_params_file(path, node, **kwargs) if path else {}
+
+
+def ros_args_split(argv: Sequence[str]) -> tuple[List[str], List[str]]:
+    """Split ``argv`` into our own arguments and a ``--ros-args ...`` tail for rclpy."""
+    argv = list(argv)
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        return argv[:i], argv[i:]
+    return argv, []
+
+
+def run(prog: str, body: Callable[[], Optional[int]]) -> NoReturn:
+    """Run a CLI body: user errors become one line and exit 2; Ctrl-C exits 130 quietly."""
+    try:
+        code = body()
+    except GyroSimError as exc:
+        fail(prog, str(exc))
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    raise SystemExit(0 if code is None else code)

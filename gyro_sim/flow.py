@@ -1,0 +1,150 @@
+"""Lossless flow control between the simulator and its subscribers.
+
+DDS acknowledgement is not delivery: a reliable writer's samples are acked
+once they sit in the reader's cache, long before a Python callback has
+taken them, and a keep-last cache overwrites what was not taken in time.
+So the subscribers that must see every sample (the monitor and the
+recorder) say what they have *processed*, and the simulator never runs
+more than ``ack_window`` samples ahead of the slowest of them.  Because the
+window is smaller than the topics' queue depth (:data:`DATA_DEPTH`), no
+sample can be overwritten in any acknowledging subscriber's queue.
+
+Protocol, topic ``/gyro/ack`` (std_msgs/Header, reliable, volatile):
+``frame_id`` is the acknowledging node's fully qualified name and ``stamp``
+the sim time of the last sample it has completely handled.  The simulator
+waits for every node that has a publisher on ``/gyro/ack``, so a monitor
+that is still starting holds the simulator back instead of missing samples.
+Tools that do not acknowledge (``ros2 topic echo``, PlotJuggler, Foxglove)
+do not slow the simulator and see whatever their queues keep.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, Optional
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+__all__ = ["ACK_TOPIC", "ACK_QOS", "DATA_QOS", "DATA_DEPTH", "LATCHED_QOS", "Acker", "AckTracker", "stamp_ns", "to_time"]
+
+ACK_TOPIC = "/gyro/ack"
+
+#: Queue depth of every per-sample topic; larger than the largest ack_window.
+DATA_DEPTH = 1000
+
+#: Per-sample topics (/clock, /gyro/gimbal, /gyro/spin_axis, monitor outputs).
+DATA_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=DATA_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: Configuration and verdict topics: a late subscriber still gets the last one.
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+ACK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def to_time(t_ns: int, msg) -> None:
+    """Fill a builtin_interfaces/Time ``msg`` from nanoseconds."""
+    msg.sec, msg.nanosec = divmod(int(t_ns), 1_000_000_000)
+
+
+class Acker:
+    """The subscriber's side: call :meth:`processed` after handling each sample.
+
+    Acks go out every ``every`` samples and, from a timer, whenever a
+    processed sample has not been acked yet (so the last ones of a run are
+    acked too).
+    """
+
+    def __init__(self, node: Node, every: int = 25, flush_period_s: float = 0.02):
+        self._node = node
+        self._pub = node.create_publisher(Header, ACK_TOPIC, ACK_QOS)
+        self._name = node.get_fully_qualified_name()
+        self._every = every
+        self._pending = 0
+        self._last_ns: Optional[int] = None
+        # A wall-clock timer: acks must flow even when sim time stands still.
+        from rclpy.clock import Clock, ClockType
+
+        self._timer = node.create_timer(flush_period_s, self._flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def processed(self, t_ns: int) -> None:
+        self._last_ns = t_ns
+        self._pending += 1
+        if self._pending >= self._every:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._pending == 0 or self._last_ns is None:
+            return
+        msg = Header()
+        msg.frame_id = self._name
+        to_time(self._last_ns, msg.stamp)
+        self._pub.publish(msg)
+        self._pending = 0
+
+
+class AckTracker:
+    """The simulator's side: how far the slowest acknowledging subscriber is."""
+
+    def __init__(self, node: Node, graph_period_s: float = 0.1):
+        self._node = node
+        self._acked: Dict[str, int] = {}
+        self._expected: frozenset = frozenset()
+        self._graph_period_ns = int(graph_period_s * 1e9)
+        self._graph_checked_ns = -self._graph_period_ns
+        node.create_subscription(Header, ACK_TOPIC, self._on_ack, ACK_QOS)
+
+    def _on_ack(self, msg: Header) -> None:
+        self._acked[msg.frame_id] = stamp_ns(msg.stamp)
+
+    def ackers(self) -> frozenset:
+        """Fully qualified names of the nodes that publish on /gyro/ack (graph cached briefly)."""
+        now = self._node.get_clock().now().nanoseconds
+        if now - self._graph_checked_ns >= self._graph_period_ns:
+            names = set()
+            for info in self._node.get_publishers_info_by_topic(ACK_TOPIC):
+                ns = info.node_namespace.rstrip("/")
+                names.add(f"{ns}/{info.node_name}")
+            self._expected = frozenset(names)
+            self._graph_checked_ns = now
+        return self._expected
+
+    def slowest_ns(self, published_ns: int) -> Optional[int]:
+        """The least stamp acked by every acker (None when there is no acker).
+
+        An ack later than what was published comes from an earlier run (a
+        restarted simulator) and counts as nothing acked yet.
+        """
+        ackers = self.ackers()
+        if not ackers:
+            return None
+        least = published_ns
+        for name in ackers:
+            t = self._acked.get(name, 0)
+            if t > published_ns:
+                t = 0
+            least = min(least, t)
+        return least
+
+    def forget(self) -> None:
+        self._acked.clear()
