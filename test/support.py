@@ -1,0 +1,151 @@
+"""Helpers for tests that run real nodes: domains, processes, collecting topics."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence
+
+REPO = Path(__file__).resolve().parent.parent
+_LOCK_DIR = Path("/tmp/gyro_sim_test_domains")
+_held_locks: list = []
+
+# Domain ids that keep Fast DDS' ports below 65535 and away from 0 (the default).
+_DOMAINS = range(1, 101)
+
+
+def claim_domain() -> int:
+    """A ROS_DOMAIN_ID no other process on this machine has claimed (held until exit)."""
+    _LOCK_DIR.mkdir(exist_ok=True)
+    start = os.getpid() % len(_DOMAINS)
+    for i in range(len(_DOMAINS)):
+        domain = _DOMAINS[(start + i) % len(_DOMAINS)]
+        fh = open(_LOCK_DIR / f"{domain}.lock", "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        _held_locks.append(fh)
+        return domain
+    raise RuntimeError("no free ROS domain id for the tests")
+
+
+def ros_env(domain: int) -> Dict[str, str]:
+    return {
+        "ROS_DOMAIN_ID": str(domain),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+        "PYTHONUNBUFFERED": "1",
+        "RCUTILS_COLORIZED_OUTPUT": "0",
+    }
+
+
+def shm_files() -> set:
+    try:
+        return {p.name for p in Path("/dev/shm").iterdir() if "fastrtps" in p.name}
+    except OSError:
+        return set()
+
+
+def remove_stale_shm(created_after: set) -> List[str]:
+    """Remove Fast DDS segments created since ``created_after`` that no live process locks.
+
+    Fast DDS keeps an ``<name>_el`` lock file open while a segment is in use;
+    if we can take its lock, the owner is gone.
+    """
+    removed = []
+    shm = Path("/dev/shm")
+    for name in sorted(shm_files() - created_after):
+        if not name.endswith("_el"):
+            continue
+        lock = shm / name
+        try:
+            fh = open(lock, "rb")
+        except OSError:
+            continue
+        try:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue  # still in use
+            base = name[: -len("_el")]
+            for victim in (base, name, "sem." + base + "_mutex"):
+                path = shm / victim
+                if victim in created_after or not path.exists():
+                    continue
+                try:
+                    path.unlink()
+                    removed.append(victim)
+                except OSError:
+                    pass
+        finally:
+            fh.close()
+    return removed
+
+
+class ProcessGroup:
+    """Subprocesses of one test, logged to files in the test's tmp_path."""
+
+    def __init__(self, tmp_path: Path):
+        self.tmp_path = tmp_path
+        self.procs: List[subprocess.Popen] = []
+
+    def start(self, args: Sequence[str], name: str, env: Optional[Dict[str, str]] = None,
+              cwd: Optional[Path] = None) -> subprocess.Popen:
+        out = open(self.tmp_path / f"{name}.out", "w")
+        err = open(self.tmp_path / f"{name}.err", "w")
+        proc = subprocess.Popen(list(args), stdout=out, stderr=err, env=env or dict(os.environ),
+                                cwd=str(cwd or REPO), stdin=subprocess.DEVNULL)
+        proc.log_name = name  # type: ignore[attr-defined]
+        self.procs.append(proc)
+        return proc
+
+    def python(self, module: str, *args: str, name: Optional[str] = None, **kw) -> subprocess.Popen:
+        return self.start([sys.executable, "-m", module, *args], name or module.rsplit(".", 1)[-1], **kw)
+
+    def log(self, proc: subprocess.Popen, stream: str = "err") -> str:
+        return (self.tmp_path / f"{proc.log_name}.{stream}").read_text()  # type: ignore[attr-defined]
+
+    def wait(self, proc: subprocess.Popen, timeout: float) -> int:
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                f"{proc.log_name} still running after {timeout} s; stderr:\n{self.log(proc)[-3000:]}") from None
+
+    def stop_all(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+class Collector:
+    """Subscribes in the test's node and keeps every message (with its arrival order)."""
+
+    def __init__(self, node, msg_type, topic: str, qos):
+        self.messages: list = []
+        self.sub = node.create_subscription(msg_type, topic, self.messages.append, qos)
+
+
+def spin_until(node, predicate: Callable[[], bool], timeout: float, what: str = "condition") -> None:
+    """Spin ``node`` until ``predicate()`` holds; fail with ``what`` after ``timeout`` s."""
+    import rclpy
+
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        rclpy.spin_once(node, timeout_sec=0.05)
