@@ -22,7 +22,8 @@ def package_share(package: str) -> Optional[Path]:
 
         try:
             return Path(get_package_share_directory(package))
-        except (PackageNotFoundError, KeyError, LookupError, ValueError):
+        except (PackageNotFoundError, KeyError, LookupError, ValueError, OSError):
+            # OSError: AMENT_PREFIX_PATH unset (a plain venv with the PyPI wheels).
             pass
     except ImportError:
         pass
