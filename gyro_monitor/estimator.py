@@ -1,0 +1,997 @@
+"""The monitor's estimator for seed 000's gyroscope (pure: math/numpy/scipy, no rclpy).
+
+Fed one gimbal sample ``(alpha1, alpha2)`` at a time with its sim-time stamp,
+it keeps
+
+* the instantaneous cone angle: ``k_zeta`` from eq. (7.4), ``k_xi = S^T k_zeta``,
+  ``rho`` from (2.2);
+* revolutions cut at the Poincare section ``sigma = SECTION_SIGMA`` (half-plane
+  ``k2 = 0, k1 > 0`` of the Earth frame, crossed with sigma decreasing -- the
+  section :mod:`gyro_sim.theory.exact` uses), not at fixed 2 pi windows: the
+  full model's period is not 2 pi (MODEL.md section 2).  Crossing times,
+  section values ``mu_n`` and the time integral of rho are taken from cubic
+  interpolants through four neighbouring samples, so the per-revolution mean
+  has an O(h^4) error;
+* a data-only prediction: ``mu_{n+1} - mu* = q (mu_n - mu*)`` fitted to the
+  last section returns, with the revolution means extrapolated by the same q;
+* an identification of the drift model: least squares of the per-revolution
+  change of mu against the first-order rate f(mu) of eqs. (5.1)/(7.7);
+* near the pole on a polar base, the spiral of section 8, eq. (8.2):
+  ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``;
+* a verdict from a small state machine (:class:`~gyro_monitor.verdict.Verdict`).
+
+Predictions from the known parameters come from one function, :func:`predict`
+(the theory modules), which tests may replace.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.optimize import brentq
+
+from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
+from gyro_sim.model.stepper import esg_params, sample_period_s
+from gyro_sim.params import SIM_PARAMS, resolve
+from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle, PolarFocus
+
+from .params import resolve_options
+from .verdict import ERROR, OK, WARN, Value, Verdict
+
+__all__ = [
+    "EsgEstimator",
+    "Predictions",
+    "Predictor",
+    "predict",
+    "Revolution",
+    "ReturnMapFit",
+    "Identification",
+    "SpiralFit",
+    "fit_return_map",
+    "identify_drift_rows",
+    "fit_spiral",
+    "cubic_integral",
+    "cubic_root",
+    "cubic_value",
+    "TORQUES",
+]
+
+TWO_PI = 2.0 * math.pi
+#: Parameters that change the dynamics but not the frames: new predictions, same run.
+TORQUES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
+#: Parameters whose change makes the run a different one: reset.
+_STRUCTURE = ("model", "latitude_deg", "base", "base_rpy_deg", "earth_rate", "samples_per_revolution")
+#: A revolution lasts about 2 pi of tau; returns outside this range mean a
+#: missed or spurious crossing (a long gap, noise) and are not used.
+_MIN_RETURN_TAU, _MAX_RETURN_TAU = math.pi, 3.0 * math.pi
+#: Below this spread of the section values the return map is flat noise:
+#: keep the last multiplier instead of fitting one to rounding errors.
+_FLAT_MU = 1e-9
+_SIM_NAMES = frozenset(s.name for s in SIM_PARAMS)
+
+
+# -- cubic interpolation on four samples ----------------------------------
+def _cubic(x: np.ndarray, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coefficients of the cubics through rows of 4 points, in ``s = (x - x1) / (x2 - x1)``.
+
+    Scaling to the middle interval keeps the 4x4 systems well conditioned
+    whatever the time origin; non-uniform spacing is allowed.
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    y = np.atleast_2d(np.asarray(y, dtype=float))
+    x0 = x[:, 1]
+    h = x[:, 2] - x0
+    s = (x - x0[:, None]) / h[:, None]
+    vander = s[:, :, None] ** np.arange(4)[None, None, :]
+    coef = np.linalg.solve(vander, y[:, :, None])[:, :, 0]
+    return coef, x0, h
+
+
+def cubic_integral(x: Any, y: Any, lo: Any, hi: Any) -> np.ndarray:
+    """Integral over ``[lo, hi]`` of the cubic through each row of 4 points ``(x, y)``."""
+    coef, x0, h = _cubic(x, y)
+    sl = (np.asarray(lo, dtype=float) - x0) / h
+    sh = (np.asarray(hi, dtype=float) - x0) / h
+    total = np.zeros_like(x0)
+    for p in range(4):
+        total += coef[:, p] * (sh ** (p + 1) - sl ** (p + 1)) / (p + 1)
+    return h * total
+
+
+def cubic_value(x: Sequence[float], y: Sequence[float], at: float) -> float:
+    """The cubic through 4 points, evaluated at ``at``."""
+    coef, x0, h = _cubic(x, y)
+    s = (at - x0[0]) / h[0]
+    return float(((coef[0, 3] * s + coef[0, 2]) * s + coef[0, 1]) * s + coef[0, 0])
+
+
+def cubic_root(x: Sequence[float], y: Sequence[float]) -> float:
+    """The root between ``x[1]`` and ``x[2]`` of the cubic through 4 points (y[1], y[2] bracket it)."""
+    coef, x0, h = _cubic(x, y)
+    c0, c1, c2, c3 = coef[0]
+
+    def poly(s: float) -> float:
+        return ((c3 * s + c2) * s + c1) * s + c0
+
+    if y[2] == 0.0:
+        return float(x[2])
+    p0, p1 = poly(0.0), poly(1.0)
+    if p0 * p1 > 0.0:
+        # rounding at a sample sitting on the section: the straight line is as good
+        s = y[1] / (y[1] - y[2]) if y[1] != y[2] else 0.5
+    else:
+        s = brentq(poly, 0.0, 1.0, xtol=1e-14)
+    return float(x0[0] + h[0] * s)
+
+
+# -- predictions from the known parameters ---------------------------------
+@dataclass(frozen=True)
+class Predictions:
+    """The theory's answers for one parameter set (empty tuples: none exists)."""
+
+    first_order: Tuple[FirstOrderCycle, ...] = ()
+    exact: Optional[Tuple[ExactCycle, ...]] = None
+    polar_focus: Optional[PolarFocus] = None
+    #: why a part is missing (theory not importable, solver failure)
+    errors: Tuple[str, ...] = ()
+
+    def to_json(self) -> Dict[str, Any]:
+        """``predicted`` as gyro_predict prints it (CONTRACT.md)."""
+        out: Dict[str, Any] = {
+            "first_order": {"cycles": [{"mu": c.mu, "rho_deg": c.rho_deg, "stable": c.stable, "slope": c.slope}
+                                       for c in self.first_order]},
+            "exact": None if self.exact is None else {"cycles": [
+                {"mean_rho_deg": c.mean_rho_deg, "section_rho_deg": c.section_rho_deg, "section_mu": c.section_mu,
+                 "period_tau": c.period_tau, "multiplier": c.multiplier, "stable": c.stable}
+                for c in self.exact]},
+            "polar_focus": None if self.polar_focus is None else {
+                "alpha1c": self.polar_focus.alpha1c, "alpha2c": self.polar_focus.alpha2c,
+                "lambda": self.polar_focus.lam, "nu": self.polar_focus.nu, "stable": self.polar_focus.stable},
+        }
+        if self.errors:
+            out["errors"] = list(self.errors)
+        return out
+
+
+#: ``predict(values, exact=...)``: the single entry point to the theory.
+Predictor = Callable[..., Predictions]
+
+
+def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
+    """First-order cycles (seed 000, eqs. 5.1/7.7), the full model's cycles and,
+    on a polar base, the focus of section 8, from :mod:`gyro_sim.theory`.
+
+    ``exact=False`` skips the (costly) return-map search: the identification
+    only needs the first-order cycle of the identified torques.
+    """
+    params = esg_params(values)
+    errors: List[str] = []
+    first: Tuple[FirstOrderCycle, ...] = ()
+    cycles: Optional[Tuple[ExactCycle, ...]] = None
+    focus: Optional[PolarFocus] = None
+    try:
+        from gyro_sim.theory import first_order
+
+        first = tuple(first_order.cycles(params))
+    except Exception as exc:  # noqa: BLE001 - a monitor reports a broken theory, it does not die of it
+        errors.append(f"first order: {type(exc).__name__}: {exc}")
+    if exact:
+        try:
+            from gyro_sim.theory import exact as exact_theory
+
+            cycles = tuple(exact_theory.cycles(params))
+        except Exception as exc:  # noqa: BLE001
+            errors.append(f"exact: {type(exc).__name__}: {exc}")
+    if params.base == "polar":
+        try:
+            from gyro_sim.theory import polar
+
+            focus = polar.focus(params)
+        except Exception as exc:  # noqa: BLE001
+            errors.append(f"polar focus: {type(exc).__name__}: {exc}")
+    return Predictions(first, cycles, focus, tuple(errors))
+
+
+# -- fits ----------------------------------------------------------------
+@dataclass(frozen=True)
+class ReturnMapFit:
+    """Data-only cycle: ``mu_{n+1} - mu* = q (mu_n - mu*)`` on the section."""
+
+    multiplier: float
+    section_mu: Optional[float]
+    #: the revolution means extrapolated with the same q
+    mean_rho_deg: Optional[float]
+    returns: int
+
+    @property
+    def section_rho_deg(self) -> Optional[float]:
+        if self.section_mu is None:
+            return None
+        return math.degrees(math.acos(max(-1.0, min(1.0, self.section_mu))))
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"multiplier": self.multiplier, "section_mu": self.section_mu,
+                "section_rho_deg": self.section_rho_deg, "mean_rho_deg": self.mean_rho_deg,
+                "stable": abs(self.multiplier) < 1.0, "returns": self.returns}
+
+
+def fit_return_map(mu: Sequence[float], starts: Sequence[float] = (), means: Sequence[float] = (),
+                   prev_multiplier: Optional[float] = None) -> Optional[ReturnMapFit]:
+    """Data-only cycle from a chain of consecutive section values ``mu``.
+
+    With 3 returns, least squares ``mu_{n+1} - mu* = q (mu_n - mu*)``.  With
+    4 or more, a curvature term ``+ c (mu_n - mu*)^2`` joins it: far from the
+    cycle the return map is visibly curved (moscow_stable from 60 deg: the
+    local slope grows from 0.63 to 0.77 over the first ten revolutions), and
+    the straight fit then puts the cycle 0.7 deg short after 6 revolutions
+    where the curved one is within 0.1 deg.  ``q`` is the map's slope at the
+    fixed point either way.
+
+    The revolution means (``means[j]`` of the revolution that starts at
+    section value ``starts[j]``) are extrapolated to the cycle the same way:
+    a fit of mean against start value with the same degree, evaluated at mu*.
+    For a straight map this is ``rbar_{n+1} - rbar* = q (rbar_n - rbar*)``.
+
+    None with fewer than 4 values.  Once the chain has settled below
+    :data:`_FLAT_MU` the slope is rounding noise: the previous multiplier is
+    kept and the cycle is the chain's end.
+    """
+    if len(mu) < 4:
+        return None
+    returns = len(mu) - 1
+    centre = float(mu[-1])  # polynomial in the offset from the newest value: well conditioned
+    x = np.asarray(mu[:-1], dtype=float) - centre
+    y = np.asarray(mu[1:], dtype=float) - centre
+    if np.ptp(x) < _FLAT_MU:
+        q = prev_multiplier if prev_multiplier is not None else 0.0
+        return ReturnMapFit(q, centre, float(means[-1]) if len(means) else None, returns)
+    star: Optional[float] = None
+    q = math.nan
+    for degree in ((2, 1) if len(x) >= 4 else (1,)):
+        coef = np.polyfit(x, y, degree)
+        fixed = coef.copy()
+        fixed[-2] -= 1.0  # P(u) - u = 0
+        roots = np.roots(fixed)
+        roots = roots[np.abs(roots.imag) < 1e-12].real
+        if len(roots) == 0:
+            continue
+        u = float(roots[np.argmin(np.abs(roots))])  # the fixed point the chain is heading for
+        q = float(np.polyval(np.polyder(coef), u))
+        star = centre + u
+        break
+    if star is None:
+        return ReturnMapFit(float(np.polyfit(x, y, 1)[0]), None, None, returns)
+    mean_star: Optional[float] = None
+    if len(means) >= degree + 1:
+        st = np.asarray(starts, dtype=float) - centre
+        r = np.asarray(means, dtype=float)
+        mean_star = float(r[-1]) if np.ptp(st) < _FLAT_MU else float(np.polyval(np.polyfit(st, r, degree), u))
+    if not -1.0 <= star <= 1.0:
+        star = None
+    return ReturnMapFit(q, star, mean_star, returns)
+
+
+def _drift_basis(mu: float, latitude_deg: float, base: str) -> Optional[List[float]]:
+    """Columns of the first-order rate f(mu), linear in the torques (seed 000 eqs. 5.1, 7.7).
+
+    polar: ``(1 - mu^2) [m21 sin phi + m22 (1 - 3 sin^2 phi) mu]``;
+    equatorial: the same plus ``mc1 sqrt(1 - mu^2)``.  None for other bases
+    (no closed form to identify against).
+    """
+    s = math.sin(math.radians(latitude_deg))
+    w = 1.0 - mu * mu
+    cols = [w * s, w * (1.0 - 3.0 * s * s) * mu]
+    if base == "polar":
+        return cols
+    if base == "equatorial":
+        return cols + [math.sqrt(max(0.0, w))]
+    return None
+
+
+def identify_drift_rows(mu_a: float, mu_b: float, duration_tau: float, latitude_deg: float,
+                        base: str) -> Optional[List[float]]:
+    """One regression row for ``delta mu = integral of f over the revolution``.
+
+    The integral is the trapezoid in the two section values times the
+    revolution's duration; the row multiplies (m21, m22[, mc1]).
+    """
+    fa = _drift_basis(mu_a, latitude_deg, base)
+    fb = _drift_basis(mu_b, latitude_deg, base)
+    if fa is None or fb is None:
+        return None
+    return [0.5 * duration_tau * (a + b) for a, b in zip(fa, fb)]
+
+
+@dataclass(frozen=True)
+class Identification:
+    """Torques identified from the section returns, and the cycle they predict."""
+
+    names: Tuple[str, ...]
+    values: Tuple[float, ...]
+    #: RMS of delta mu not explained by the fit
+    residual: float
+    returns: int
+    cycles: Tuple[FirstOrderCycle, ...] = ()
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"torques": dict(zip(self.names, self.values)), "residual": self.residual, "returns": self.returns,
+                "cycles": [{"mu": c.mu, "rho_deg": c.rho_deg, "stable": c.stable} for c in self.cycles]}
+
+
+class _LeastSquares:
+    """Normal equations accumulated one row at a time: O(1) memory for an endless run."""
+
+    def __init__(self, n: int):
+        self.ata = np.zeros((n, n))
+        self.atb = np.zeros(n)
+        self.btb = 0.0
+        self.rows = 0
+
+    def add(self, row: Sequence[float], b: float) -> None:
+        a = np.asarray(row, dtype=float)
+        self.ata += np.outer(a, a)
+        self.atb += a * b
+        self.btb += b * b
+        self.rows += 1
+
+    def solve(self) -> Optional[Tuple[np.ndarray, float]]:
+        n = len(self.atb)
+        if self.rows <= n:
+            return None
+        try:
+            x = np.linalg.solve(self.ata, self.atb)
+        except np.linalg.LinAlgError:
+            return None
+        sse = max(0.0, self.btb - 2.0 * x @ self.atb + x @ self.ata @ x)
+        return x, math.sqrt(sse / self.rows)
+
+
+@dataclass(frozen=True)
+class SpiralFit:
+    """Seed 000 section 8: the spiral around the focus, fitted to the gimbal samples."""
+
+    alpha1c: float
+    alpha2c: float
+    lam: float
+    nu: float
+    multiplier: complex
+    samples: int
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"alpha1c": self.alpha1c, "alpha2c": self.alpha2c, "lambda": self.lam, "nu": self.nu,
+                "samples": self.samples}
+
+
+def fit_spiral(alpha1: Sequence[float], alpha2: Sequence[float], dtau: float,
+               pair_ok: Optional[Sequence[bool]] = None) -> Optional[SpiralFit]:
+    """Linear least squares of ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``.
+
+    The solution (8.2) is ``z - z_c = A exp((-lambda - i nu) tau)``, so the
+    centre is ``d / (1 - q)``, ``lambda = -ln|q| / dtau`` and ``nu = -arg(q) / dtau``.
+    ``pair_ok[j]`` says whether samples j and j+1 are consecutive (no gap).
+    """
+    z = np.asarray(alpha1, dtype=float) + 1j * np.asarray(alpha2, dtype=float)
+    if len(z) < 3:
+        return None
+    zn, zn1 = z[:-1], z[1:]
+    if pair_ok is not None:
+        ok = np.asarray(pair_ok, dtype=bool)[: len(zn)]
+        zn, zn1 = zn[ok], zn1[ok]
+    if len(zn) < 3:
+        return None
+    a = np.column_stack([zn, np.ones_like(zn)])
+    (q, d), *_ = np.linalg.lstsq(a, zn1, rcond=None)
+    if q == 0 or abs(1.0 - q) < 1e-15:
+        return None
+    zc = d / (1.0 - q)
+    return SpiralFit(float(zc.real), float(zc.imag), float(-math.log(abs(q)) / dtau),
+                     float(-np.angle(q) / dtau), complex(q), int(len(zn)))
+
+
+# -- the estimator -------------------------------------------------------
+@dataclass(frozen=True)
+class Revolution:
+    """One return to the section."""
+
+    index: int
+    start_s: float
+    end_s: float
+    duration_tau: float
+    mu_start: float
+    mu_end: float
+    #: time-weighted mean cone angle over the revolution (None if incomplete)
+    mean_rho_deg: Optional[float]
+    #: both ends interpolated from contiguous samples and a plausible duration
+    returns_ok: bool
+    #: no sample missing in between either
+    complete: bool
+
+
+@dataclass
+class _Crossing:
+    tau: float
+    mu: float
+    #: index in the sample buffer of the last sample before the section
+    index: int
+    exact: bool
+    #: torques changed during the revolution that ends here: start a new chain
+    breaks: bool = False
+
+
+COUNTERS = ("samples_received", "samples_used", "nan_samples", "invalid_samples", "duplicate_stamps",
+            "out_of_order_stamps", "gaps", "missing_samples", "incomplete_revolutions", "resets",
+            "gimbal_lock_samples")
+
+
+@dataclass
+class _Run:
+    """Everything that a reset (time jumping back) starts afresh."""
+
+    last_ns: Optional[int] = None
+    # sample buffer from 3 samples before the last crossing on
+    tau: List[float] = field(default_factory=list)
+    rho: List[float] = field(default_factory=list)
+    k1: List[float] = field(default_factory=list)
+    k2: List[float] = field(default_factory=list)
+    k3: List[float] = field(default_factory=list)
+    gap: List[bool] = field(default_factory=list)
+    crossing: Optional[_Crossing] = None
+    revolutions: int = 0
+    history: Deque[Revolution] = field(default_factory=lambda: deque(maxlen=1000))
+    # section values of the current chain (consecutive, plausible returns)
+    chain: List[float] = field(default_factory=list)
+    # complete revolutions of the chain: start section value and mean rho
+    means: List[float] = field(default_factory=list)
+    mean_starts: List[float] = field(default_factory=list)
+    last_mean_deg: Optional[float] = None
+    last_section_mu: Optional[float] = None
+    last_duration_tau: Optional[float] = None
+    hold: int = 0
+    state: str = "WAITING"
+    locked: bool = False
+    lock_t_s: Optional[float] = None
+    data_only: Optional[ReturnMapFit] = None
+    ident: Optional[_LeastSquares] = None
+    identification: Optional[Identification] = None
+    # polar regime: recent gimbal samples
+    polar_a1: Deque[float] = field(default_factory=deque)
+    polar_a2: Deque[float] = field(default_factory=deque)
+    polar_gap: Deque[bool] = field(default_factory=deque)
+    polar_since_fit: int = 0
+    spiral: Optional[SpiralFit] = None
+    polar: bool = False
+    rho_last: Optional[float] = None
+    start: Optional[Tuple[float, float]] = None
+    k_last: Optional[Tuple[float, float, float]] = None
+
+
+class EsgEstimator:
+    """The monitor's estimator for seed 000's gyroscope; see the module docstring.
+
+    ``values`` is the simulator's full parameter set (as :func:`gyro_sim.params.resolve`
+    returns it), ``options`` the monitor's (:data:`gyro_monitor.params.MONITOR_PARAMS`);
+    ``predictor`` replaces :func:`predict` (tests hand in reference numbers).
+    """
+
+    def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,
+                 predictor: Optional[Predictor] = None):
+        self.options = resolve_options(options or {})
+        self._predictor: Predictor = predictor or predict
+        self.counters: Dict[str, int] = {name: 0 for name in COUNTERS}
+        self.last_reset: Optional[str] = None
+        self._configure(values)
+        self._run = _Run()
+        self._new_chain()
+
+    # -- configuration ----------------------------------------------------
+    def _configure(self, values: Mapping[str, Any]) -> None:
+        known = {k: v for k, v in values.items() if k in _SIM_NAMES}
+        self.values: Dict[str, Any] = resolve(known)
+        if self.values["model"] != "esg":
+            raise ValueError(f"EsgEstimator needs model esg, got {self.values['model']!r}")
+        self._s = base_matrix(self.values["base"], self.values["base_rpy_deg"])
+        self.earth_rate = float(self.values["earth_rate"])
+        self.dt_s = sample_period_s(self.values)
+        self.dt_ns = self.dt_s * 1e9
+        self.dtau = self.dt_s * self.earth_rate
+        self.samples_per_revolution = int(self.values["samples_per_revolution"])
+        self._lock_cos = math.sin(math.radians(self.options["gimbal_lock_margin_deg"]))
+        self.predictions = self._predictor(self.values, exact=True)
+        cycles, source = self._cycles()
+        #: the theory says there is no cycle at all (then NO_CYCLE needs no full revolution)
+        self._no_cycle = source is not None and not cycles
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """New simulator parameters (e.g. torques changed mid-run: /gyro/config again).
+
+        Torque changes recompute the predictions and restart the fits and the
+        convergence count from the next section crossing; a change of frame,
+        latitude, rate or sampling is a different run and resets everything.
+        """
+        merged = dict(self.values)
+        merged.update({k: v for k, v in values.items() if k in _SIM_NAMES})
+        merged = resolve(merged)
+        if any(merged[k] != self.values[k] for k in _STRUCTURE):
+            self._configure(merged)
+            self._reset("configuration changed (" + ", ".join(k for k in _STRUCTURE if merged[k] != self.values[k])
+                        + ")")
+            return
+        if all(merged[k] == self.values[k] for k in TORQUES):
+            self.values = merged
+            return
+        self._configure(merged)
+        self._new_chain()
+        run = self._run
+        run.hold = 0
+        if run.state == "CONVERGED":
+            run.state = "CONVERGING"
+
+    def _new_chain(self) -> None:
+        """Start the section-return fits afresh (start, reset, torques changed)."""
+        run = self._run
+        run.chain = []
+        run.means, run.mean_starts = [], []
+        run.data_only = None
+        base = self.values["base"]
+        n = {"polar": 2, "equatorial": 3}.get(base)
+        run.ident = _LeastSquares(n) if n else None
+        run.identification = None
+        # the revolution under way straddles the change: its end starts the new chain
+        if run.crossing is not None:
+            run.crossing.breaks = True
+
+    def _reset(self, reason: str) -> None:
+        self.counters["resets"] += 1
+        self.last_reset = reason
+        self._run = _Run()
+        self._new_chain()
+
+    # -- samples ----------------------------------------------------------
+    def update(self, t_ns: int, positions: Tuple[float, float]) -> None:
+        """One sample: sim time in ns and ``(alpha1, alpha2)`` in rad.  Never raises on bad data."""
+        c = self.counters
+        c["samples_received"] += 1
+        try:
+            t_ns = int(t_ns)
+            a1, a2 = float(positions[0]), float(positions[1])
+        except (TypeError, ValueError, IndexError, OverflowError):
+            c["invalid_samples"] += 1
+            return
+        if not (math.isfinite(a1) and math.isfinite(a2)):
+            c["nan_samples"] += 1
+            return
+        run = self._run
+        gap = False
+        if run.last_ns is not None:
+            if t_ns == run.last_ns:
+                c["duplicate_stamps"] += 1
+                return
+            if t_ns < run.last_ns:
+                if run.last_ns - t_ns > self.options["reset_jump_samples"] * self.dt_ns:
+                    self._reset(f"time jumped back from {run.last_ns * 1e-9:.3f} s to {t_ns * 1e-9:.3f} s")
+                    run = self._run
+                else:
+                    c["out_of_order_stamps"] += 1
+                    return
+            elif t_ns - run.last_ns > 1.5 * self.dt_ns:
+                gap = True
+                c["gaps"] += 1
+                c["missing_samples"] += max(1, int(round((t_ns - run.last_ns) / self.dt_ns)) - 1)
+        c["samples_used"] += 1
+        run.last_ns = t_ns
+
+        k = mat_t_vec(self._s, k_from_alpha(a1, a2))  # seed 000 eq. (7.4), k_zeta = S k_xi
+        rho = math.atan2(math.hypot(k[0], k[1]), k[2])  # eq. (2.2)
+        run.rho_last, run.k_last = rho, k
+        if abs(math.cos(a2)) < self._lock_cos:
+            c["gimbal_lock_samples"] += 1
+            if not run.locked:
+                run.locked, run.lock_t_s = True, t_ns * 1e-9
+                run.state = "GIMBAL_LOCK"
+        tau = t_ns * 1e-9 * self.earth_rate
+        run.tau.append(tau)
+        run.rho.append(rho)
+        run.k1.append(k[0])
+        run.k2.append(k[1])
+        run.k3.append(k[2])
+        run.gap.append(gap)
+        self._polar_sample(a1, a2, gap, rho)
+        if run.state == "WAITING" and self._no_cycle:
+            self._heading_for_pole(tau, k[2])
+        if len(run.tau) >= 4:
+            self._check_crossing()
+
+    def _trim(self, start: int) -> None:
+        run = self._run
+        for buf in (run.tau, run.rho, run.k1, run.k2, run.k3, run.gap):
+            del buf[:start]
+        if run.crossing is not None:
+            run.crossing.index -= start
+
+    def _check_crossing(self) -> None:
+        """Is there a section crossing between the two samples before the newest?
+
+        The newest sample completes the 4-point stencil around that interval.
+        """
+        run = self._run
+        n = len(run.tau)
+        i = n - 3  # crossing between i and i + 1, stencil i-1 .. i+2
+        k2a, k2b = run.k2[i], run.k2[i + 1]
+        # sigma decreasing through SECTION_SIGMA = 0: k2 goes from + to -, on the k1 > 0 side
+        if not (k2a > 0.0 >= k2b and run.k1[i] > 0.0 and run.k1[i + 1] > 0.0):
+            if run.crossing is not None and run.tau[-1] - run.crossing.tau > _MAX_RETURN_TAU:
+                # no return (the axis stopped winding round Earth's axis, or a long gap): the chain ends
+                run.crossing = None
+                run.chain = []
+                run.means, run.mean_starts = [], []
+            if run.crossing is None and n > self.samples_per_revolution:
+                self._trim(n - 3)  # keep memory bounded while nothing crosses
+            return
+        st = slice(i - 1, i + 3)
+        ts = run.tau[st]
+        if run.crossing is not None and ts[1] - run.crossing.tau < _MIN_RETURN_TAU:
+            return  # noise about the section, not a new revolution
+        tc = cubic_root(ts, run.k2[st])
+        mu = max(-1.0, min(1.0, cubic_value(ts, run.k3[st], tc)))
+        exact = not any(run.gap[i:i + 3])
+        new = _Crossing(tc, mu, i, exact)
+        if run.crossing is not None:
+            self._revolution(run.crossing, new)
+        run.crossing = new
+        self._trim(i - 1)
+
+    def _revolution(self, a: _Crossing, b: _Crossing) -> None:
+        """Close the revolution between two crossings: mean rho, section pair, fits, state."""
+        run = self._run
+        duration = b.tau - a.tau
+        plausible = a.exact and b.exact and _MIN_RETURN_TAU < duration < _MAX_RETURN_TAU
+        returns_ok = plausible and not a.breaks
+        complete = plausible and not any(run.gap[a.index:b.index + 3])
+        mean_deg: Optional[float] = None
+        if complete:
+            tau = np.asarray(run.tau)
+            rho = np.asarray(run.rho)
+            lo, hi = a.index, b.index
+            # stencils m-1..m+2 for the intervals [m, m+1], m = lo..hi
+            idx = np.arange(lo, hi + 1)[:, None] + np.arange(-1, 3)[None, :]
+            lower = tau[lo:hi + 1].copy()
+            upper = tau[lo + 1:hi + 2].copy()
+            lower[0] = a.tau
+            upper[-1] = b.tau
+            integral = float(np.sum(cubic_integral(tau[idx], rho[idx], lower, upper)))
+            mean_deg = math.degrees(integral / duration)
+        else:
+            self.counters["incomplete_revolutions"] += 1
+        run.revolutions += 1
+        t_of = 1.0 / self.earth_rate
+        rev = Revolution(run.revolutions, a.tau * t_of, b.tau * t_of, duration, a.mu, b.mu, mean_deg,
+                         returns_ok, complete)
+        run.history.append(rev)
+        run.last_section_mu = b.mu
+        run.last_duration_tau = duration
+        # section chain: consecutive plausible returns only
+        if returns_ok:
+            if not run.chain:
+                run.chain.append(a.mu)
+            run.chain.append(b.mu)
+            if run.ident is not None:
+                row = identify_drift_rows(a.mu, b.mu, duration, self.values["latitude_deg"], self.values["base"])
+                if row is not None:
+                    run.ident.add(row, b.mu - a.mu)
+        else:
+            run.chain = [b.mu] if b.exact else []
+        if complete:
+            run.last_mean_deg = mean_deg
+            if returns_ok:
+                run.means.append(mean_deg)
+                run.mean_starts.append(a.mu)
+        self._refit()
+        self._step_state(rev)
+
+    def _refit(self) -> None:
+        run = self._run
+        w = int(self.options["fit_revolutions"])
+        prev = run.data_only.multiplier if run.data_only else None
+        fit = fit_return_map(run.chain[-(w + 1):], run.mean_starts[-w:], run.means[-w:], prev)
+        if fit is not None:
+            run.data_only = fit
+        if run.ident is not None:
+            sol = run.ident.solve()
+            if sol is not None:
+                x, residual = sol
+                names = ("m21", "m22", "mc1")[: len(x)]
+                trial = dict(self.values)
+                trial.update(dict(zip(names, (float(v) for v in x))))
+                try:
+                    cycles = self._predictor(trial, exact=False).first_order
+                except Exception:  # noqa: BLE001 - identified values may be absurd early on
+                    cycles = ()
+                run.identification = Identification(names, tuple(float(v) for v in x), residual,
+                                                    run.ident.rows, tuple(cycles))
+
+    def _heading_for_pole(self, tau: float, mu: float) -> None:
+        """Before the first revolution: with no cycle to reach, is the axis heading for a pole?
+
+        On an equatorial base such an axis reaches gimbal lock within a
+        revolution or two (Fig. 2, curve 1), so waiting for a full one would
+        report nothing before the error.  A quarter revolution of data and a
+        clear growth of |mu| (beyond the O(epsilon) ripple within a
+        revolution) are enough.
+        """
+        run = self._run
+        if run.start is None:
+            run.start = (tau, mu)
+            return
+        tau0, mu0 = run.start
+        if tau - tau0 >= 0.5 * math.pi and abs(mu) - abs(mu0) > 0.05:
+            run.state = "NO_CYCLE"
+
+    # -- polar regime (seed 000, section 8) --------------------------------
+    def _polar_sample(self, a1: float, a2: float, gap: bool, rho: float) -> None:
+        run = self._run
+        if self.values["base"] != "polar":
+            return
+        n = self.samples_per_revolution
+        # alpha1 wrapped: near the pole it is small, whatever turns the ring made before
+        run.polar_a1.append(math.remainder(a1, TWO_PI))
+        run.polar_a2.append(a2)
+        run.polar_gap.append(gap)
+        while len(run.polar_a1) > n:
+            run.polar_a1.popleft()
+            run.polar_a2.popleft()
+            run.polar_gap.popleft()
+        limit = math.radians(self.options["polar_rho_deg"])
+        inside = rho < limit
+        run.polar_since_fit += 1
+        if inside and len(run.polar_a1) >= n // 2 and (run.spiral is None or run.polar_since_fit >= n // 4):
+            ok = [not g for g in list(run.polar_gap)[1:]]
+            run.spiral = fit_spiral(run.polar_a1, run.polar_a2, self.dtau, ok)
+            run.polar_since_fit = 0
+        was = run.polar
+        # hysteresis: leave the regime only clearly outside it
+        run.polar = run.spiral is not None and (rho < limit if not was else rho < 1.2 * limit)
+        if run.polar and not run.locked:
+            run.state = "POLAR_FOCUS"
+        elif was and not run.polar and not run.locked:
+            run.state = "WAITING"  # until the next revolution says more
+            run.spiral = None
+
+    # -- state machine ------------------------------------------------------
+    def _cycles(self) -> Tuple[Tuple[Any, ...], Optional[str]]:
+        """Cycles to judge against and their source: the exact ones, else (exact theory
+        missing) the first-order ones; ``((), None)`` without any theory."""
+        p = self.predictions
+        if p.exact is not None:
+            return p.exact, "exact"
+        if not any(e.startswith("first order") for e in p.errors):
+            return p.first_order, "first order"
+        return (), None
+
+    @staticmethod
+    def _cycle_mu(c: Any) -> float:
+        return c.section_mu if isinstance(c, ExactCycle) else c.mu
+
+    @staticmethod
+    def _cycle_rho_deg(c: Any) -> float:
+        return c.mean_rho_deg if isinstance(c, ExactCycle) else c.rho_deg
+
+    def _target(self, mu: float) -> Optional[Any]:
+        stable = [c for c in self._cycles()[0] if c.stable]
+        if not stable:
+            return None
+        return min(stable, key=lambda c: abs(self._cycle_mu(c) - mu))
+
+    def _step_state(self, rev: Revolution) -> None:
+        run = self._run
+        if run.locked or run.polar:
+            return
+        if not rev.returns_ok and run.state == "WAITING":
+            return
+        mu = rev.mu_end
+        target = self._target(mu)
+        tol = self.options["tolerance_deg"]
+        if rev.complete:
+            if target is not None and abs(rev.mean_rho_deg - self._cycle_rho_deg(target)) <= tol:
+                run.hold += 1
+            else:
+                run.hold = 0
+        if target is not None and run.hold >= int(self.options["hold_revolutions"]):
+            run.state = "CONVERGED"
+            return
+        cycles, source = self._cycles()
+        if not cycles and source is not None:
+            run.state = "NO_CYCLE"
+            return
+        if not rev.returns_ok:
+            return  # no direction from this revolution: keep the state
+        step = rev.mu_end - rev.mu_start
+        if target is not None:
+            towards = run.hold > 0 or step * (self._cycle_mu(target) - mu) > 0.0
+            run.state = "CONVERGING" if towards else "DIVERGING"
+        elif cycles:
+            run.state = "DIVERGING"  # only unstable cycles: the axis is leaving one
+        else:
+            # no theory to judge by: the data-only return map decides
+            d = run.data_only
+            run.state = "CONVERGING" if d is None or abs(d.multiplier) < 1.0 else "DIVERGING"
+
+    # -- results ----------------------------------------------------------
+    @property
+    def state(self) -> str:
+        return self._run.state
+
+    @property
+    def revolutions(self) -> int:
+        return self._run.revolutions
+
+    @property
+    def rho_mean_deg(self) -> Optional[float]:
+        """Mean cone angle of the last complete revolution, degrees."""
+        return self._run.last_mean_deg
+
+    @property
+    def history(self) -> List[Revolution]:
+        return list(self._run.history)
+
+    @property
+    def data_only(self) -> Optional[ReturnMapFit]:
+        return self._run.data_only
+
+    @property
+    def identification(self) -> Optional[Identification]:
+        return self._run.identification
+
+    @property
+    def spiral(self) -> Optional[SpiralFit]:
+        return self._run.spiral
+
+    def spin_axis(self) -> Optional[Tuple[float, float, float]]:
+        """The last sample's spin axis in the Earth frame."""
+        return self._run.k_last
+
+    def instantaneous_deg(self) -> float:
+        r = self._run.rho_last
+        return math.nan if r is None else math.degrees(r)
+
+    def _first_order_stable(self) -> Optional[FirstOrderCycle]:
+        stable = [c for c in self.predictions.first_order if c.stable]
+        mu = self._run.last_section_mu
+        if not stable:
+            return None
+        if mu is None:
+            return stable[0]
+        return min(stable, key=lambda c: abs(c.mu - mu))
+
+    def _exact_stable(self) -> Optional[ExactCycle]:
+        p = self.predictions.exact
+        stable = [c for c in (p or ()) if c.stable]
+        if not stable:
+            return None
+        mu = self._run.last_section_mu
+        if mu is None:
+            return stable[0]
+        return min(stable, key=lambda c: abs(c.section_mu - mu))
+
+    def verdict(self) -> Verdict:
+        run = self._run
+        state = run.state
+        v: Dict[str, Value] = {"state": state, "revolutions": run.revolutions}
+        if run.rho_last is not None:
+            v["rho_deg"] = math.degrees(run.rho_last)
+        if run.last_mean_deg is not None:
+            v["rho_mean_deg"] = run.last_mean_deg
+        if run.last_section_mu is not None:
+            v["section_rho_deg"] = math.degrees(math.acos(run.last_section_mu))
+        if run.last_duration_tau is not None:
+            v["revolution_period_tau"] = run.last_duration_tau
+        v["hold_revolutions"] = run.hold
+        fo, ex = self._first_order_stable(), self._exact_stable()
+        if fo is not None:
+            v["first_order_rho_deg"] = fo.rho_deg
+        if ex is not None:
+            v["exact_rho_deg"] = ex.mean_rho_deg
+            v["exact_section_rho_deg"] = ex.section_rho_deg
+            v["exact_multiplier"] = ex.multiplier
+            v["exact_period_tau"] = ex.period_tau
+        gap = None
+        if fo is not None and ex is not None:
+            gap = fo.rho_deg - ex.mean_rho_deg
+            v["first_order_gap_deg"] = gap
+        if ex is not None and run.last_mean_deg is not None:
+            v["error_deg"] = run.last_mean_deg - ex.mean_rho_deg
+        if run.data_only is not None:
+            d = run.data_only
+            v["data_only_multiplier"] = d.multiplier
+            if d.section_rho_deg is not None:
+                v["data_only_section_rho_deg"] = d.section_rho_deg
+            if d.mean_rho_deg is not None:
+                v["data_only_rho_deg"] = d.mean_rho_deg
+        if run.identification is not None:
+            ident = run.identification
+            for name, value in zip(ident.names, ident.values):
+                v[f"identified_{name}"] = value
+            v["identified_residual"] = ident.residual
+            st = [c for c in ident.cycles if c.stable]
+            if st:
+                v["identified_rho_deg"] = st[0].rho_deg
+        if run.spiral is not None:
+            s = run.spiral
+            v.update({"fit_alpha1c_deg": math.degrees(s.alpha1c), "fit_alpha2c_deg": math.degrees(s.alpha2c),
+                      "fit_lambda": s.lam, "fit_nu": s.nu})
+        pf = self.predictions.polar_focus
+        if pf is not None:
+            v.update({"theory_alpha1c_deg": math.degrees(pf.alpha1c), "theory_alpha2c_deg": math.degrees(pf.alpha2c),
+                      "theory_lambda": pf.lam, "theory_nu": pf.nu})
+        v.update(self.counters)
+        if self.last_reset:
+            v["last_reset"] = self.last_reset
+        if self.predictions.errors:
+            v["prediction_errors"] = "; ".join(self.predictions.errors)
+        level, message = self._describe(state, ex, fo, gap)
+        return Verdict(state, level, message, state == "CONVERGED", v)
+
+    def _describe(self, state: str, ex: Optional[ExactCycle], fo: Optional[FirstOrderCycle],
+                  gap: Optional[float]) -> Tuple[int, str]:
+        run = self._run
+        mean = run.last_mean_deg
+        mean_text = f"mean rho {mean:.3f} deg" if mean is not None else "no complete revolution yet"
+        gap_text = (f"; first order {fo.rho_deg:.3f} deg is {gap:+.3f} deg off the exact cycle"
+                    if gap is not None and fo is not None else "")
+        target = ex.mean_rho_deg if ex is not None else (fo.rho_deg if fo is not None else None)
+        if state == "GIMBAL_LOCK":
+            level, text = ERROR, (f"gimbal lock: alpha2 within {self.options['gimbal_lock_margin_deg']:g} deg of "
+                                  f"+-90 deg at t = {run.lock_t_s:.0f} s")
+        elif state == "POLAR_FOCUS":
+            s = run.spiral
+            way = "in" if s is not None and s.lam > 0 else "out"
+            level = OK if way == "in" else WARN
+            text = f"polar focus: spiralling {way}"
+            if s is not None:
+                text += (f" about alpha = ({math.degrees(s.alpha1c):.3f}, {math.degrees(s.alpha2c):.3f}) deg, "
+                         f"lambda {s.lam:.4f}, nu {s.nu:.4f}")
+        elif state == "WAITING":
+            level, text = WARN, f"waiting for a full revolution ({run.revolutions} so far)"
+        elif state == "CONVERGED":
+            level, text = OK, f"converged: {mean_text}, exact cycle {target:.3f} deg{gap_text}"
+        elif state == "CONVERGING":
+            level = WARN
+            text = f"converging: {mean_text}" + (f", towards {target:.3f} deg" if target is not None else "") + gap_text
+        elif state == "DIVERGING":
+            mu = run.last_section_mu
+            unstable = [c for c in self._cycles()[0] if not c.stable]
+            away = ""
+            if unstable and mu is not None:
+                near = min(unstable, key=lambda c: abs(self._cycle_mu(c) - mu))
+                away = f" at {self._cycle_rho_deg(near):.3f} deg"
+            level, text = ERROR, f"diverging: leaving the unstable cycle{away}, {mean_text}"
+        else:  # NO_CYCLE
+            level, text = ERROR, f"no cycle exists: the axis heads for a pole, {mean_text}"
+        bad = {k: self.counters[k] for k in COUNTERS[2:] if k not in ("incomplete_revolutions",
+                                                                      "gimbal_lock_samples") and self.counters[k]}
+        if bad:
+            text += "; bad data: " + ", ".join(f"{k} {n}" for k, n in bad.items())
+        if self.last_reset:
+            text += f"; reset {self.counters['resets']}x, last: {self.last_reset}"
+        return level, text
+
+    def summary(self) -> Dict[str, Any]:
+        v = self.verdict()
+        run = self._run
+        return {
+            "verdict": v.state,
+            "level": v.level,
+            "message": v.message,
+            "converged": v.converged,
+            "revolutions": run.revolutions,
+            "rho_mean_deg": run.last_mean_deg,
+            "predicted": self.predictions.to_json(),
+            "data_only": None if run.data_only is None else run.data_only.to_json(),
+            "identified": None if run.identification is None else run.identification.to_json(),
+            "polar_fit": None if run.spiral is None else run.spiral.to_json(),
+            "counters": dict(self.counters),
+            "last_reset": self.last_reset,
+        }

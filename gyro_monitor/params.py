@@ -1,0 +1,44 @@
+"""The monitor's own parameters: one table for the estimator, the node and the docs.
+
+Same :class:`~gyro_sim.params.ParamSpec` type as the simulator's table, so
+the node turns each entry into a declared ROS parameter with a descriptor
+(:func:`gyro_sim.sim_node.descriptor`) and the estimator resolves its
+``options`` against the same defaults and ranges.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Mapping
+
+from gyro_sim.params import ParamSpec, resolve
+
+__all__ = ["MONITOR_NODE", "MONITOR_PARAMS", "resolve_options"]
+
+MONITOR_NODE = "gyro_monitor"
+
+MONITOR_PARAMS = (
+    ParamSpec("tolerance_deg", 0.05, "converged when the mean cone angle of a revolution is within this of "
+              "the exact stable cycle's mean, degrees", 1e-9, 90.0),
+    ParamSpec("hold_revolutions", 3, "revolutions in a row within tolerance_deg before CONVERGED", 1, 1_000_000),
+    ParamSpec("fit_revolutions", 4, "most recent section returns used in the data-only fit "
+              "mu_{n+1} - mu* = q (mu_n - mu*) (at least 3 are needed)", 3, 1_000_000),
+    ParamSpec("gimbal_lock_margin_deg", 2.0, "GIMBAL_LOCK once alpha2 comes within this of +-90 degrees "
+              "(cos(alpha2) = 0, spin axis along the outer-ring axis)", 0.0, 45.0),
+    ParamSpec("polar_rho_deg", 10.0, "polar base: below this cone angle the axis is in the polar-focus "
+              "regime of seed 000 section 8, degrees", 0.0, 90.0),
+    ParamSpec("reset_jump_samples", 10, "a stamp this many sample periods earlier than the last one is a "
+              "restart or replay (reset); a smaller step back is an out-of-order sample (dropped)", 1, 1_000_000),
+    ParamSpec("diagnostics_period_s", 1.0, "node: /diagnostics at least this often (wall clock), s", 0.01, 3600.0),
+    ParamSpec("config_timeout_s", 5.0, "node: without /gyro/config after this long (wall clock), run on the "
+              "simulator's defaults plus this node's own overrides, s", 0.0, 1e6),
+)
+
+
+def resolve_options(options: Mapping[str, Any]) -> Dict[str, Any]:
+    """The monitor's defaults updated by ``options`` (checked; ParamsError names a bad value).
+
+    Names outside :data:`MONITOR_PARAMS` are ignored so that a node may pass
+    its whole parameter set.
+    """
+    names = {s.name for s in MONITOR_PARAMS}
+    return resolve({k: v for k, v in options.items() if k in names}, MONITOR_PARAMS)

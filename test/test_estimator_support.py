@@ -1,0 +1,84 @@
+"""Data for the estimator tests: the simulator's sample grid, generated with the real model.
+
+Samples come from :class:`gyro_sim.model.stepper.EsgStepper` exactly as the
+simulator node publishes them (sample ``i`` at ``t = i * dt``, stamps rounded
+to ns, ``dt`` = one revolution / samples_per_revolution).  Trajectories and
+theory predictions are cached per scenario: the exact theory of an
+equatorial base takes tens of seconds.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, Dict, List, Tuple
+
+import pytest
+
+from gyro_monitor.estimator import EsgEstimator, Predictions, predict
+from gyro_sim.model.stepper import EsgStepper, sample_period_s
+from gyro_sim.params import load_params_file, resolve
+from gyro_sim.resources import scenario_file
+
+Sample = Tuple[int, Tuple[float, float]]
+
+
+def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
+    """The simulator's full parameter set for a scenario file, as the node resolves it."""
+    values = dict(load_params_file(scenario_file(name)))
+    values.update(overrides)
+    return resolve(values)
+
+
+def _key(values: Dict[str, Any]) -> Tuple:
+    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in values.items()))
+
+
+@functools.lru_cache(maxsize=None)
+def _samples(key: Tuple, revolutions: float) -> Tuple[Sample, ...]:
+    values = dict(key)
+    stepper = EsgStepper(values)
+    dt = sample_period_s(values)
+    out: List[Sample] = []
+    for i in range(1, int(round(revolutions * values["samples_per_revolution"])) + 1):
+        stepper.advance(dt)
+        out.append((int(round(i * dt * 1e9)), stepper.positions()))
+    return tuple(out)
+
+
+def samples(values: Dict[str, Any], revolutions: float) -> Tuple[Sample, ...]:
+    """``(t_ns, (alpha1, alpha2))`` on the simulator's grid for ``revolutions`` of 2 pi."""
+    return _samples(_key(values), revolutions)
+
+
+@functools.lru_cache(maxsize=None)
+def _predicted(key: Tuple, exact: bool) -> Predictions:
+    return predict(dict(key), exact=exact)
+
+
+def cached_predict(values: Dict[str, Any], exact: bool = True) -> Predictions:
+    """The real theory (gyro_sim.theory through :func:`predict`), memoised per parameter set."""
+    return _predicted(_key(dict(values)), exact)
+
+
+def run_estimator(values: Dict[str, Any], data, options=None, every_revolution=None) -> EsgEstimator:
+    est = EsgEstimator(values, options or {}, predictor=cached_predict)
+    last = 0
+    for t_ns, pos in data:
+        est.update(t_ns, pos)
+        if every_revolution is not None and est.revolutions != last:
+            last = est.revolutions
+            every_revolution(est)
+    return est
+
+
+def test_grid_is_the_simulators():
+    """First sample at t = dt, sample i at i * dt (gyro_sim/sim_node.py's stamps)."""
+    values = scenario("moscow_stable")
+    data = samples(values, 1)
+    dt_ns = sample_period_s(values) * 1e9
+    assert len(data) == 360
+    assert data[0][0] == round(dt_ns)
+    assert data[-1][0] == round(360 * dt_ns)
+    # one sidereal day per revolution: 2 pi / U seconds
+    assert data[-1][0] * 1e-9 == pytest.approx(2 * math.pi / 7.292115e-5, rel=1e-12)
