@@ -1,0 +1,335 @@
+"""``gyro_record``: record topics, as serialized bytes, into a rosbag2-layout MCAP bag.
+
+    gyro_record -o DIR [TOPIC ...]     record TOPICs (default: /clock, /diagnostics, all of /gyro/*)
+    gyro_record --recover DIR          rebuild a bag cut off by SIGKILL or a crash
+
+A thin adapter over :class:`~gyro_sim.recording.writer.BagWriter`:
+raw subscriptions (no deserialisation), the requested QoS adapted to what
+the publishers offer (rosbag2's ``adapt_request_to_offers``: reliable /
+transient local only when every publisher offers it), the graph polled so
+topics that appear later are recorded too.  Log time = receive time,
+publish time = the message's leading header stamp / Time (sim time) or,
+for unstamped types, the publisher's send time.
+
+Lossless flow control (:mod:`gyro_sim.flow`): the recorder acknowledges on
+/gyro/ack the least, over the simulator's per-sample topics it records and
+that have a publisher, of the last stamp written, so the simulator never
+outruns it.  SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and
+exit 0; per-topic counts go to stdout and to /diagnostics (status
+``gyro_record``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence, Set
+
+from ..cli import ArgumentParser, ros_args_split, run
+from ..errors import BagError
+from .metadata import QosProfile
+from .msgdefs import has_leading_stamp, leading_stamp_ns
+from .recover import recover
+from .writer import BagWriter
+
+__all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]
+
+PROG = "gyro_record"
+DEFAULT_TOPICS = ("/clock", "/diagnostics")
+GYRO_PREFIX = "/gyro/"
+#: Flow-control chatter, not data: never recorded by default.
+EXCLUDED_BY_DEFAULT = frozenset({"/gyro/ack"})
+#: The simulator's per-sample topics (CONTRACT.md): what the recorder acknowledges.
+PER_SAMPLE_TOPICS = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
+#: Types fixed by the contract: subscribed before their publisher exists, so a
+#: simulator started after the recorder loses no early sample.
+CONTRACT_TYPES = {
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/gyro/gimbal": "sensor_msgs/msg/JointState",
+    "/gyro/spin_axis": "geometry_msgs/msg/Vector3Stamped",
+}
+GRAPH_PERIOD_S = 0.25
+FLUSH_PERIOD_S = 0.1  # below the writer's 1 s chunk age, so no chunk stays open much longer
+DIAGNOSTICS_PERIOD_S = 1.0
+
+
+def parse_args(argv: Sequence[str]):
+    parser = ArgumentParser(
+        prog=PROG,
+        description="Record ROS 2 topics into a rosbag2 (Jazzy) MCAP bag: DIR/metadata.yaml and DIR/DIR_0.mcap.",
+        epilog="Stop with Ctrl-C or SIGTERM: the bag is finished and every received message is in it.",
+    )
+    parser.add_argument("-o", "--output", metavar="DIR", type=Path, help="bag directory to create (must not exist)")
+    parser.add_argument("topics", nargs="*", metavar="TOPIC",
+                        help="absolute topic names (default: /clock, /diagnostics and every /gyro/* topic)")
+    parser.add_argument("--recover", metavar="DIR", type=Path,
+                        help="rebuild the summary and metadata.yaml of a bag whose recorder was killed")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                        help="chunk compression (default: zstd)")
+    args = parser.parse_args(argv)
+    if args.recover is not None:
+        if args.output is not None or args.topics:
+            parser.error("--recover DIR takes no -o or topics")
+    elif args.output is None:
+        parser.error("the bag directory is required: -o DIR")
+    for t in args.topics:
+        if not t.startswith("/") or "//" in t or t.endswith("/") and t != "/":
+            parser.error(f"topic {t!r} is not an absolute topic name like /gyro/gimbal")
+    return args
+
+
+def _message_class(type_name: str):
+    pkg, _, name = type_name.rpartition("/")
+    module = importlib.import_module(pkg.replace("/", "."))
+    return getattr(module, name)
+
+
+def _duration(d) -> tuple:
+    return divmod(int(d.nanoseconds), 1_000_000_000)
+
+
+def qos_of(profile) -> QosProfile:
+    """An rclpy QoSProfile (as the graph reports it) in rosbag2's serialisable form."""
+    return QosProfile(
+        history=profile.history.name.lower(),
+        depth=int(profile.depth),
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        deadline=_duration(profile.deadline),
+        lifespan=_duration(profile.lifespan),
+        liveliness=profile.liveliness.name.lower(),
+        liveliness_lease_duration=_duration(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def _make_node_class():
+    """The Node subclass, defined once rclpy is importable (parsing never needs it)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from ..flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker
+
+    class Recorder(Node):
+        """Subscribes (raw) to the selected topics and writes every message it takes to the bag."""
+
+        def __init__(self, writer: BagWriter, topics: Optional[Sequence[str]] = None) -> None:
+            super().__init__("gyro_record")
+            self.writer = writer
+            self.error: Optional[str] = None
+            self._explicit = list(topics) if topics else None
+            self._subs: Dict[str, object] = {}
+            self._types: Dict[str, str] = {}
+            self._reliable: Dict[str, bool] = {}
+            self._stamped: Dict[str, bool] = {}
+            self._last_ns: Dict[str, int] = {}
+            self._acking: Set[str] = set()
+            self._added: Set[str] = set()
+            self._received = 0
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            for name, type_name in CONTRACT_TYPES.items():
+                if self._wanted(name):
+                    self._subscribe(name, type_name, publishers=[])
+            self._acker = Acker(self)
+            self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
+            self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
+            self.create_timer(FLUSH_PERIOD_S, self._flush, clock=steady)
+            self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
+            self._poll_graph()
+
+        # -- which topics ---------------------------------------------------------------------
+        def _wanted(self, name: str) -> bool:
+            if self._explicit is not None:
+                return name in self._explicit
+            return (name in DEFAULT_TOPICS or name.startswith(GYRO_PREFIX)) and name not in EXCLUDED_BY_DEFAULT
+
+        def _request_qos(self, name: str, publishers) -> QoSProfile:
+            """rosbag2's adapt_request_to_offers, with our queue depth (flow.py)."""
+            if not publishers:
+                return DATA_QOS
+            reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+            latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+            base = LATCHED_QOS if latched else DATA_QOS
+            return QoSProfile(
+                history=base.history,
+                depth=DATA_DEPTH,
+                reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                durability=base.durability,
+            )
+
+        def _subscribe(self, name: str, type_name: str, publishers) -> None:
+            try:
+                msg_class = _message_class(type_name)
+            except (ImportError, AttributeError, ValueError):
+                self.get_logger().warning(f"not recording {name}: message type {type_name} is not installed")
+                self._subs[name] = None
+                return
+            qos = self._request_qos(name, publishers)
+            old = self._subs.get(name)
+            if old is not None:
+                self.destroy_subscription(old)
+            self._types[name] = type_name
+            self._reliable[name] = qos.reliability == ReliabilityPolicy.RELIABLE
+            self._stamped[name] = has_leading_stamp(type_name)
+            self._subs[name] = self.create_subscription(msg_class, name, self._callback(name), qos, raw=True)
+
+        def _callback(self, name: str) -> Callable:
+            def on_message(data: bytes, info) -> None:
+                self._on_message(name, data, info)
+
+            return on_message
+
+        def _poll_graph(self) -> None:
+            for name, types in self.get_topic_names_and_types():
+                if not types or not self._wanted(name):
+                    continue
+                if name not in self._subs:
+                    self._subscribe(name, types[0], self.get_publishers_info_by_topic(name))
+                elif self._subs[name] is not None and self._reliable.get(name):
+                    pubs = self.get_publishers_info_by_topic(name)
+                    # A best-effort publisher never matches a reliable reader: follow it down.
+                    if any(p.qos_profile.reliability != ReliabilityPolicy.RELIABLE for p in pubs):
+                        self.get_logger().info(f"{name}: a publisher is best effort; re-subscribing best effort")
+                        self._subscribe(name, self._types[name], pubs)
+            # Acknowledge only over per-sample topics that somebody publishes.
+            self._acking = {t for t in PER_SAMPLE_TOPICS if self._subs.get(t) is not None and self.count_publishers(t) > 0}
+
+        # -- recording ------------------------------------------------------------------------
+        def _on_message(self, name: str, data: bytes, info) -> None:
+            if self.error is not None:
+                return
+            received = info.get("received_timestamp", 0) if isinstance(info, dict) else 0
+            log_ns = received if received > 0 else time.time_ns()
+            pub_ns = leading_stamp_ns(data) if self._stamped[name] else None
+            if pub_ns is None:
+                sent = info.get("source_timestamp", 0) if isinstance(info, dict) else 0
+                pub_ns = sent if sent > 0 else log_ns
+            try:
+                if name not in self._added:
+                    # The channel's offered QoS: what the publishers offer now, at the first message.
+                    pubs = self.get_publishers_info_by_topic(name)
+                    self.writer.add_topic(name, self._types[name], [qos_of(p.qos_profile) for p in pubs])
+                    self._added.add(name)
+                self.writer.write(name, data, log_ns, pub_ns)
+            except BagError as exc:
+                self.error = str(exc)
+                self.get_logger().error(self.error)
+                return
+            self._received += 1
+            if name in PER_SAMPLE_TOPICS:
+                self._last_ns[name] = pub_ns
+                self._ack()
+
+        def _ack(self) -> None:
+            if not self._acking:
+                return
+            least = None
+            for t in self._acking:
+                t_ns = self._last_ns.get(t)
+                if t_ns is None:
+                    return  # a sample topic with a publisher has nothing yet: nothing fully recorded
+                least = t_ns if least is None else min(least, t_ns)
+            if least is not None:
+                self._acker.processed(least)
+
+        def _flush(self) -> None:
+            if self.error is None:
+                try:
+                    self.writer.flush_due()
+                except BagError as exc:
+                    self.error = str(exc)
+                    self.get_logger().error(self.error)
+
+        def _publish_diagnostics(self) -> None:
+            DiagnosticArray, DiagnosticStatus, KeyValue = self._diag_types
+            msg = DiagnosticArray()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            status = DiagnosticStatus(name=PROG, hardware_id=str(self.writer.path))
+            counts = self.writer.counts
+            if self.error is None:
+                status.level = DiagnosticStatus.OK
+                status.message = f"recording {sum(counts.values())} messages on {len(counts)} topics"
+            else:
+                status.level = DiagnosticStatus.ERROR
+                status.message = self.error
+            status.values = [KeyValue(key="bag", value=str(self.writer.path))] + [
+                KeyValue(key=t, value=str(n)) for t, n in sorted(counts.items())
+            ]
+            msg.status = [status]
+            self._diag.publish(msg)
+
+    return Recorder
+
+
+def __getattr__(name: str):
+    # ``Recorder`` needs rclpy; build it on first use so --help and --recover never import it.
+    if name == "Recorder":
+        return _make_node_class()
+    raise AttributeError(name)
+
+
+def _record(args, ros_args: List[str]) -> int:
+    writer = BagWriter(args.output, compression=args.compression)  # refuses an existing DIR before DDS starts
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: List[int] = []
+
+    def on_signal(signum, _frame) -> None:
+        stop.append(signum)
+
+    rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        node = _make_node_class()(writer, args.topics or None)
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and node.error is None:
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        error = node.error if node is not None else None
+        try:
+            info = writer.finish()
+        except BagError as exc:
+            error = error or str(exc)
+            info = None
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    counts = writer.counts if info is None else {t.name: t.message_count for t in info.topics}
+    print(f"{PROG}: {args.output}: {sum(counts.values())} messages")
+    for topic, n in sorted(counts.items()):
+        print(f"  {topic}  {n}")
+    if error is not None:
+        print(f"{PROG}: error: {' '.join(error.split())}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _recover(args) -> int:
+    report = recover(args.recover)
+    print(f"{PROG}: {report.summary()}")
+    for p in report.problems:
+        print(f"  {p}")
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    own, ros_args = ros_args_split(sys.argv[1:] if argv is None else argv)
+    args = parse_args(own)
+    run(PROG, lambda: _recover(args) if args.recover is not None else _record(args, ros_args))
+
+
+if __name__ == "__main__":
+    main()

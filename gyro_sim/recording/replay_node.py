@@ -1,0 +1,261 @@
+"""``gyro_replay``: play a bag back onto its topics.
+
+    gyro_replay DIR [--rate R] [--start-offset S] [--loop] [--topics T ...] [--salvage]
+
+Messages go out in recorded order, as the recorded bytes (no
+re-serialisation), at the recorded receive timing scaled by ``--rate``
+(0 = as fast as possible), each topic with the QoS its publishers offered
+(reliable/best effort, transient local for /gyro/config).  The bag's
+``/clock`` is republished, so a monitor on sim time follows the bag; a bag
+without /clock gets one synthesised from the messages' header stamps.
+
+Lossless for acknowledging subscribers (:mod:`gyro_sim.flow`), at any
+rate: like the simulator, the player tracks every node publishing on
+/gyro/ack and never runs more than ``ACK_WINDOW`` samples ahead of the
+slowest.  The bag is opened and checked completely before DDS starts: a
+truncated or corrupt bag is one line on stderr and exit 2 (``--salvage``
+plays its intact part instead).
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import Deque, Dict, List, Optional, Sequence
+
+from ..cli import ArgumentParser, ros_args_split, run
+from ..errors import BagError
+from .metadata import TopicInfo
+from .msgdefs import has_leading_stamp, leading_stamp_ns
+from .reader import BagReader
+
+__all__ = ["main", "parse_args", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
+
+PROG = "gyro_replay"
+#: Samples the player may run ahead of the slowest acknowledging subscriber;
+#: the simulator's default ack_window, below flow.DATA_DEPTH.
+ACK_WINDOW = 200
+PER_SAMPLE_TOPICS = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
+#: After the last message: how long acknowledging subscribers get to catch up.
+DRAIN_TIMEOUT_S = 10.0
+
+
+def parse_args(argv: Sequence[str]):
+    parser = ArgumentParser(prog=PROG, description="Play a rosbag2 MCAP bag back onto its topics, republishing /clock.")
+    parser.add_argument("bag", metavar="DIR", type=Path, help="bag directory (or its .mcap file)")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed; 0 = as fast as possible (default 1)")
+    parser.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                        help="start S seconds into the bag (latched topics still get their last message)")
+    parser.add_argument("--loop", action="store_true", help="play again from the start when done")
+    parser.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
+    parser.add_argument("--salvage", action="store_true", help="play the intact part of a truncated or corrupt bag")
+    parser.add_argument("--delay", type=float, default=0.5, metavar="S",
+                        help="wait S seconds for subscribers to be discovered before playing (default 0.5)")
+    args = parser.parse_args(argv)
+    for name in ("rate", "start_offset", "delay"):
+        value = getattr(args, name)
+        if not (value >= 0.0 and value != float("inf")):
+            parser.error(f"--{name.replace('_', '-')} must be a finite number >= 0, not {value}")
+    return args
+
+
+def _open(args) -> BagReader:
+    """Open and fully check the bag (before DDS starts: errors are one line, exit 2)."""
+    reader = BagReader(args.bag, salvage=args.salvage)
+    try:
+        reader.verify()
+        if args.topics:
+            missing = [t for t in args.topics if t not in reader.topics]
+            if missing:
+                raise BagError(f"{args.bag}: no topic {', '.join(missing)} in the bag (it has {', '.join(reader.topics)})")
+        if args.salvage and reader.problems:
+            print(f"{PROG}: salvaging {args.bag}: {reader.message_count} intact messages; " + "; ".join(reader.problems),
+                  file=sys.stderr)
+    except BaseException:
+        reader.close()
+        raise
+    return reader
+
+
+def _qos(topic: TopicInfo):
+    """The profile to offer: what the recording's publishers offered (rosbag2's adapt_offer_to_recorded_offers)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from ..flow import DATA_DEPTH
+
+    offers = topic.offered_qos_profiles
+    reliable = not offers or all(p.reliability != "best_effort" for p in offers)
+    latched = bool(offers) and all(p.durability == "transient_local" for p in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        # A latched topic keeps its last message for late joiners; data topics get the flow-control depth.
+        depth=1 if latched else DATA_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def _message_class(type_name: str):
+    pkg, _, name = type_name.rpartition("/")
+    return getattr(importlib.import_module(pkg.replace("/", ".")), name)
+
+
+class _Player:
+    """Publishing loop; spins the node while it waits, so acks and signals are handled."""
+
+    def __init__(self, node, reader: BagReader, args, stop: List[int]) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        from ..flow import DATA_QOS, AckTracker
+
+        self.node, self.reader, self.args, self.stop = node, reader, args, stop
+        self.selected = list(args.topics) if args.topics else list(reader.topics)
+        self.pubs = {}
+        for name in self.selected:
+            info = reader.topics[name]
+            try:
+                cls = _message_class(info.type)
+            except (ImportError, AttributeError, ValueError):
+                raise BagError(f"cannot play {name}: message type {info.type!r} is not installed") from None
+            self.pubs[name] = node.create_publisher(cls, name, _qos(info))
+        # Without a recorded /clock, sim time comes from the messages' stamps.
+        self.clock_pub = None
+        if "/clock" not in reader.topics:
+            self.clock_pub = node.create_publisher(Clock, "/clock", DATA_QOS)
+            self._clock_msg = Clock()
+        self.stamped = {name: has_leading_stamp(reader.topics[name].type) for name in self.selected}
+        self.tracker = AckTracker(node)
+        self.window: Deque[int] = deque()  # stamps of samples published and not yet acked by everyone
+        self.last_sample_ns: Optional[int] = None
+        self.published = 0
+
+    def _spin(self, timeout_s: float) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+
+        if not hasattr(self, "_executor"):
+            self._executor = SingleThreadedExecutor()
+            self._executor.add_node(self.node)
+        self._executor.spin_once(timeout_sec=timeout_s)
+
+    def _wait_acks(self, stamp_ns: int) -> None:
+        """Before a new sample: hold while ACK_WINDOW samples are unacknowledged."""
+        while not self.stop:
+            slowest = self.tracker.slowest_ns(self.last_sample_ns or 0)
+            if slowest is None:
+                self.window.clear()
+                return
+            while self.window and self.window[0] <= slowest:
+                self.window.popleft()
+            if len(self.window) < ACK_WINDOW:
+                return
+            self._spin(0.005)
+
+    def _sleep_until(self, wall_s: float) -> None:
+        while not self.stop:
+            left = wall_s - time.monotonic()
+            if left <= 0:
+                return
+            self._spin(min(left, 0.05))
+
+    def play_once(self) -> None:
+        args = self.args
+        msgs = self.reader.messages(self.selected)
+        first_log: Optional[int] = None
+        offset_ns = int(args.start_offset * 1e9)
+        latched_before: Dict[str, bytes] = {}
+        t0 = time.monotonic()
+        for m in msgs:
+            if self.stop:
+                return
+            if first_log is None:
+                first_log = m.log_time_ns
+            rel_ns = m.log_time_ns - first_log - offset_ns
+            if rel_ns < 0:
+                if self.pubs[m.topic].qos_profile.durability.name == "TRANSIENT_LOCAL":
+                    latched_before[m.topic] = m.data
+                continue
+            if latched_before:
+                for topic, data in latched_before.items():
+                    self.pubs[topic].publish(data)
+                latched_before.clear()
+            if args.rate > 0:
+                self._sleep_until(t0 + rel_ns / 1e9 / args.rate)
+            stamp = leading_stamp_ns(m.data) if self.stamped[m.topic] else None
+            if stamp is not None and (m.topic in PER_SAMPLE_TOPICS or self.clock_pub is not None):
+                if stamp != self.last_sample_ns:
+                    self._wait_acks(stamp)
+                    if self.stop:
+                        return
+                    self.window.append(stamp)
+                    self.last_sample_ns = stamp
+                    if self.clock_pub is not None:
+                        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(stamp, 1_000_000_000)
+                        self.clock_pub.publish(self._clock_msg)
+            self.pubs[m.topic].publish(m.data)
+            self.published += 1
+            if self.published % 50 == 0:
+                self._spin(0.0)  # let acks in without slowing the fast path
+        for topic, data in latched_before.items():
+            self.pubs[topic].publish(data)
+
+    def drain(self) -> None:
+        """Wait (bounded) until every acknowledging subscriber has the last sample, then let DDS deliver."""
+        deadline = time.monotonic() + DRAIN_TIMEOUT_S
+        while not self.stop and self.last_sample_ns is not None and time.monotonic() < deadline:
+            slowest = self.tracker.slowest_ns(self.last_sample_ns)
+            if slowest is None or slowest >= self.last_sample_ns:
+                break
+            self._spin(0.01)
+        end = time.monotonic() + 0.3
+        while not self.stop and time.monotonic() < end:
+            self._spin(0.05)
+
+
+def _replay(args, ros_args: List[str]) -> int:
+    reader = _open(args)
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: List[int] = []
+
+    def on_signal(signum, _frame) -> None:
+        stop.append(signum)
+
+    rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        node = rclpy.create_node("gyro_replay")
+        player = _Player(node, reader, args, stop)
+        player._sleep_until(time.monotonic() + args.delay)
+        while not stop:
+            player.play_once()
+            if not args.loop:
+                break
+            player.tracker.forget()
+            player.window.clear()
+            player.last_sample_ns = None
+        player.drain()
+        print(f"{PROG}: {args.bag}: published {player.published} messages")
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        reader.close()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    own, ros_args = ros_args_split(sys.argv[1:] if argv is None else argv)
+    args = parse_args(own)
+    run(PROG, lambda: _replay(args, ros_args))
+
+
+if __name__ == "__main__":
+    main()
