@@ -412,3 +412,25 @@ def test_format_prediction_table():
     assert "  other     120.00000   -60.00000  saddle" in text
     assert "separatrices: alpha = +-120.00000 deg" in text
     assert "ends: south (180.00000, 0.00000) deg [by separatrix]" in text
+
+
+@pytest.mark.parametrize("lat,kk,hh_fold", [(20.0, 0.1, 1.2859951068608044), (10.0, 0.1, 2.4926198766729364),
+                                            (-30.0, 0.1, 0.9056177203715928)])
+def test_equilibria_next_to_a_fold(lat, kk, hh_fold):
+    """Just before a saddle-node (h found by bisection on the equilibrium count), two equilibria lie
+    ~1e-4 rad apart: the quartic + polishing still separates them, as the independent search does."""
+    p = params(kk, hh_fold * (1 - 1e-8), lat)
+    eqs = equilibria(p)
+    ref = independent_equilibria(p)
+    assert len(eqs) == len(ref) == 4
+    for e in eqs:
+        assert min(angular_distance(e.alpha, e.beta, a, b) for a, b in ref) < 1e-9
+    gap = min(angular_distance(a.alpha, a.beta, b.alpha, b.beta) for i, a in enumerate(eqs) for b in eqs[i + 1:])
+    assert 1e-6 < gap < 1e-3
+    assert len(equilibria(params(kk, hh_fold * (1 + 1e-8), lat))) == 2  # past the fold the pair is gone
+
+
+def test_integration_time_limit_gives_undecided():
+    p = params(0.3, 1.0, 15.0)
+    end = end_state(p, RAD(-100.0), 0.0, max_time_s=3600.0)
+    assert end.name == "undecided" and end.equilibrium is None and end.t_s >= 3600.0

@@ -55,8 +55,9 @@ __all__ = [
 ]
 
 #: Substep = STEP_FRACTION / (local rate scale, 1/s).  With 0.2 the fixed-step
-#: 8th-order integration stays within 1e-9 rad of solve_ivp at rtol 1e-13
-#: (test_gyrocompass_model.py measures it on the scenarios).
+#: 8th-order integration stays within 1e-9 rad of solve_ivp at rtol 1e-13 on
+#: the scenarios and on starts 2-10 deg from the vertical (measured ~1e-11;
+#: the error reaches 1e-9 only near 0.6; test_gyrocompass_model.py).
 STEP_FRACTION = 0.2
 #: Stop when |cos(beta)| falls below this: the spin axis is vertical and
 #: equations (3) are singular there.
