@@ -237,6 +237,8 @@ class BagReader:
             os.close(fd)
         f = _File(path, buf, memoryview(buf))
         try:
+            if len(buf) < 8 and mcapio.MAGIC.startswith(bytes(f.view)):
+                raise BagError(f"{path}: truncated ({len(buf)} bytes, shorter than the MCAP magic)")
             if len(buf) < 8 or bytes(f.view[:8]) != mcapio.MAGIC:
                 raise BagError(f"{path}: not an MCAP file (bad magic at the start)")
             if self.salvage:
@@ -304,8 +306,10 @@ class BagReader:
         if len(v) < 17:
             raise BagError(f"{f.path}: truncated before the header record")
         opcode, length = mcapio.RECORD_HEAD.unpack_from(v, 8)
-        if opcode != Opcode.HEADER or length > len(v) - 17:
-            raise BagError(f"{f.path}: no MCAP header record after the magic")
+        if opcode != Opcode.HEADER:
+            raise BagError(f"{f.path}: no MCAP header record after the magic (corrupt)")
+        if length > len(v) - 17:
+            raise BagError(f"{f.path}: truncated inside the header record")
         try:
             header = mcapio.read_record(Opcode.HEADER, bytes(v[17 : 17 + length]))
         except ValueError as exc:
