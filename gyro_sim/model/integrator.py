@@ -74,6 +74,7 @@ class AlphaIntegrator:
         self.max_step = max_step
         self.rhs = EsgRhs(params)
         self._rates = (self.rhs.alpha_rate_fn(0), self.rhs.alpha_rate_fn(1))
+        self._body = bool(params.mc1 or params.mc2)
         #: right-hand-side evaluations so far (integration work only)
         self.calls = 0
         self.tau = 0.0
@@ -92,6 +93,7 @@ class AlphaIntegrator:
         """New torques take effect at the next step; the state is kept."""
         self.rhs = EsgRhs(params)
         self._rates = (self.rhs.alpha_rate_fn(0), self.rhs.alpha_rate_fn(1))
+        self._body = bool(params.mc1 or params.mc2)
 
     # -- state ------------------------------------------------------------
     def k_zeta(self) -> Vec3:
@@ -117,15 +119,27 @@ class AlphaIntegrator:
 
     # -- stepping ---------------------------------------------------------
     def advance(self, dtau: float) -> None:
-        """Integrate forward by ``dtau`` in equal steps no longer than max_step."""
-        if dtau <= 0.0:
+        """Integrate forward by ``dtau`` in equal steps no longer than max_step.
+
+        Body torques act on platform axes that turn ever faster as k nears
+        the outer-ring axis (they are undefined at lock itself), so there
+        the step shrinks in proportion to ``|cos(alpha2)|`` of the real
+        gimbal, down to 1/100 of max_step.
+        """
+        if not dtau > 0.0:
             raise ValueError(f"dtau must be positive, got {dtau!r}")
-        n = max(1, math.ceil(dtau / self.max_step - 1e-12))
-        h = dtau / n
-        for _ in range(n):
+        remaining = dtau
+        while remaining > 0.0:
+            h_max = self.max_step
+            if self.chart == 1 and self._body:
+                k = self.k_zeta()
+                h_max *= max(0.01, math.hypot(k[1], k[2]) / CHART_ENTER)
+            n = max(1, math.ceil(remaining / h_max - 1e-12))
+            h = remaining / n
             self._y = rk8_step(self._rates[self.chart], self._y[0], self._y[1], h)
+            self.calls += STAGES
+            remaining = 0.0 if n == 1 else remaining - h
             self._update_chart()
-        self.calls += n * STAGES
         self.tau += dtau
 
     def _update_chart(self) -> None:
