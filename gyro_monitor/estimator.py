@@ -34,6 +34,7 @@ from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 from scipy.optimize import brentq
 
+from gyro_sim.errors import ModelError
 from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
 from gyro_sim.model.stepper import esg_params, sample_period_s
 from gyro_sim.params import SIM_PARAMS, resolve
@@ -138,6 +139,8 @@ class Predictions:
     polar_focus: Optional[PolarFocus] = None
     #: why a part is missing (theory not importable, solver failure)
     errors: Tuple[str, ...] = ()
+    #: the full model's equilibrium near the pole and its spiral rates (polar base)
+    polar_focus_exact: Optional[PolarFocus] = None
 
     def to_json(self) -> Dict[str, Any]:
         """``predicted`` as gyro_predict prints it (CONTRACT.md)."""
@@ -152,6 +155,9 @@ class Predictions:
                 "alpha1c": self.polar_focus.alpha1c, "alpha2c": self.polar_focus.alpha2c,
                 "lambda": self.polar_focus.lam, "nu": self.polar_focus.nu, "stable": self.polar_focus.stable},
         }
+        fx = self.polar_focus_exact
+        out["polar_focus_exact"] = None if fx is None else {
+            "alpha1c": fx.alpha1c, "alpha2c": fx.alpha2c, "lambda": fx.lam, "nu": fx.nu, "stable": fx.stable}
         if self.errors:
             out["errors"] = list(self.errors)
         return out
@@ -173,6 +179,7 @@ def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
     first: Tuple[FirstOrderCycle, ...] = ()
     cycles: Optional[Tuple[ExactCycle, ...]] = None
     focus: Optional[PolarFocus] = None
+    focus_exact: Optional[PolarFocus] = None
     try:
         from gyro_sim.theory import first_order
 
@@ -191,9 +198,14 @@ def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
             from gyro_sim.theory import polar
 
             focus = polar.focus(params)
+            if exact:
+                try:
+                    focus_exact = polar.focus_exact(params)
+                except ModelError:
+                    pass  # torques too large for an equilibrium near the pole: none to compare with
         except Exception as exc:  # noqa: BLE001
             errors.append(f"polar focus: {type(exc).__name__}: {exc}")
-    return Predictions(first, cycles, focus, tuple(errors))
+    return Predictions(first, cycles, focus, tuple(errors), focus_exact)
 
 
 # -- fits ----------------------------------------------------------------
@@ -504,6 +516,13 @@ class EsgEstimator:
         cycles, source = self._cycles()
         #: the theory says there is no cycle at all (then NO_CYCLE needs no full revolution)
         self._no_cycle = source is not None and not cycles
+
+    def set_options(self, options: Mapping[str, Any]) -> None:
+        """New monitor parameters (tolerance, hold, margins); take effect from the next sample."""
+        merged = dict(self.options)
+        merged.update(options)
+        self.options = resolve_options(merged)
+        self._lock_cos = math.sin(math.radians(self.options["gimbal_lock_margin_deg"]))
 
     def set_values(self, values: Mapping[str, Any]) -> None:
         """New simulator parameters (e.g. torques changed mid-run: /gyro/config again).
@@ -922,10 +941,12 @@ class EsgEstimator:
             s = run.spiral
             v.update({"fit_alpha1c_deg": math.degrees(s.alpha1c), "fit_alpha2c_deg": math.degrees(s.alpha2c),
                       "fit_lambda": s.lam, "fit_nu": s.nu})
-        pf = self.predictions.polar_focus
-        if pf is not None:
-            v.update({"theory_alpha1c_deg": math.degrees(pf.alpha1c), "theory_alpha2c_deg": math.degrees(pf.alpha2c),
-                      "theory_lambda": pf.lam, "theory_nu": pf.nu})
+        for prefix, pf in (("theory", self.predictions.polar_focus),
+                           ("theory_exact", self.predictions.polar_focus_exact)):
+            if pf is not None:
+                v.update({f"{prefix}_alpha1c_deg": math.degrees(pf.alpha1c),
+                          f"{prefix}_alpha2c_deg": math.degrees(pf.alpha2c),
+                          f"{prefix}_lambda": pf.lam, f"{prefix}_nu": pf.nu})
         v.update(self.counters)
         if self.last_reset:
             v["last_reset"] = self.last_reset

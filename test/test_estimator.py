@@ -291,6 +291,14 @@ def test_polar_focus_fit_against_section_8():
     assert fit.lam == pytest.approx(lam, abs=2e-3)
     assert fit.nu == pytest.approx(nu, abs=2e-3)
     assert "spiralling in" in v.message
+    # the full model's equilibrium and rates (gyro_sim.theory.polar.focus_exact): closer still;
+    # what is left comes from the spiral's 1-5 deg radius (the fit sees the nonlinear sphere)
+    fx = est.predictions.polar_focus_exact
+    assert fit.alpha1c == pytest.approx(fx.alpha1c, abs=3e-4)
+    assert fit.alpha2c == pytest.approx(fx.alpha2c, abs=3e-4)
+    assert fit.lam == pytest.approx(fx.lam, abs=3e-4)
+    assert fit.nu == pytest.approx(fx.nu, abs=3e-4)
+    assert v.values["theory_exact_lambda"] == fx.lam
 
 
 def test_torque_change_mid_run_moves_the_target():

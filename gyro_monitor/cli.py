@@ -1,0 +1,251 @@
+"""``gyro_monitor``: the monitor node, or the same estimator over a recorded bag.
+
+* ``gyro_monitor [--ros-args ...]`` runs node ``gyro_monitor`` (see :mod:`gyro_monitor.node`).
+* ``gyro_monitor --bag DIR [--json]`` reads the bag with the project's reader
+  (no DDS, no ``rclpy.init``: only rclpy's CDR deserialiser), configures the
+  estimator from the bag's ``/gyro/config`` and feeds it every ``/gyro/gimbal``
+  sample in recorded order -- the numbers a live monitor would have reported.
+
+Bad input (no such bag, a damaged one, a bag without configuration, a bad
+``--set``) gives one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+import yaml
+
+from gyro_sim.cli import ArgumentParser, fail, ros_args_split, run
+from gyro_sim.errors import BagError, GyroSimError, ParamsError
+from gyro_sim.model.stepper import sample_period_s
+from gyro_sim.params import SIM_PARAMS, check_value, load_params_file, resolve
+
+from .params import MONITOR_NODE, MONITOR_PARAMS, resolve_options
+from .verdict import make_estimator
+
+__all__ = ["main", "analyse_bag", "format_summary", "parse_settings"]
+
+PROG = "gyro_monitor"
+TOPIC_GIMBAL = "/gyro/gimbal"
+TOPIC_CONFIG = "/gyro/config"
+_MONITOR = {s.name: s for s in MONITOR_PARAMS}
+_SIM = {s.name: s for s in SIM_PARAMS}
+#: rclpy's own parameters a params file for this node may set
+_RCLPY_PARAMS = {"use_sim_time"}
+
+
+def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]]:
+    """``NAME=VALUE`` pairs (YAML values) split into (monitor options, simulator overrides)."""
+    options: Dict[str, Any] = {}
+    sim: Dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ParamsError(f"--set expects NAME=VALUE, got {item!r}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ParamsError(f"--set {name}: cannot read the value {text!r}") from None
+        if name in _MONITOR:
+            reason = _MONITOR[name].check(value)
+            target = options
+        elif name in _SIM:
+            reason = _SIM[name].check(value)
+            target = sim
+        else:
+            raise ParamsError(f"--set: unknown parameter {name!r}")
+        if reason:
+            raise ParamsError(f"--set: {reason}")
+        target[name] = value
+    return options, sim
+
+
+def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides: Optional[Dict[str, Any]] = None,
+                salvage: bool = False) -> Dict[str, Any]:
+    """The estimator's summary over a bag, plus ``samples_published``, ``samples_recorded``, ``bag``.
+
+    ``samples_published`` is the simulator's index of the last recorded
+    sample (sample ``i`` is stamped ``i * dt``): the number it had published
+    by then, so ``samples_published - samples_recorded`` is what the
+    recording lost.  A second ``/gyro/config`` (torques changed mid-run)
+    reaches the estimator where it was recorded.
+    """
+    from rclpy.serialization import deserialize_message  # CDR only: no rclpy.init, no DDS
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from gyro_sim.recording.reader import open_bag
+
+    from .node import JOINTS, parse_config, positions_of
+
+    options = resolve_options(options or {})
+    overrides = dict(overrides or {})
+    est = None
+    values: Optional[Dict[str, Any]] = None
+    pending: List[Tuple[int, Tuple[float, ...]]] = []
+    recorded = 0
+    last_ns: Optional[int] = None
+    joints = JOINTS["esg"]
+    with open_bag(path, salvage=salvage) as bag:
+        if TOPIC_GIMBAL not in bag.topics:
+            raise BagError(f"{path}: no {TOPIC_GIMBAL} messages in this bag")
+        if TOPIC_CONFIG not in bag.topics:
+            raise BagError(f"{path}: no {TOPIC_CONFIG} in this bag: the simulator's parameters are unknown")
+        for m in bag.messages([TOPIC_GIMBAL, TOPIC_CONFIG]):
+            if m.topic == TOPIC_CONFIG:
+                new = parse_config(deserialize_message(m.data, String).data)
+                new.update(overrides)
+                new = resolve(new)
+                if est is None or values is None or new["model"] != values["model"]:
+                    est = make_estimator(new, options)
+                elif new != values and hasattr(est, "set_values"):
+                    est.set_values(new)
+                values = new
+                joints = JOINTS.get(values["model"], JOINTS["esg"])
+                for sample in pending:
+                    est.update(*sample)
+                pending = []
+                continue
+            msg = deserialize_message(m.data, JointState)
+            recorded += 1
+            t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            last_ns = t_ns if last_ns is None else max(last_ns, t_ns)
+            sample = (t_ns, positions_of(msg, joints))
+            if est is None:
+                pending.append(sample)
+            else:
+                est.update(*sample)
+    if est is None or values is None:
+        raise BagError(f"{path}: {TOPIC_CONFIG} has no readable configuration")
+    out = est.summary()
+    dt_ns = sample_period_s(values) * 1e9
+    out["samples_recorded"] = recorded
+    out["samples_published"] = 0 if last_ns is None else int(round(last_ns / dt_ns))
+    out["bag"] = str(path)
+    out["values"] = est.verdict().values
+    return out
+
+
+def format_summary(summary: Dict[str, Any]) -> str:
+    """The verdict as people read it: the state, the message, then the diagnostics key/values."""
+    from .node import format_value
+
+    levels = {0: "OK", 1: "WARN", 2: "ERROR"}
+    lines = [f"bag:        {summary['bag']}",
+             f"verdict:    {summary['verdict']} ({levels.get(summary.get('level'), '?')})",
+             f"            {summary.get('message', '')}",
+             f"samples:    {summary['samples_recorded']} recorded, {summary['samples_published']} published"]
+    width = max((len(k) for k in summary.get("values", {})), default=0)
+    for key, value in summary.get("values", {}).items():
+        lines.append(f"  {key:<{width}}  {format_value(value)}")
+    return "\n".join(lines)
+
+
+def _check_params_files(ros: Sequence[str]) -> None:
+    """Every ``--params-file`` checked for this node before rclpy reads it: one clear line, exit 2."""
+    specs = (*MONITOR_PARAMS, *SIM_PARAMS)
+    for i, arg in enumerate(ros):
+        if arg != "--params-file":
+            continue
+        if i + 1 >= len(ros):
+            fail(PROG, "--params-file needs a file name")
+        path = ros[i + 1]
+        try:
+            values = load_params_file(path, MONITOR_NODE, specs=specs, strict=False)
+            doc = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        except (ParamsError, OSError, yaml.YAMLError) as exc:
+            fail(PROG, str(exc))
+        from gyro_sim.params import node_section
+
+        for name in node_section(doc, MONITOR_NODE, path):
+            if name not in values and name not in _RCLPY_PARAMS:
+                fail(PROG, f"{path}: unknown parameter {name!r} for node {MONITOR_NODE}")
+
+
+def _run_node(ros: List[str]) -> None:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from .node import GyroMonitorNode
+
+    _check_params_files(ros)
+    rclpy.init(args=[PROG, *ros])
+    node = None
+    try:
+        try:
+            node = GyroMonitorNode()
+        except (rclpy.exceptions.ParameterException, GyroSimError) as exc:
+            fail(PROG, str(exc))
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if node.estimator is not None:
+                v = node.estimator.verdict()
+                print(f"{v.state}: {v.message}", flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = ArgumentParser(
+        prog=PROG,
+        description="Check a gyroscope's motion against theory: the monitor node (subscribes /gyro/gimbal "
+                    "and /gyro/config; publishes /gyro/cone_angle, /gyro/cone_angle_mean, /gyro/converged, "
+                    "/diagnostics, /gyro/markers), or with --bag the same estimator over a recording, offline.",
+        epilog="Node parameters: --ros-args -p tolerance_deg:=0.05 -p hold_revolutions:=3 ... "
+               "Simulator parameters given to the node (e.g. -p m21:=0.1) override /gyro/config.")
+    parser.add_argument("--bag", metavar="DIR", type=Path, help="analyse a recorded bag offline (no DDS)")
+    parser.add_argument("--json", action="store_true", help="with --bag: print the result as JSON (CONTRACT.md keys)")
+    parser.add_argument("--salvage", action="store_true", help="with --bag: read the intact part of a damaged bag")
+    parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                        help="with --bag: a monitor parameter (tolerance_deg=0.1) or a simulator parameter "
+                             "overriding the bag's configuration; repeatable")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    own, ros = ros_args_split(argv)
+    parser = _parser()
+    args = parser.parse_args(own)
+    if args.bag is None:
+        for flag, given in (("--json", args.json), ("--salvage", args.salvage), ("--set", args.set)):
+            if given:
+                parser.error(f"{flag} needs --bag")
+        _run_node(ros)
+        return
+
+    def body() -> int:
+        options, overrides = parse_settings(args.set)
+        summary = analyse_bag(args.bag, options, overrides, salvage=args.salvage)
+        if args.json:
+            out = {k: v for k, v in summary.items() if k not in ("values", "level", "message")}
+            print(json.dumps(_finite(out), indent=2, allow_nan=False))
+        else:
+            print(format_summary(summary))
+        return 0
+
+    run(PROG, body)
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN: non-finite numbers become null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+if __name__ == "__main__":
+    main()
