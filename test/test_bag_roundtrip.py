@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bag_samples import DT_NS, TOPICS, sample_stream, write_bag
+from test_bag_support import DT_NS, TOPICS, sample_stream, write_bag
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagReader, BagWriter, QosProfile, load_metadata, message_definition, qos_to_yaml
 from gyro_sim.recording.metadata import dump_metadata, parse_metadata
@@ -74,7 +74,7 @@ def test_layout_is_rosbag2s(bag):
                          "liveliness_lease_duration", "avoid_ros_namespace_conventions"]
     assert qos["deadline"] == {"sec": 9223372036, "nsec": 854775807}  # RMW_DURATION_INFINITE
     # RIHS01 of sensor_msgs/msg/JointState as rosidl generated it (and rosbags computes it).
-    from bag_samples import TYPESTORE
+    from test_bag_support import TYPESTORE
 
     assert topic["topic_metadata"]["type_description_hash"] == TYPESTORE.hash_rihs01("sensor_msgs/msg/JointState")
     assert info["duration"]["nanoseconds"] == (N * 1_000_000 + 1000)
@@ -241,7 +241,7 @@ import resource, signal, sys
 sys.path.insert(0, {str(Path(__file__).parent)!r}); sys.path.insert(0, {str(Path(__file__).parent.parent)!r})
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536))
-from bag_samples import TOPICS, sample_stream
+from test_bag_support import TOPICS, sample_stream
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagWriter
 w = BagWriter({str(tmp_path / 'full')!r}, compression='none', chunk_bytes=8000)

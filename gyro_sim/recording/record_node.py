@@ -198,7 +198,12 @@ def _make_node_class():
                         self.get_logger().info(f"{name}: a publisher is best effort; re-subscribing best effort")
                         self._subscribe(name, self._types[name], pubs)
             # Acknowledge only over per-sample topics that somebody publishes.
-            self._acking = {t for t in PER_SAMPLE_TOPICS if self._subs.get(t) is not None and self.count_publishers(t) > 0}
+            acking = {t for t in PER_SAMPLE_TOPICS if self._subs.get(t) is not None and self.count_publishers(t) > 0}
+            if acking != self._acking:
+                self._acking = acking
+                # A publisher seen (or gone) late changes what is fully recorded; a
+                # publisher held back by its window sends nothing until we say so.
+                self._ack()
 
         # -- recording ------------------------------------------------------------------------
         def _on_message(self, name: str, data: bytes, info) -> None:
