@@ -1,0 +1,102 @@
+"""The real simulator node and the real monitor node in subprocesses, checked over DDS.
+
+Isolation: this pytest process's claimed ROS domain and localhost discovery
+(test/conftest.py); the subprocesses get the same environment.  The probe
+node subscribes before the simulator starts; the simulator waits for the
+monitor's acknowledgements (wait_for_ackers:=1), so no sample is lost.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool, Float64
+from visualization_msgs.msg import Marker, MarkerArray
+
+from gyro_sim.flow import LATCHED_QOS
+from support import Collector, spin_until
+
+#: the probe keeps everything: the monitor publishes as fast as the simulator runs
+ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.VOLATILE)
+REVS = 30
+
+
+def diag_values(array: DiagnosticArray):
+    (status,) = [s for s in array.status if s.name == "gyro_monitor"]
+    return status, {kv.key: kv.value for kv in status.values}
+
+
+def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
+    node = rclpy_node
+    cone = Collector(node, Float64, "/gyro/cone_angle", ALL)
+    mean = Collector(node, Float64, "/gyro/cone_angle_mean", ALL)
+    conv = Collector(node, Bool, "/gyro/converged", LATCHED_QOS)
+    diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
+    markers = Collector(node, MarkerArray, "/gyro/markers", ALL)
+    monitor = procs.python("gyro_monitor.cli", name="monitor", env=ros_env)
+    sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/moscow_stable.yaml",
+                       "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
+    spin_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
+    assert sim.returncode == 0, procs.log(sim)
+    published = REVS * 360
+    assert f"done: {published} samples" in procs.log(sim)
+    spin_until(node, lambda: len(cone.messages) >= published, 30, "every cone angle")
+    # the last revolution's diagnostics follow its cone angles; wait for a 1 s tick too
+    spin_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("revolutions") == "28",
+               30, "diagnostics of the last revolution")
+    assert len(cone.messages) == published  # one per sample, none lost or doubled
+    assert monitor.poll() is None  # still running, waiting for more
+
+    status, values = diag_values(diag.messages[-1])
+    assert status.level == b"\x00" and values["state"] == "CONVERGED"
+    assert status.message.startswith("converged: mean rho 38.3")
+    assert float(values["rho_mean_deg"]) == pytest.approx(38.347, abs=0.05)
+    assert float(values["exact_rho_deg"]) == pytest.approx(38.347, abs=5e-4)
+    assert float(values["first_order_gap_deg"]) == pytest.approx(-0.166, abs=2e-3)
+    assert values["samples_used"] == str(published)
+    assert all(a.header.stamp.sec > 0 for a in diag.messages)  # sim time, never zero
+
+    assert conv.messages[-1].data is True
+    assert [m.data for m in conv.messages] == [False, True]  # on change only
+    # cone angles in rad; one mean per revolution, the last within tolerance of the exact cycle
+    assert math.degrees(cone.messages[-1].data) == pytest.approx(float(values["rho_deg"]), abs=1e-8)
+    assert len(mean.messages) == 28
+    assert math.degrees(mean.messages[-1].data) == pytest.approx(float(values["rho_mean_deg"]), abs=1e-8)
+
+    last = markers.messages[-1].markers
+    assert {m.header.frame_id for m in last} == {"earth"}
+    kinds = [m.type for m in last if m.action == Marker.ADD]
+    assert kinds.count(Marker.ARROW) == 2 and Marker.LINE_STRIP in kinds
+    circle = next(m for m in last if m.type == Marker.LINE_STRIP)
+    assert math.degrees(math.acos(circle.points[0].z)) == pytest.approx(38.347, abs=5e-4)
+
+
+def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy_node, procs, ros_env):
+    """The simulator starts first (it waits for an acknowledging subscriber); the monitor comes
+    later and still gets the latched /gyro/config.  Its own -p mc2 overrides the configuration's.
+
+    polar_focus's torques (m11 .. mc2 all non-zero, unlike the defaults) show in section 8's
+    centre: alpha1c = mc1 + m21 cos phi - m22 sin 2 phi from the configuration (1.1178 deg),
+    alpha2c = mc2 - m11 cos phi + m12 sin 2 phi with the monitor's mc2 = -0.03 (-1.8311 deg;
+    the file's -0.01 would give -0.6843 deg)."""
+    node = rclpy_node
+    diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
+    sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/polar_focus.yaml",
+                       "-p", "revolutions:=3", "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
+    spin_until(node, lambda: "waiting for 1 acknowledging" in procs.log(sim), 30, "the simulator to wait")
+    procs.python("gyro_monitor.cli", "--ros-args", "-p", "mc2:=-0.03", "-p", "tolerance_deg:=0.2",
+                 name="monitor", env=ros_env)
+    spin_until(node, lambda: sim.poll() is not None, 120, "the simulator to finish")
+    spin_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("samples_used") == "1080",
+               30, "diagnostics after the last sample")
+    status, values = diag_values(diag.messages[-1])
+    phi = math.radians(55.8)
+    a1c = 0.01 + 0.05 * math.cos(phi) - 0.02 * math.sin(2 * phi)
+    a2c = -0.03 - 0.02 * math.cos(phi) + 0.01 * math.sin(2 * phi)
+    assert float(values["theory_alpha1c_deg"]) == pytest.approx(math.degrees(a1c), abs=1e-8)
+    assert float(values["theory_alpha2c_deg"]) == pytest.approx(math.degrees(a2c), abs=1e-8)
+    assert values["state"] == "POLAR_FOCUS" and status.level == b"\x00"
