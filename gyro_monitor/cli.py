@@ -24,7 +24,7 @@ import yaml
 from gyro_sim.cli import ArgumentParser, fail, ros_args_split, run
 from gyro_sim.errors import BagError, GyroSimError, ParamsError
 from gyro_sim.model.stepper import sample_period_s
-from gyro_sim.params import SIM_PARAMS, check_value, load_params_file, resolve
+from gyro_sim.params import SIM_PARAMS, load_params_file, node_section, resolve
 
 from .params import MONITOR_NODE, MONITOR_PARAMS, resolve_options
 from .verdict import make_estimator
@@ -161,8 +161,6 @@ def _check_params_files(ros: Sequence[str]) -> None:
             doc = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
         except (ParamsError, OSError, yaml.YAMLError) as exc:
             fail(PROG, str(exc))
-        from gyro_sim.params import node_section
-
         for name in node_section(doc, MONITOR_NODE, path):
             if name not in values and name not in _RCLPY_PARAMS:
                 fail(PROG, f"{path}: unknown parameter {name!r} for node {MONITOR_NODE}")

@@ -512,6 +512,7 @@ class EsgEstimator:
         self.dtau = self.dt_s * self.earth_rate
         self.samples_per_revolution = int(self.values["samples_per_revolution"])
         self._lock_cos = math.sin(math.radians(self.options["gimbal_lock_margin_deg"]))
+        self._cs, self._ss = math.cos(SECTION_SIGMA), math.sin(SECTION_SIGMA)
         self.predictions = self._predictor(self.values, exact=True)
         cycles, source = self._cycles()
         #: the theory says there is no cycle at all (then NO_CYCLE needs no full revolution)
@@ -614,8 +615,9 @@ class EsgEstimator:
         tau = t_ns * 1e-9 * self.earth_rate
         run.tau.append(tau)
         run.rho.append(rho)
-        run.k1.append(k[0])
-        run.k2.append(k[1])
+        # coordinates in the section's frame: the Earth frame turned by SECTION_SIGMA about xi3
+        run.k1.append(self._cs * k[0] + self._ss * k[1])
+        run.k2.append(self._cs * k[1] - self._ss * k[0])
         run.k3.append(k[2])
         run.gap.append(gap)
         self._polar_sample(a1, a2, gap, rho)
@@ -640,7 +642,7 @@ class EsgEstimator:
         n = len(run.tau)
         i = n - 3  # crossing between i and i + 1, stencil i-1 .. i+2
         k2a, k2b = run.k2[i], run.k2[i + 1]
-        # sigma decreasing through SECTION_SIGMA = 0: k2 goes from + to -, on the k1 > 0 side
+        # sigma decreasing through SECTION_SIGMA: k2 (section frame) from + to -, on the k1 > 0 side
         if not (k2a > 0.0 >= k2b and run.k1[i] > 0.0 and run.k1[i + 1] > 0.0):
             if run.crossing is not None and run.tau[-1] - run.crossing.tau > _MAX_RETURN_TAU:
                 # no return (the axis stopped winding round Earth's axis, or a long gap): the chain ends
