@@ -1,6 +1,7 @@
 """``gyro_replay``: play a bag back onto its topics.
 
     gyro_replay DIR [--rate R] [--start-offset S] [--loop] [--topics T ...] [--salvage]
+                    [--delay S] [--wait-for-ackers N]
 
 Messages go out in recorded order, as the recorded bytes (no
 re-serialisation), at the recorded receive timing scaled by ``--rate``
@@ -53,9 +54,15 @@ def parse_args(argv: Sequence[str]):
     parser.add_argument("--loop", action="store_true", help="play again from the start when done")
     parser.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
     parser.add_argument("--salvage", action="store_true", help="play the intact part of a truncated or corrupt bag")
-    parser.add_argument("--delay", type=float, default=0.5, metavar="S",
-                        help="wait S seconds for subscribers to be discovered before playing (default 0.5)")
+    parser.add_argument("--delay", type=float, default=1.0, metavar="S",
+                        help="wait S seconds for subscribers to be discovered before playing (default 1); "
+                             "then until every subscriber on the graph is matched (at most 5 s more)")
+    parser.add_argument("--wait-for-ackers", type=int, default=0, metavar="N",
+                        help="do not start before N acknowledging subscribers (on /gyro/ack) are on the graph "
+                             "(as the simulator's wait_for_ackers)")
     args = parser.parse_args(argv)
+    if args.wait_for_ackers < 0:
+        parser.error(f"--wait-for-ackers must be >= 0, not {args.wait_for_ackers}")
     for name in ("rate", "start_offset", "delay"):
         value = getattr(args, name)
         if not (value >= 0.0 and value != float("inf")):
@@ -140,6 +147,26 @@ class _Player:
             self._executor = SingleThreadedExecutor()
             self._executor.add_node(self.node)
         self._executor.spin_once(timeout_sec=timeout_s)
+
+    def wait_for_subscribers(self, delay_s: float, ackers: int = 0, limit_s: float = 5.0) -> None:
+        """Discovery: ``delay_s``, ``ackers`` acknowledging nodes on the graph, then (at most
+        ``limit_s``) until each publisher has matched every subscription the graph lists.
+
+        A reliable volatile subscriber that is on the graph but not yet
+        matched would miss the first messages; the ack window cannot help
+        before its node's first ack.
+        """
+        self._sleep_until(time.monotonic() + delay_s)
+        if ackers and len(self.tracker.ackers()) < ackers:
+            self.node.get_logger().info(f"waiting for {ackers} acknowledging subscriber(s) on /gyro/ack")
+            while not self.stop and len(self.tracker.ackers()) < ackers:
+                self._spin(0.05)
+        deadline = time.monotonic() + limit_s
+        while not self.stop and time.monotonic() < deadline:
+            if all(pub.get_subscription_count() >= len(self.node.get_subscriptions_info_by_topic(topic))
+                   for topic, pub in self.pubs.items()):
+                return
+            self._spin(0.02)
 
     def _wait_acks(self, stamp_ns: int) -> None:
         """Before a new sample: hold while ACK_WINDOW samples are unacknowledged."""
@@ -231,7 +258,10 @@ def _replay(args, ros_args: List[str]) -> int:
     try:
         node = rclpy.create_node("gyro_replay")
         player = _Player(node, reader, args, stop)
-        player._sleep_until(time.monotonic() + args.delay)
+        player.wait_for_subscribers(args.delay, args.wait_for_ackers)
+        ackers = sorted(player.tracker.ackers())
+        node.get_logger().info(f"playing {reader.message_count} messages at rate {args.rate:g}; "
+                               f"acknowledging subscribers: {', '.join(ackers) or 'none'}")
         while not stop:
             player.play_once()
             if not args.loop:
