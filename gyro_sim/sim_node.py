@@ -17,6 +17,7 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -29,7 +30,7 @@ from std_msgs.msg import String
 from .cli import ArgumentParser, fail, ros_args_split
 from .errors import GyroSimError, ParamsError
 from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
-from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s
+from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
 from .params import SIM_NODE, SIM_PARAMS, ParamSpec, load_params_file
 
 __all__ = ["GyroSimNode", "main", "descriptor", "config_yaml", "TOPIC_CLOCK", "TOPIC_GIMBAL", "TOPIC_SPIN_AXIS",
@@ -45,11 +46,15 @@ TOPIC_CONFIG = "/gyro/config"
 BATCH = 50
 #: Timer period when running as fast as allowed, s.
 FAST_PERIOD_S = 0.001
+#: How long the last samples may take to reach every matched reader at exit, s.
+DRAIN_TIMEOUT_S = 5.0
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """A ROS parameter descriptor (description, ranges, read-only) for one spec."""
-    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    # Types are checked by the spec (dynamic_typing), so that a refusal names the
+    # parameter and the value, and an integer is accepted where a double is due.
+    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only, dynamic_typing=True)
     text = spec.range_text()
     if spec.choices:
         d.additional_constraints = "one of: " + ", ".join(spec.choices)
@@ -171,7 +176,7 @@ class GyroSimNode(Node):
         return max(0, min(BATCH, acked + window - self.published))
 
     def _stamp_ns(self, i: int) -> int:
-        return int(round(i * self.dt_s * 1e9))
+        return sample_stamp_ns(i, self.dt_s)
 
     def _tick(self) -> None:
         if self.finished.done():
@@ -218,6 +223,11 @@ class GyroSimNode(Node):
         """After the last sample: finish once every acknowledging subscriber has it."""
         slowest = self._acks.slowest_ns(self._stamp_ns(self.published))
         if slowest is None or slowest >= self._stamp_ns(self.published):
+            # What the acks do not cover (the other topics' last samples, and
+            # non-acknowledging subscribers) must at least reach the readers'
+            # caches before this process and its writers go away.
+            for pub in (self._pub_clock, self._pub_gimbal, self._pub_axis, self._pub_config):
+                pub.wait_for_all_acked(Duration(seconds=DRAIN_TIMEOUT_S))
             self.get_logger().info(
                 f"done: {self.published} samples ({self.published / self.samples_per_revolution:g} revolutions)")
             self.finished.set_result(self.published)

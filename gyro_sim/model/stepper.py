@@ -13,7 +13,7 @@ from typing import Any, Dict, Mapping, Protocol, Tuple
 from .esg import EsgParams, Vec3, alpha_from_k, k_from_rho_sigma, mat_t_vec, mat_vec
 from .integrator import AlphaIntegrator
 
-__all__ = ["Stepper", "EsgStepper", "make_stepper", "esg_params", "RUNTIME_PARAMS", "sample_period_s"]
+__all__ = ["Stepper", "EsgStepper", "make_stepper", "esg_params", "RUNTIME_PARAMS", "sample_period_s", "sample_stamp_ns"]
 
 #: Parameters that may change while a run goes on (torques, and pacing).
 RUNTIME_PARAMS = frozenset({"m11", "m12", "m21", "m22", "mc1", "mc2", "k", "h", "real_time_factor"})
@@ -36,6 +36,11 @@ class Stepper(Protocol):
 def sample_period_s(values: Mapping[str, Any]) -> float:
     """Seconds between samples: ``samples_per_revolution`` per 2 pi of tau."""
     return 2.0 * math.pi / (values["earth_rate"] * values["samples_per_revolution"])
+
+
+def sample_stamp_ns(i: int, dt_s: float) -> int:
+    """Sim time of sample ``i`` (the first is ``i = 1``: no stamp is ever zero)."""
+    return int(round(i * dt_s * 1e9))
 
 
 def esg_params(values: Mapping[str, Any]) -> EsgParams:

@@ -1,0 +1,225 @@
+"""The simulator node, run for real in a subprocess and watched over DDS."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from support import Collector, spin_until
+
+from gyro_sim.flow import DATA_QOS, LATCHED_QOS, Acker, stamp_ns
+from gyro_sim.model.stepper import EsgStepper, sample_period_s, sample_stamp_ns
+from gyro_sim.params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
+from gyro_sim.resources import scenario_file
+
+
+def _scenario(name: str, **overrides):
+    values = load_params_file(scenario_file(name))
+    values.update(overrides)
+    return resolve(values)
+
+
+def _sim_args(name: str, *extra: str):
+    return ["--scenario", name, "--ros-args", *extra]
+
+
+class Watcher:
+    """The test's own acknowledging subscriber: sees every sample, like the monitor does."""
+
+    def __init__(self, node):
+        from geometry_msgs.msg import Vector3Stamped
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        self.acker = Acker(node)
+        self.gimbal = []
+        self.node = node
+        node.create_subscription(JointState, "/gyro/gimbal", self._on_gimbal, DATA_QOS)
+        self.axis = Collector(node, Vector3Stamped, "/gyro/spin_axis", DATA_QOS).messages
+        self.clock = Collector(node, Clock, "/clock", DATA_QOS).messages
+        self.config = Collector(node, String, "/gyro/config", LATCHED_QOS).messages
+
+    def _on_gimbal(self, msg) -> None:
+        self.gimbal.append(msg)
+        self.acker.processed(stamp_ns(msg.header.stamp))
+
+
+def test_every_sample_arrives_with_increasing_stamps_and_the_models_angles(rclpy_node, procs):
+    watcher = Watcher(rclpy_node)
+    revolutions = 3
+    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", f"revolutions:={revolutions}",
+                                                        "-p", "wait_for_ackers:=1"))
+    values = _scenario("moscow_stable", revolutions=revolutions, wait_for_ackers=1)
+    n = revolutions * values["samples_per_revolution"]
+    # keep spinning: the simulator exits only once our acks say we have every sample
+    spin_until(rclpy_node, lambda: sim.poll() is not None, 60, f"the simulator to publish {n} samples and exit")
+    assert sim.returncode == 0
+    spin_until(rclpy_node, lambda: len(watcher.axis) >= n and len(watcher.clock) >= n, 10, "spin axis and clock")
+    assert len(watcher.gimbal) == n and len(watcher.axis) == n and len(watcher.clock) == n
+
+    stamps = [stamp_ns(m.header.stamp) for m in watcher.gimbal]
+    assert stamps == [sample_stamp_ns(i, sample_period_s(values)) for i in range(1, n + 1)]
+    assert all(b > a > 0 for a, b in zip(stamps, stamps[1:]))  # i * dt: never zero, strictly increasing
+    assert [stamp_ns(m.clock) for m in watcher.clock] == stamps
+    assert [stamp_ns(m.header.stamp) for m in watcher.axis] == stamps
+
+    stepper = EsgStepper(values)  # the model, integrated here
+    for msg, axis in zip(watcher.gimbal, watcher.axis):
+        stepper.advance(sample_period_s(values))
+        assert list(msg.name) == ["alpha1", "alpha2"]
+        assert max(abs(a - b) for a, b in zip(msg.position, stepper.positions())) <= 1e-9
+        assert max(abs(a - b) for a, b in zip(msg.velocity, stepper.velocities())) <= 1e-9 * 7.3e-5
+        k = (axis.vector.x, axis.vector.y, axis.vector.z)
+        assert max(abs(a - b) for a, b in zip(k, stepper.spin_axis())) <= 1e-9
+        assert axis.header.frame_id == "earth"
+
+    config = yaml.safe_load(watcher.config[-1].data)[SIM_NODE]["ros__parameters"]
+    assert config == values  # the bag-describing configuration is the full, resolved set
+    assert "done: 1080 samples (3 revolutions)" in procs.log(sim)
+
+
+def test_a_late_configuration_subscriber_still_gets_it(rclpy_node, procs):
+    from std_msgs.msg import String
+
+    sim = procs.python("gyro_sim.sim_node", *_sim_args("equatorial_fig2_4", "-p", "real_time_factor:=1.0"))
+    spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/config") > 0, 20, "the simulator")
+    time.sleep(0.5)
+    late = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
+    spin_until(rclpy_node, lambda: late.messages, 10, "/gyro/config")
+    config = yaml.safe_load(late.messages[0].data)[SIM_NODE]["ros__parameters"]
+    assert config["base"] == "equatorial" and config["mc1"] == -0.1
+    assert sim.poll() is None
+
+
+def _set(node, client, **params):
+    from rclpy.parameter import Parameter
+
+    future = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
+    spin_until(node, future.done, 10, f"set_parameters {params}")
+    return future.result().results
+
+
+def _get(node, client, *names):
+    from rclpy.parameter import parameter_value_to_python
+
+    future = client.get_parameters(list(names))
+    spin_until(node, future.done, 10, f"get_parameters {names}")
+    return [parameter_value_to_python(v) for v in future.result().values]
+
+
+# (values, what the reason must say): rclpy's own range and type checks answer
+# first where the descriptor covers the case, ours for the rest.
+REFUSALS = [
+    (dict(m21=float("nan")), ("m21", "nan")),
+    (dict(m22=float("inf")), ("m22", "inf")),
+    (dict(mc1=5e3), ("mc1", "5000")),
+    (dict(m21="strong"), ("m21 must be a number", "strong")),
+    (dict(real_time_factor=True), ("real_time_factor must be a number", "True")),
+    (dict(latitude_deg=10.0), ("latitude_deg", "read-only")),
+    (dict(base="tilted"), ("base", "read-only")),
+    (dict(model="fluxgate"), ("model", "read-only")),
+    (dict(real_time_factor=-1.0), ("real_time_factor", "-1")),
+    (dict(samples_per_revolution=10), ("samples_per_revolution", "read-only")),
+]
+
+
+def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
+    from rclpy.parameter_client import AsyncParameterClient
+    from sensor_msgs.msg import JointState
+
+    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=2e5"))
+    client = AsyncParameterClient(rclpy_node, SIM_NODE)
+    assert client.wait_for_services(20.0)
+    gimbal = Collector(rclpy_node, JointState, "/gyro/gimbal", DATA_QOS)
+    before = _get(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor")
+    for params, reason in REFUSALS:
+        (result,) = _set(rclpy_node, client, **params)
+        assert not result.successful, params
+        assert all(word in result.reason for word in reason), (params, result.reason)
+    assert _get(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor") == before
+
+    # still publishing after every refusal
+    seen = len(gimbal.messages)
+    spin_until(rclpy_node, lambda: len(gimbal.messages) > seen + 5, 10, "samples after the refusals")
+
+    # a valid change is applied, and announced on /gyro/config
+    (result,) = _set(rclpy_node, client, m21=0.05)
+    assert result.successful, result.reason
+    assert _get(rclpy_node, client, "m21") == [0.05]
+    assert sim.poll() is None
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--scenario", "nowhere"], "unknown scenario 'nowhere'"),
+    (["--frobnicate"], "unrecognized arguments: --frobnicate"),
+    (["--ros-args", "-p", "m21:=strong"], "m21 must be a number, got str 'strong'"),
+    (["--ros-args", "-p", "latitude_deg:=95.0"], "latitude_deg"),
+    (["--ros-args", "-p", "base:=tilted"], "base must be one of polar, equatorial, custom"),
+])
+def test_bad_start_up_input_is_one_line_and_exit_2(ros_env, args, message):
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.sim_node", *args], env=ros_env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and lines[0].startswith("gyro_sim: error:"), proc.stderr
+
+
+@pytest.mark.parametrize("content,message", [
+    ("gyro_sim:\n  ros__parameters:\n    m21: [oops\n", "not valid YAML (line 4"),
+    ("gyro_sim:\n\tros__parameters: {}\n", "not valid YAML (line 2"),
+    ("gyro_sim:\n  ros__parameters:\n    m99: 0.1\n", "unknown parameter 'm99'"),
+    ("gyro_sim:\n  ros__parameters:\n    m21: fast\n", "m21 must be a number"),
+    ("gyro_sim:\n  ros__parameters:\n    m21:\n", "m21 has no value"),
+    ("gyro_sim:\n  params:\n    m21: 0.1\n", "no 'ros__parameters' mapping"),
+])
+def test_bad_params_file_is_one_line_and_exit_2(ros_env, tmp_path, content, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(content)
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.sim_node", "--ros-args", "--params-file", str(path)],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and str(path) in lines[0], proc.stderr
+
+
+def test_real_time_factor_paces_against_the_wall_clock(rclpy_node, procs):
+    """At real_time_factor R a run of N samples takes at least N dt / R wall seconds."""
+    values = _scenario("moscow_stable")
+    dt = sample_period_s(values)
+    rtf = dt / 0.01  # 100 samples per wall second
+    watcher = Watcher(rclpy_node)
+    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", f"real_time_factor:={rtf}",
+                                                        "-p", "revolutions:=1", "-p", "wait_for_ackers:=1"))
+    spin_until(rclpy_node, lambda: watcher.gimbal, 30, "the first sample")
+    t0 = time.monotonic()
+    spin_until(rclpy_node, lambda: len(watcher.gimbal) >= 360, 60, "one revolution")
+    elapsed = time.monotonic() - t0
+    spin_until(rclpy_node, lambda: sim.poll() is not None, 20, "the simulator to exit")
+    assert sim.returncode == 0
+    assert elapsed >= 359 * 0.01 * 0.95  # never faster than the factor allows
+    assert len(watcher.gimbal) == 360
+
+
+def test_every_parameter_has_a_descriptor_matching_the_table(rclpy_node, procs):
+    from rcl_interfaces.srv import DescribeParameters
+
+    procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=1.0"))
+    client = rclpy_node.create_client(DescribeParameters, f"/{SIM_NODE}/describe_parameters")
+    assert client.wait_for_service(20.0)
+    future = client.call_async(DescribeParameters.Request(names=[s.name for s in SIM_PARAMS]))
+    spin_until(rclpy_node, future.done, 10, "describe_parameters")
+    described = {d.name: d for d in future.result().descriptors}
+    for spec in SIM_PARAMS:
+        d = described[spec.name]
+        assert d.description == spec.description
+        assert d.read_only == spec.read_only
+        if spec.kind == "double" and spec.min is not None:
+            assert d.floating_point_range[0].from_value == spec.min
+            assert d.floating_point_range[0].to_value == spec.max
+        if spec.kind == "integer" and spec.min is not None:
+            assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (spec.min, spec.max)
