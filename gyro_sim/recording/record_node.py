@@ -130,6 +130,7 @@ def _make_node_class():
             self._last_ns: Dict[str, int] = {}
             self._acking: Set[str] = set()
             self._added: Set[str] = set()
+            self._skipped: Set[str] = set()
             self._received = 0
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             for name, type_name in CONTRACT_TYPES.items():
@@ -190,7 +191,11 @@ def _make_node_class():
                 if not types or not self._wanted(name):
                     continue
                 if name not in self._subs:
-                    self._subscribe(name, types[0], self.get_publishers_info_by_topic(name))
+                    pubs = self.get_publishers_info_by_topic(name)
+                    # A topic seen only through its subscribers: wait for a publisher, whose
+                    # offer decides the QoS (a latched /gyro/config needs transient local).
+                    if pubs:
+                        self._subscribe(name, types[0], pubs)
                 elif self._subs[name] is not None and self._reliable.get(name):
                     pubs = self.get_publishers_info_by_topic(name)
                     # A best-effort publisher never matches a reliable reader: follow it down.
@@ -207,7 +212,7 @@ def _make_node_class():
 
         # -- recording ------------------------------------------------------------------------
         def _on_message(self, name: str, data: bytes, info) -> None:
-            if self.error is not None:
+            if self.error is not None or name in self._skipped:
                 return
             received = info.get("received_timestamp", 0) if isinstance(info, dict) else 0
             log_ns = received if received > 0 else time.time_ns()
@@ -215,12 +220,18 @@ def _make_node_class():
             if pub_ns is None:
                 sent = info.get("source_timestamp", 0) if isinstance(info, dict) else 0
                 pub_ns = sent if sent > 0 else log_ns
-            try:
-                if name not in self._added:
-                    # The channel's offered QoS: what the publishers offer now, at the first message.
-                    pubs = self.get_publishers_info_by_topic(name)
+            if name not in self._added:
+                # The channel's offered QoS: what the publishers offer now, at the first message.
+                pubs = self.get_publishers_info_by_topic(name)
+                try:
                     self.writer.add_topic(name, self._types[name], [qos_of(p.qos_profile) for p in pubs])
-                    self._added.add(name)
+                except BagError as exc:
+                    # No definition for this type here: skip the topic, keep recording the rest.
+                    self.get_logger().warning(f"not recording {name}: {exc}")
+                    self._skipped.add(name)
+                    return
+                self._added.add(name)
+            try:
                 self.writer.write(name, data, log_ns, pub_ns)
             except BagError as exc:
                 self.error = str(exc)
