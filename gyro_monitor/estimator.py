@@ -611,7 +611,10 @@ class EsgEstimator:
             c["gimbal_lock_samples"] += 1
             if not run.locked:
                 run.locked, run.lock_t_s = True, t_ns * 1e-9
-                run.state = "GIMBAL_LOCK"
+                # Heading for the pole on an equatorial base *is* heading for lock
+                # (the outer-ring axis is Earth's axis): the verdict stays NO_CYCLE.
+                if run.state != "NO_CYCLE":
+                    run.state = "GIMBAL_LOCK"
         tau = t_ns * 1e-9 * self.earth_rate
         run.tau.append(tau)
         run.rho.append(rho)
@@ -993,6 +996,8 @@ class EsgEstimator:
             level, text = ERROR, f"diverging: leaving the unstable cycle{away}, {mean_text}"
         else:  # NO_CYCLE
             level, text = ERROR, f"no cycle exists: the axis heads for a pole, {mean_text}"
+            if run.locked:
+                text += f"; gimbal lock reached at t = {run.lock_t_s:.0f} s"
         bad = {k: self.counters[k] for k in COUNTERS[2:] if k not in ("incomplete_revolutions",
                                                                       "gimbal_lock_samples") and self.counters[k]}
         if bad:

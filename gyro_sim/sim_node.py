@@ -94,7 +94,8 @@ class GyroSimNode(Node):
 
         self.dt_s = sample_period_s(self.values)
         self.samples_per_revolution = int(self.values["samples_per_revolution"])
-        self.total_samples = int(self.values["revolutions"]) * self.samples_per_revolution
+        #: the sample after which the run ends (None: until stopped)
+        self.limit: Optional[int] = int(self.values["revolutions"]) * self.samples_per_revolution or None
         self.published = 0
         self.finished = Future()
 
@@ -120,7 +121,7 @@ class GyroSimNode(Node):
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
             f"(dt = {self.dt_s:.3f} s sim), "
-            + (f"{self.values['revolutions']} revolutions" if self.total_samples else "until stopped")
+            + (f"{self.values['revolutions']} revolutions" if self.limit else "until stopped")
             + (f", real_time_factor {self.values['real_time_factor']:g}" if self.values["real_time_factor"] else
                ", as fast as acknowledging subscribers keep up"))
 
@@ -181,14 +182,10 @@ class GyroSimNode(Node):
     def _tick(self) -> None:
         if self.finished.done():
             return
-        if self.total_samples and self.published >= self.total_samples:
+        if self.limit is not None and self.published >= self.limit:
             self._drain()
             return
-        need = int(self.values["wait_for_ackers"])
-        if need and self.published == 0 and len(self._acks.ackers()) < need:
-            if not self._waiting_logged:
-                self.get_logger().info(f"waiting for {need} acknowledging subscriber(s) on /gyro/ack")
-                self._waiting_logged = True
+        if self.published == 0 and not self._ready():
             return
         n = self._allowed()
         rtf = float(self.values["real_time_factor"])
@@ -198,10 +195,26 @@ class GyroSimNode(Node):
                 self._t0_wall, self._t0_sample = now, self.published
             due = self._t0_sample + int((now - self._t0_wall) * rtf / self.dt_s) - self.published
             n = min(n, due)
-        if self.total_samples:
-            n = min(n, self.total_samples - self.published)
+        if self.limit is not None:
+            n = min(n, self.limit - self.published)
         for _ in range(max(0, n)):
             self._step_and_publish()
+
+    def _ready(self) -> bool:
+        """Before the first sample: the awaited acknowledgers are on the graph and
+        matched to /gyro/gimbal, so that none of them misses the start."""
+        need = int(self.values["wait_for_ackers"])
+        ackers = len(self._acks.ackers())
+        if ackers >= need and self._pub_gimbal.get_subscription_count() >= ackers:
+            return True
+        if not self._waiting_logged:
+            self.get_logger().info(f"waiting for {need} acknowledging subscriber(s) on /gyro/ack")
+            self._waiting_logged = True
+        return False
+
+    def request_stop(self) -> None:
+        """Publish no further sample; finish once the acknowledging subscribers have them all."""
+        self.limit = self.published
 
     def _step_and_publish(self) -> None:
         self.stepper.advance(self.dt_s)

@@ -27,6 +27,7 @@ from gyro_monitor.verdict import ERROR, OK, WARN, make_estimator
 from gyro_sim.model.esg import k_from_rho_sigma
 from gyro_sim.model.stepper import EsgStepper, esg_params, sample_period_s
 from gyro_sim.model.esg import vector_rhs_numpy
+from gyro_sim.params import resolve
 from test_estimator_support import cached_predict, run_estimator, samples, scenario
 
 TWO_PI = 2 * math.pi
@@ -215,19 +216,26 @@ def test_moscow_unstable_is_diverging():
     assert v.values["rho_mean_deg"] < 139.8
 
 
-def test_equatorial_fig2_1_has_no_cycle_then_gimbal_lock():
+def test_equatorial_fig2_1_has_no_cycle_and_reaches_gimbal_lock():
     """Fig. 2 curve 1: no cycle; the axis heads for the pole, which on an equatorial base is
-    the outer-ring axis: NO_CYCLE first, GIMBAL_LOCK when alpha2 nears 90 deg."""
+    the outer-ring axis: the verdict stays NO_CYCLE and says when gimbal lock was reached."""
     values = scenario("equatorial_fig2_1")
     est = EsgEstimator(values, {}, predictor=cached_predict)
     assert est.predictions.exact == () and est.predictions.first_order == ()
     changes = states_by_sample(est, samples(values, 3))
-    assert [s for _, _, s in changes] == ["WAITING", "NO_CYCLE", "GIMBAL_LOCK"]
-    # NO_CYCLE was up for a while before the lock
-    assert changes[2][0] - changes[1][0] > 30
+    assert [s for _, _, s in changes] == ["WAITING", "NO_CYCLE"]
     v = est.verdict()
     assert v.level == ERROR and v.values["gimbal_lock_samples"] > 0
-    assert "gimbal lock" in v.message
+    assert "no cycle exists" in v.message and "gimbal lock reached at t =" in v.message
+
+
+def test_gimbal_lock_without_a_pole_in_sight_is_the_error_state():
+    """A polar base crossing rho = 90 deg passes the outer-ring axis: GIMBAL_LOCK (ERROR)."""
+    values = resolve(dict(scenario("moscow_stable"), rho0_deg=91.0))
+    est = EsgEstimator(values, {"gimbal_lock_margin_deg": 2.0}, predictor=cached_predict)
+    states = [s for _, _, s in states_by_sample(est, samples(values, 1))]
+    assert "GIMBAL_LOCK" in states
+    assert est.verdict().level == ERROR and "gimbal lock" in est.verdict().message
 
 
 def test_no_cycle_verdict():

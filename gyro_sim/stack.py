@@ -1,0 +1,288 @@
+"""``gyro_stack``: the main job — simulator, monitor and recorder in one process.
+
+The three nodes run in one executor (ros2/examples' composed pattern) and
+talk over DDS exactly as they would in separate processes, so the flow
+control that keeps every sample (``gyro_sim.flow``) is the same.  The run
+ends when the verdict settles (CONVERGED held, or DIVERGING / NO_CYCLE /
+GIMBAL_LOCK held for ``hold_revolutions`` revolutions) or after
+``--revolutions``; then every published sample is drained into the monitor
+and the bag, the bag is closed, a figure is drawn, and a table (or JSON)
+is printed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, TextIO
+
+from .cli import ArgumentParser, add_scenario_args, fail, params_path, ros_args_split, run
+from .errors import GyroSimError, ParamsError
+from .params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
+
+__all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
+
+DEFAULT_SCENARIO = "moscow_stable"
+DEFAULT_MAX_REVOLUTIONS = 200
+#: verdicts that end a run once held (CONVERGED holds by itself)
+SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK")
+
+
+def _parser() -> ArgumentParser:
+    p = ArgumentParser(
+        prog="gyro_stack",
+        description="Run simulator + monitor + recorder for a scenario until the verdict settles; "
+                    "print the verdict table (or JSON), write the bag and a figure.")
+    add_scenario_args(p, default=DEFAULT_SCENARIO)
+    p.add_argument("--revolutions", type=int, metavar="N", default=None,
+                   help=f"stop after N revolutions at most (default: the scenario's, else {DEFAULT_MAX_REVOLUTIONS})")
+    p.add_argument("-o", "--output", type=Path, metavar="DIR", default=None,
+                   help="bag directory to write (default: runs/SCENARIO_YYYYmmdd_HHMMSS; must not exist)")
+    p.add_argument("--no-bag", action="store_true", help="do not record (no recorder node)")
+    p.add_argument("--no-plot", action="store_true", help="do not draw the run's figure")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (CONTRACT.md keys)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                   help="override one simulator parameter, e.g. --set m21=0.05 (repeatable)")
+    return p
+
+
+def _parse_set(items: Sequence[str]) -> Dict[str, Any]:
+    import yaml
+
+    specs = {s.name: s for s in SIM_PARAMS}
+    out: Dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in specs:
+            raise ParamsError(f"--set {item!r}: expected NAME=VALUE with a simulator parameter name")
+        value = yaml.safe_load(text)
+        reason = specs[name].check(value)
+        if reason:
+            raise ParamsError(f"--set: {reason}")
+        out[name] = value
+    return out
+
+
+class Progress:
+    """A one-line bar on a terminal, plain lines every few seconds elsewhere."""
+
+    def __init__(self, stream: TextIO, total: int, enabled: bool = True):
+        self.stream, self.total, self.enabled = stream, total, enabled
+        self.tty = enabled and stream.isatty()
+        self._last = 0.0
+
+    def update(self, revolutions: int, rho_mean_deg: Optional[float], verdict: str, final: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        mean = "   --   " if rho_mean_deg is None else f"{rho_mean_deg:8.4f}"
+        if self.tty:
+            if not final and now - self._last < 0.1:
+                return
+            width = 30
+            filled = int(width * min(1.0, revolutions / max(1, self.total)))
+            bar = "#" * filled + "." * (width - filled)
+            self.stream.write(f"\r[{bar}] rev {revolutions:4d}/{self.total}  mean rho {mean} deg  {verdict:<12}")
+            if final:
+                self.stream.write("\n")
+        else:
+            if not final and now - self._last < 2.0:
+                return
+            self.stream.write(f"gyro_stack: revolution {revolutions}/{self.total}, mean rho {mean.strip()} deg, "
+                              f"{verdict}\n")
+        self.stream.flush()
+        self._last = now
+
+
+StackResult = Dict[str, Any]
+
+
+def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Optional[Path],
+              max_revolutions: int, progress: Optional[Progress] = None,
+              ros_args: Sequence[str] = ()) -> StackResult:
+    """Run the three nodes in one executor; return the contract's result keys."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from gyro_monitor.node import GyroMonitorNode
+
+    from .recording.writer import BagWriter
+    from .sim_node import GyroSimNode
+
+    writer = BagWriter(bag) if bag is not None else None  # refuses an existing directory before DDS starts
+    sim_values = dict(values, revolutions=max_revolutions, wait_for_ackers=2 if writer else 1)
+    rclpy.init(args=["gyro_stack", *ros_args])
+    nodes: List[Any] = []
+    t0 = time.monotonic()
+    try:
+        sim = GyroSimNode(parameter_overrides=[Parameter(k, value=v) for k, v in sim_values.items()])
+        nodes.append(sim)
+        monitor = GyroMonitorNode(parameter_overrides=[Parameter(k, value=v) for k, v in monitor_options.items()])
+        nodes.append(monitor)
+        recorder = None
+        if writer is not None:
+            from .recording.record_node import Recorder
+
+            recorder = Recorder(writer)
+            nodes.append(recorder)
+        executor = SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+
+        hold = int(monitor.options.get("hold_revolutions", 3))
+        held_state, held_since = None, 0
+        while not sim.finished.done():
+            executor.spin_once(timeout_sec=0.05)
+            est = monitor.estimator
+            if est is None:
+                continue
+            verdict = est.verdict()
+            revs = int(getattr(est, "revolutions", 0) or est.summary().get("revolutions") or 0)
+            if progress is not None:
+                progress.update(revs, verdict.values.get("rho_mean_deg") if isinstance(
+                    verdict.values.get("rho_mean_deg"), float) else None, verdict.state)
+            if sim.limit is not None and sim.published < sim.limit:
+                if verdict.state != held_state:
+                    held_state, held_since = verdict.state, revs
+                if verdict.state == "CONVERGED" or (
+                        verdict.state in SETTLED_STATES and revs - held_since >= hold):
+                    sim.request_stop()
+            if recorder is not None and recorder.error is not None:
+                raise GyroSimError(f"recording failed: {recorder.error}")
+        # the simulator has drained: monitor and recorder acknowledged every sample
+        wall_s = time.monotonic() - t0
+        summary = monitor.estimator.summary()
+        if progress is not None:
+            rho = summary.get("rho_mean_deg")
+            progress.update(int(summary.get("revolutions") or 0), rho if isinstance(rho, float) else None,
+                            summary["verdict"], final=True)
+        result: StackResult = {
+            "verdict": summary["verdict"],
+            "converged": summary["converged"],
+            "revolutions": summary["revolutions"],
+            "rho_mean_deg": summary.get("rho_mean_deg"),
+            "predicted": summary.get("predicted"),
+            "samples_published": sim.published,
+            "samples_recorded": 0,
+            "bag": None,
+            "message": summary.get("message"),
+            "level": summary.get("level"),
+            "data_only": summary.get("data_only"),
+            "identified": summary.get("identified"),
+            "values": monitor.estimator.verdict().values,
+            "samples_monitored": monitor.samples_received,
+            "wall_s": wall_s,
+            "parameters": sim.values,
+        }
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        if writer is not None:
+            writer.finish()
+    if writer is not None:
+        result["samples_recorded"] = int(writer.counts.get("/gyro/gimbal", 0))
+        result["bag"] = str(bag)
+        result["messages_recorded"] = dict(writer.counts)
+    return result
+
+
+def _fmt_deg(x: Any) -> str:
+    return "--" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4f} deg"
+
+
+def format_table(r: StackResult) -> str:
+    pred = r.get("predicted") or {}
+    rows = [("verdict", f"{r['verdict']}  {r.get('message') or ''}".strip())]
+    fo = (pred.get("first_order") or {}).get("cycles") or []
+    ex = (pred.get("exact") or {}).get("cycles") or []
+    rows.append(("first-order cycles", ", ".join(
+        f"{c['rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'})" for c in fo) or "none"))
+    rows.append(("exact cycles (mean rho)", ", ".join(
+        f"{c['mean_rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'}, multiplier {c['multiplier']:.3f})"
+        for c in ex) or "none"))
+    for key, label in (("equilibria", "equilibria"),):
+        if pred.get(key):
+            rows.append((label, ", ".join(f"({e['alpha_deg']:.2f}, {e['beta_deg']:.2f}) deg {e['kind']}"
+                                          for e in pred[key])))
+    d = r.get("data_only") or {}
+    if d:
+        rows.append(("data-only prediction", f"{_fmt_deg(d.get('mean_rho_deg'))}, multiplier "
+                                             f"{d.get('multiplier', float('nan')):.3f}"))
+    rows.append(("measured mean rho", _fmt_deg(r.get("rho_mean_deg"))))
+    ident = r.get("identified") or {}
+    if ident.get("torques"):
+        cycles = ", ".join(f"{c['rho_deg']:.3f} deg" for c in ident.get("cycles") or []) or "none"
+        rows.append(("identified torques (first order)", ", ".join(
+            f"{k} = {v:.5f}" for k, v in ident["torques"].items()) + f"; residual {ident['residual']:.2g}; "
+            f"their cycle {cycles}"))
+    rows.append(("revolutions", str(r["revolutions"])))
+    rows.append(("samples published / monitored / recorded",
+                 f"{r['samples_published']} / {r.get('samples_monitored', '--')} / {r['samples_recorded']}"))
+    rows.append(("bag", r.get("bag") or "(not recorded)"))
+    if r.get("figure"):
+        rows.append(("figure", r["figure"]))
+    rows.append(("wall time", f"{r.get('wall_s', 0.0):.1f} s"))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    own, ros = ros_args_split(argv)
+    parser = _parser()
+    args = parser.parse_args(own)
+
+    def body() -> int:
+        path = params_path(args)
+        overrides = load_params_file(path, SIM_NODE) if path else {}
+        overrides.update(_parse_set(args.set))
+        from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
+
+        monitor_options = load_params_file(path, MONITOR_NODE, MONITOR_PARAMS) if path else {}
+        values = resolve(overrides)
+        if args.revolutions is not None and args.revolutions <= 0:
+            raise ParamsError(f"--revolutions must be a positive number of revolutions, got {args.revolutions}")
+        max_revs = args.revolutions or values["revolutions"] or DEFAULT_MAX_REVOLUTIONS
+        name = args.scenario or (path.stem if args.params else DEFAULT_SCENARIO)
+        bag = None
+        if not args.no_bag:
+            bag = args.output or Path("runs") / f"{name}_{datetime.now():%Y%m%d_%H%M%S}"
+            if bag.exists():
+                raise ParamsError(f"{bag}: already exists; choose another --output")
+            bag.parent.mkdir(parents=True, exist_ok=True)
+        progress = Progress(sys.stderr, max_revs, enabled=not args.quiet)
+        result = run_stack(values, monitor_options, bag, max_revs, progress, ros)
+        if bag is not None and not args.no_plot:
+            from .plot import plot_bag
+
+            figure = bag.parent / f"{bag.name}.png"
+            plot_bag(bag, figure)
+            result["figure"] = str(figure)
+        if args.json:
+            print(json.dumps(_jsonable(result), indent=2))
+        else:
+            print(format_table(result))
+        return 0
+
+    run(parser.prog, body)
+
+
+if __name__ == "__main__":
+    main()
