@@ -200,22 +200,24 @@ def _fmt_deg(x: Any) -> str:
 def format_table(r: StackResult) -> str:
     pred = r.get("predicted") or {}
     rows = [("verdict", f"{r['verdict']}  {r.get('message') or ''}".strip())]
-    fo = (pred.get("first_order") or {}).get("cycles") or []
-    ex = (pred.get("exact") or {}).get("cycles") or []
-    rows.append(("first-order cycles", ", ".join(
-        f"{c['rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'})" for c in fo) or "none"))
-    rows.append(("exact cycles (mean rho)", ", ".join(
-        f"{c['mean_rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'}, multiplier {c['multiplier']:.3f})"
-        for c in ex) or "none"))
-    for key, label in (("equilibria", "equilibria"),):
-        if pred.get(key):
-            rows.append((label, ", ".join(f"({e['alpha_deg']:.2f}, {e['beta_deg']:.2f}) deg {e['kind']}"
-                                          for e in pred[key])))
+    compass = "equilibria" in pred
+    if compass:
+        rows.append(("equilibria", ", ".join(f"({e['alpha_deg']:.2f}, {e['beta_deg']:.2f}) deg {e['kind']}"
+                                             for e in pred["equilibria"]) or "none"))
+    else:
+        fo = (pred.get("first_order") or {}).get("cycles") or []
+        ex = (pred.get("exact") or {}).get("cycles") or []
+        rows.append(("first-order cycles", ", ".join(
+            f"{c['rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'})" for c in fo) or "none"))
+        rows.append(("exact cycles (mean rho)", ", ".join(
+            f"{c['mean_rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'}, "
+            f"multiplier {c['multiplier']:.3f})" for c in ex) or "none"))
     d = r.get("data_only") or {}
     if d:
         rows.append(("data-only prediction", f"{_fmt_deg(d.get('mean_rho_deg'))}, multiplier "
                                              f"{d.get('multiplier', float('nan')):.3f}"))
-    rows.append(("measured mean rho", _fmt_deg(r.get("rho_mean_deg"))))
+    rows.append(("mean distance to the attractor" if compass else "measured mean rho",
+                 _fmt_deg(r.get("rho_mean_deg"))))
     ident = r.get("identified") or {}
     if ident.get("torques"):
         cycles = ", ".join(f"{c['rho_deg']:.3f} deg" for c in ident.get("cycles") or []) or "none"

@@ -1,0 +1,156 @@
+"""The main job end to end: gyro_stack, its bag read back independently, replay and offline analysis."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from support import spin_until
+
+from gyro_sim.flow import DATA_QOS, LATCHED_QOS, Acker
+
+
+def _stack(ros_env, *args, timeout=180):
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.stack", "--quiet", *args], env=ros_env,
+                          capture_output=True, text=True, timeout=timeout)
+    return proc
+
+
+@pytest.fixture(scope="module")
+def moscow_run(tmp_path_factory):
+    """One recorded moscow_stable run shared by the tests below (the README's main job)."""
+    import os
+
+    bag = tmp_path_factory.mktemp("stack") / "moscow_stable"
+    proc = _stack(dict(os.environ), "--scenario", "moscow_stable", "-o", str(bag), "--json")
+    assert proc.returncode == 0, proc.stderr
+    return bag, json.loads(proc.stdout)
+
+
+def test_moscow_stable_converges_to_the_exact_cycle(moscow_run):
+    bag, result = moscow_run
+    assert result["verdict"] == "CONVERGED" and result["converged"] is True
+    # MODEL.md section 2: the full model's cycle has mean rho 38.347 deg
+    assert abs(result["rho_mean_deg"] - 38.347) <= 0.05
+    exact = result["predicted"]["exact"]["cycles"]
+    assert len(exact) == 1 and abs(exact[0]["mean_rho_deg"] - 38.347) <= 0.005
+    first = result["predicted"]["first_order"]["cycles"]
+    assert abs(first[0]["rho_deg"] - 38.181) <= 0.005
+    # nothing lost: every published sample reached the monitor and the bag
+    assert result["samples_published"] == result["samples_recorded"] == result["samples_monitored"] > 0
+    counts = result["messages_recorded"]
+    for topic in ("/clock", "/gyro/gimbal", "/gyro/spin_axis", "/gyro/cone_angle"):
+        assert counts[topic] == result["samples_published"], topic
+    assert result["bag"] == str(bag) and Path(result["figure"]).is_file()
+    assert Path(result["figure"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_bag_reads_back_with_rosbags_and_mcap_ros2(moscow_run):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag, result = moscow_run
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+            counts = {c.topic: c.msgcount for c in reader.connections}
+            conns = [c for c in reader.connections if c.topic == "/gyro/gimbal"]
+            stamps = []
+            for conn, _t, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+                assert list(msg.name) == ["alpha1", "alpha2"]
+    assert counts["/gyro/gimbal"] == result["samples_published"]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+
+    from mcap_ros2.reader import read_ros2_messages
+
+    n = sum(1 for m in read_ros2_messages(str(bag / f"{bag.name}_0.mcap"), topics=["/gyro/spin_axis"]))
+    assert n == result["samples_published"]
+
+
+def test_offline_analysis_of_the_bag_gives_the_live_verdict(moscow_run, ros_env):
+    bag, result = moscow_run
+    proc = subprocess.run([sys.executable, "-m", "gyro_monitor.cli", "--bag", str(bag), "--json"], env=ros_env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    offline = json.loads(proc.stdout)
+    assert offline["verdict"] == result["verdict"]
+    assert offline["revolutions"] == result["revolutions"]
+    assert abs(offline["rho_mean_deg"] - result["rho_mean_deg"]) <= 1e-9
+    assert offline["samples_recorded"] == result["samples_recorded"]
+
+
+def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_node, procs):
+    """gyro_replay -> gyro_monitor over DDS: same verdict, same mean rho to 1e-9."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Bool, Float64
+
+    bag, result = moscow_run
+    means = []
+    converged = []
+    diags = []
+    rclpy_node.create_subscription(Float64, "/gyro/cone_angle_mean", lambda m: means.append(m.data), DATA_QOS)
+    rclpy_node.create_subscription(Bool, "/gyro/converged", lambda m: converged.append(m.data), LATCHED_QOS)
+    rclpy_node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    monitor = procs.python("gyro_monitor.cli", name="monitor")
+    spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/ack") >= 1, 20, "the monitor")
+    replay = procs.python("gyro_sim.recording.replay_node", str(bag), "--rate", "0", "--wait-for-ackers", "1",
+                          "--topics", "/clock", "/gyro/gimbal", "/gyro/config", name="replay")
+    spin_until(rclpy_node, lambda: replay.poll() is not None, 120, "the replay to finish")
+    assert replay.returncode == 0, procs.log(replay)
+    spin_until(rclpy_node, lambda: len(means) >= result["revolutions"], 20, "every revolution's mean")
+    import math
+
+    assert abs(math.degrees(means[-1]) - result["rho_mean_deg"]) <= 1e-9
+    spin_until(rclpy_node, lambda: converged and converged[-1] is True, 10, "/gyro/converged = true")
+
+    def last_state():
+        for array in reversed(diags):
+            for status in array.status:
+                if status.name == "gyro_monitor":
+                    return {kv.key: kv.value for kv in status.values}.get("state") or status.message
+        return None
+
+    spin_until(rclpy_node, lambda: last_state() is not None and "CONVERGED" in last_state().upper(), 10,
+               "a CONVERGED diagnostic")
+    assert monitor.poll() is None
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--scenario", "nowhere"], "unknown scenario 'nowhere'"),
+    (["--revolutions", "0"], "--revolutions must be a positive"),
+    (["--revolutions", "many"], "invalid int value: 'many'"),
+    (["--set", "m21=fast"], "m21 must be a number"),
+    (["--set", "m77=1"], "expected NAME=VALUE"),
+    (["--scenario", "moscow_stable", "--params", "x.yaml"], "not allowed with argument"),
+])
+def test_bad_input_is_one_line_and_exit_2(ros_env, args, message):
+    proc = _stack(ros_env, *args, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and lines[0].startswith("gyro_stack: error:"), proc.stderr
+
+
+def test_an_existing_bag_directory_is_refused(ros_env, tmp_path):
+    (tmp_path / "taken").mkdir()
+    proc = _stack(ros_env, "-o", str(tmp_path / "taken"), timeout=60)
+    assert proc.returncode == 2 and "already exists" in proc.stderr
+
+
+@pytest.mark.parametrize("scenario,verdict", [
+    ("moscow_unstable", "DIVERGING"),
+    ("equatorial_fig2_1", "NO_CYCLE"),
+    ("gyrocompass_equator_17h", "CONVERGED"),
+])
+def test_other_scenarios_settle_with_their_verdicts(ros_env, scenario, verdict):
+    proc = _stack(ros_env, "--scenario", scenario, "--no-bag", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["verdict"] == verdict, result["message"]
+    assert result["samples_monitored"] == result["samples_published"]
