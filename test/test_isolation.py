@@ -1,0 +1,77 @@
+"""Two copies of the test suite on one machine do not see each other's DDS traffic.
+
+Four pytest processes of test/isolation_probe.py run at the same time, each
+publishing its own token on the same topic name:
+
+* two with the isolation of test/conftest.py (each claims its own domain;
+  localhost discovery): each must see only its own token and no other
+  probe's node on the graph;
+* two forced into one shared domain (this process's claimed domain, which no
+  other suite holds): each must see the other -- the control that proves the
+  check above would notice shared traffic.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+from support import REPO
+
+PROBE = "test/isolation_probe.py"
+SECONDS = 2.0
+
+
+def _start(tmp_path, name: str, peers_dir, peers: int, domain=None) -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if k != "GYRO_PROBE_DOMAIN"}
+    env.update(GYRO_PROBE_DIR=str(peers_dir), GYRO_PROBE_PEERS=str(peers), GYRO_PROBE_SECONDS=str(SECONDS))
+    if domain is not None:
+        env["GYRO_PROBE_DOMAIN"] = str(domain)
+    log = open(tmp_path / f"{name}.log", "w")
+    return subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", PROBE], cwd=REPO, env=env,
+                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def _results(directory):
+    return [json.loads(p.read_text()) for p in sorted(directory.glob("*.json"))]
+
+
+def test_two_suites_at_once_see_only_their_own_traffic(tmp_path):
+    own_domain = int(os.environ["ROS_DOMAIN_ID"])
+    isolated, shared = tmp_path / "isolated", tmp_path / "shared"
+    isolated.mkdir()
+    shared.mkdir()
+    # All four overlap: every probe waits for the others of its experiment,
+    # and both experiments start together.
+    procs = {f"isolated{i}": _start(tmp_path, f"isolated{i}", isolated, 2) for i in range(2)}
+    procs.update({f"shared{i}": _start(tmp_path, f"shared{i}", shared, 2, domain=own_domain) for i in range(2)})
+    deadline = time.monotonic() + 120
+    try:
+        for name, proc in procs.items():
+            proc.wait(timeout=max(1.0, deadline - time.monotonic()))
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    for name, proc in procs.items():
+        assert proc.returncode == 0, f"{name}:\n" + (tmp_path / f"{name}.log").read_text()[-3000:]
+
+    a, b = _results(isolated)
+    assert a["domain"] != b["domain"], "two suites claimed the same ROS domain"
+    assert own_domain not in (a["domain"], b["domain"])
+    for me, other in ((a, b), (b, a)):
+        assert me["discovery_range"] == "LOCALHOST"
+        assert me["sent"] >= 0.8 * SECONDS * 50
+        assert set(me["seen"]) == {me["token"]}, f"probe {me['pid']} saw foreign traffic: {me['seen']}"
+        assert f"isolation_probe_{other['pid']}" not in me["nodes"], me["nodes"]
+
+    c, d = _results(shared)
+    assert c["domain"] == d["domain"] == own_domain
+    for me, other in ((c, d), (d, c)):
+        # the control: in one domain the same probes do see each other, messages and nodes
+        assert me["seen"].get(other["token"], 0) >= 0.5 * other["sent"], me["seen"]
+        assert f"isolation_probe_{other['pid']}" in me["nodes"], me["nodes"]
