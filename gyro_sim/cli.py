@@ -8,6 +8,7 @@ line on stderr and exit status 2, never a traceback.  Parsing happens before
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Any, Callable, Dict, List, NoReturn, Optional, Sequence
@@ -75,4 +76,8 @@ def run(prog: str, body: Callable[[], Optional[int]]) -> NoReturn:
         fail(prog, str(exc))
     except KeyboardInterrupt:
         raise SystemExit(130) from None
+    except BrokenPipeError:
+        # the reader went away (| head): not an error of ours; keep Python from complaining at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(0) from None
     raise SystemExit(0 if code is None else code)
