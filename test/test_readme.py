@@ -92,7 +92,11 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
     def graph():
         return dict(rclpy_node.get_topic_names_and_types())
 
-    spin_until(rclpy_node, lambda: all(t in graph() for t, *_ in TOPICS), 60, "every topic of the table")
+    def complete():
+        return all({i.node_name for i in rclpy_node.get_publishers_info_by_topic(t)} >= {
+            p.strip() for p in publishers.split(",")} for t, _ty, publishers, *_ in TOPICS)
+
+    spin_until(rclpy_node, complete, 60, "every topic of the table with its publishers")
     types = graph()
     for topic, type_name, publishers, qos, _content in TOPICS:
         assert types[topic] == [type_name], topic

@@ -12,7 +12,8 @@ import pytest
 
 from support import spin_until
 
-from gyro_sim.flow import DATA_QOS, LATCHED_QOS, Acker
+from gyro_sim.flow import DATA_QOS, LATCHED_QOS
+from gyro_sim.model.stepper import EsgStepper, sample_period_s
 
 
 def _stack(ros_env, *args, timeout=180):
@@ -61,10 +62,16 @@ def test_the_bag_reads_back_with_rosbags_and_mcap_ros2(moscow_run):
             counts = {c.topic: c.msgcount for c in reader.connections}
             conns = [c for c in reader.connections if c.topic == "/gyro/gimbal"]
             stamps = []
+            stepper = EsgStepper(result["parameters"])  # the simulator's model, integrated here
+            dt = sample_period_s(result["parameters"])
+            worst = 0.0
             for conn, _t, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
                 stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
                 assert list(msg.name) == ["alpha1", "alpha2"]
+                stepper.advance(dt)
+                worst = max(worst, *(abs(a - b) for a, b in zip(msg.position, stepper.positions())))
+    assert worst <= 1e-9  # every JointState decodes to what the simulator published
     assert counts["/gyro/gimbal"] == result["samples_published"]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
 
@@ -154,3 +161,19 @@ def test_other_scenarios_settle_with_their_verdicts(ros_env, scenario, verdict):
     result = json.loads(proc.stdout)
     assert result["verdict"] == verdict, result["message"]
     assert result["samples_monitored"] == result["samples_published"]
+
+
+@pytest.mark.parametrize("alpha0_deg,attractor", [(150.0, "south"), (100.0, "north"), (-100.0, "north"),
+                                                  (-135.0, "south")])
+def test_gyrocompass_starts_on_both_sides_of_a_separatrix(ros_env, alpha0_deg, attractor):
+    """Seed 002 at the equator, T > T': the separatrices alpha = +-arccos(-k / Gamma w) = +-120 deg
+    split the north and south basins; live runs end at the predicted equilibrium."""
+    proc = _stack(ros_env, "--scenario", "gyrocompass_equator_17h", "--set", f"alpha0_deg={alpha0_deg}",
+                  "--revolutions", "12", "--no-bag", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    separatrix = result["predicted"]["separatrix_alpha_deg"]
+    assert sorted(round(a, 6) for a in separatrix) == [-120.0, 120.0]
+    assert result["verdict"] == "CONVERGED", result["message"]
+    assert result["values"]["attractor"] == attractor
+    assert attractor in result["message"]
