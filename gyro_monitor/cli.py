@@ -17,7 +17,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
@@ -67,8 +67,12 @@ def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]
 
 
 def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides: Optional[Dict[str, Any]] = None,
-                salvage: bool = False) -> Dict[str, Any]:
+                salvage: bool = False,
+                observe: Optional[Callable[[int, Tuple[float, ...], Any], None]] = None) -> Dict[str, Any]:
     """The estimator's summary over a bag, plus ``samples_published``, ``samples_recorded``, ``bag``.
+
+    ``observe(t_ns, positions, estimator)``, if given, is called after every
+    sample the estimator took (``gyro_plot`` draws the run from it).
 
     ``samples_published`` is the simulator's index of the last recorded
     sample (sample ``i`` is stamped ``i * dt``): the number it had published
@@ -110,6 +114,8 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
                 joints = JOINTS.get(values["model"], JOINTS["esg"])
                 for sample in pending:
                     est.update(*sample)
+                    if observe is not None:
+                        observe(*sample, est)
                 pending = []
                 continue
             msg = deserialize_message(m.data, JointState)
@@ -121,6 +127,8 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
                 pending.append(sample)
             else:
                 est.update(*sample)
+                if observe is not None:
+                    observe(*sample, est)
     if est is None or values is None:
         raise BagError(f"{path}: {TOPIC_CONFIG} has no readable configuration")
     out = est.summary()
