@@ -1,0 +1,851 @@
+"""``gyro_plot``: the project's figures as PNG (matplotlib, Agg backend, no display).
+
+Subcommands::
+
+    gyro_plot fmu   [--scenario NAME | --params FILE] -o OUT.png   f(mu) with its cycles
+    gyro_plot fig1  -o OUT.png                                      seed 000, Fig. 1 (polar base)
+    gyro_plot fig2  -o OUT.png                                      seed 000, Fig. 2 (equatorial, 4 curves)
+    gyro_plot bag   DIR -o OUT.png                                  rho(t) of a recording vs the theory
+    gyro_plot phase [--scenario NAME | --params FILE] [--bag DIR] -o OUT.png
+                                                                    gyrocompass phase portrait (seed 002)
+    gyro_plot docs  [-d DIR] [--bag DIR]                            the README's figures
+
+The README's figures (``docs/figures/fig1.png``, ``fig2.png``,
+``moscow_stable_rho.png``, ``gyrocompass_phase.png``) are regenerated from
+the repository root by one command::
+
+    gyro_plot docs          # = python -m gyro_sim.plot docs -d docs/figures --bag bags/moscow_stable
+
+What is drawn:
+
+* f(mu) (seed 000, eq. 5.1 on a polar base or without body torques, 7.7 on
+  an equatorial one, the numerical average of ``u . w`` on a custom base):
+  first-order cycles, the zeros of f (6.1), filled if stable (``df/dmu < 0``,
+  6.4), open if not; the full model's closed orbits (fixed points of the
+  return map on sigma = 0, :mod:`gyro_sim.theory.exact`) as ticks at their
+  section mu, filled/open the same way.
+* A bag: the offline monitor (:func:`gyro_monitor.cli.analyse_bag`) over the
+  recording.  Gyroscope: the instantaneous cone angle rho(t), the estimator's
+  per-revolution means (cut at the section, not at fixed 2 pi windows), the
+  first-order, exact and data-only predictions and the verdict.
+  Gyrocompass: alpha(t), beta(t) and the distance to the attractor.
+* The gyrocompass on (alpha, beta) (seed 002, Figs. 4, 5): trajectories of
+  equations (3) integrated with the model, the equilibria of (4) by kind
+  (linearisation (11)), the separatrices -- at the equator the great
+  circles ``alpha = +-arccos(-k / Gamma w)`` with the south basin hatched,
+  elsewhere the saddles' stable manifolds, integrated backwards in time.
+
+Time on the x axes is in sidereal days (``2 pi / earth_rate``: one revolution
+of the gyroscope's phase sigma), with hours on the top axis.
+
+The plot functions return the :class:`matplotlib.figure.Figure`; each artist
+that shows a number carries a ``gid`` (e.g. ``first_order_stable``) so that
+tests and notebooks can read the drawn data back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.transforms import offset_copy
+from PIL import Image
+
+from .cli import ArgumentParser, add_scenario_args, run, scenario_values
+from .errors import GyroSimError, ModelError, ParamsError
+from .model.gyrocompass import CompassParams, CompassRhs, compass_params, integrate
+from .model.stepper import esg_params
+from .params import resolve
+from .theory import ExactCycle, FirstOrderCycle, exact, first_order
+from .theory.gyrocompass import (
+    Equilibrium,
+    angular_distance,
+    critical_period_s,
+    equilibria,
+    period_north_s,
+    separatrix_alpha,
+    wrap_angle,
+)
+
+__all__ = [
+    "main",
+    "plot_fmu",
+    "plot_seed_figure",
+    "plot_bag",
+    "plot_phase",
+    "write_docs_figures",
+    "saddle_separatrices",
+    "SEED_FIGURES",
+    "DOCS_FIGURES",
+    "DPI",
+]
+
+PROG = "gyro_plot"
+#: Resolution of every PNG: ~900 x 600 px figures stay well below 200 kB.
+DPI = 110
+_PathLike = Union[str, Path]
+
+#: Seed 000's figures: (title, base, curves as (label, torques)), phi = 55.8 deg (Moscow).
+#: Fig. 1 after eq. (6.4); Fig. 2 after eq. (7.7), curves numbered as in the seed.
+SEED_FIGURES: Dict[int, Tuple[str, str, Tuple[Tuple[str, Dict[str, float]], ...]]] = {
+    1: ("Seed 000, Fig. 1: f(μ) of eq. (5.1), polar base", "polar", (
+        ("1: m21 = m22 = 0.1", {"m21": 0.1, "m22": 0.1}),
+        ("2: m21 = −m22 = 0.1", {"m21": 0.1, "m22": -0.1}),
+    )),
+    2: ("Seed 000, Fig. 2: f(μ) of eq. (7.7), equatorial base", "equatorial", (
+        ("1: m21 = m22 = mc1 = 0.1", {"m21": 0.1, "m22": 0.1, "mc1": 0.1}),
+        ("2: m21 = −m22 = mc1 = 0.1", {"m21": 0.1, "m22": -0.1, "mc1": 0.1}),
+        ("3: m21 = m22 = −mc1 = 0.1", {"m21": 0.1, "m22": 0.1, "mc1": -0.1}),
+        ("4: m21 = −m22 = −mc1 = 0.1", {"m21": 0.1, "m22": -0.1, "mc1": -0.1}),
+    )),
+}
+_SEED_LATITUDE_DEG = 55.8
+
+#: ``gyro_plot docs``: file name -> what it shows.
+DOCS_FIGURES = {
+    "fig1.png": "seed 000, Fig. 1",
+    "fig2.png": "seed 000, Fig. 2",
+    "moscow_stable_rho.png": "rho(t) of the example bag bags/moscow_stable",
+    "gyrocompass_phase.png": "phase portrait of scenario gyrocompass_equator_17h (seed 002, Fig. 5)",
+}
+DOCS_BAG = Path("bags/moscow_stable")
+DOCS_PHASE_SCENARIO = "gyrocompass_equator_17h"
+
+_TORQUES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
+_LEVEL_COLOURS = {0: "#1a7f37", 1: "#b35900", 2: "#c62828"}
+_LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR"}
+_EXACT_COLOUR = "#c62828"
+_DATA_COLOUR = "#6a1b9a"
+_FIELD_COLOUR = "#4f8fc7"
+
+
+# -- common pieces -----------------------------------------------------------
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, out: Optional[_PathLike]) -> None:
+    if out is None:
+        return
+    path = Path(out)
+    if path.suffix.lower() != ".png":
+        raise ParamsError(f"{path}: the output must be a .png file")
+    if not path.parent.is_dir():
+        raise GyroSimError(f"{path}: cannot write the figure: no such directory {str(path.parent)!r}")
+    # Line art needs far fewer than 2^24 colours: a 128-colour palette
+    # (no dithering, which would only add noise) makes the PNGs 3-4 times
+    # smaller with no visible change; Pillow comes with matplotlib.
+    fig.canvas.draw()
+    image = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert("RGB")
+    image = image.quantize(colors=128, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+    try:
+        image.save(path, format="PNG", optimize=True, dpi=(DPI, DPI))
+    except OSError as exc:
+        raise GyroSimError(f"{path}: cannot write the figure: {exc.strerror or exc}") from None
+
+
+def _num(x: float, spec: str = "g") -> str:
+    """``x`` formatted with ``spec``, with a typographic minus as on the tick labels."""
+    return format(x, spec).replace("-", "\u2212")
+
+
+def _rho_deg(mu: float) -> float:
+    return math.degrees(math.acos(max(-1.0, min(1.0, mu))))
+
+
+def _esg_description(values: Mapping[str, Any]) -> str:
+    """``polar base, φ = 55.8°, m21 = 0.1, m22 = 0.1``: the parameters that shape f and the run."""
+    parts = [f"{values['base']} base"]
+    if values["base"] == "custom":
+        parts[0] += " (rpy " + ", ".join(_num(v) for v in values["base_rpy_deg"]) + "°)"
+    parts.append(f"φ = {_num(values['latitude_deg'])}°")
+    torques = [f"{n} = {_num(values[n])}" for n in _TORQUES if values[n] != 0.0]
+    parts.append(", ".join(torques) if torques else "no torques")
+    return ", ".join(parts)
+
+
+def _compass_description(values: Mapping[str, Any], p: CompassParams) -> str:
+    gw = p.gamma * p.earth_rate
+    t = period_north_s(p)
+    text = (f"φ = {_num(p.latitude_deg)}°, k = {p.k / gw:.3g} Γω, h = {p.h / gw:.3g} Γω, "
+            f"T = {_hours(t)}")
+    crit = critical_period_s(p)
+    if math.isfinite(crit):
+        text += f" {'>' if t > crit else '<'} T' = {_hours(crit)}"
+    return text
+
+
+def _hours(t_s: float) -> str:
+    if not math.isfinite(t_s):
+        return "∞"
+    return f"{t_s / 3600.0:.2f} h"
+
+
+def _time_axes(ax: Axes, earth_rate: float) -> None:
+    """x in sidereal days (one revolution of sigma), hours on the top axis."""
+    day_h = 2.0 * math.pi / earth_rate / 3600.0
+    ax.set_xlabel("t, sidereal days (= revolutions)")
+    top = ax.secondary_xaxis("top", functions=(lambda d: d * day_h, lambda h: h / day_h))
+    top.set_xlabel("t, hours")
+
+
+def _verdict_text(summary: Mapping[str, Any], width: int) -> str:
+    level = summary.get("level")
+    head = f"verdict {summary.get('verdict', '?')}"
+    if level in _LEVEL_NAMES:
+        head += f" ({_LEVEL_NAMES[level]})"
+    return textwrap.fill(f"{head}: {summary.get('message', '')}", width)
+
+
+# -- f(mu) -------------------------------------------------------------------
+def _mu_grid(params: Any) -> np.ndarray:
+    # Uniform in rho: f carries (1 - mu^2) and sqrt(1 - mu^2), which are
+    # steepest near the poles.  A custom base averages numerically (256
+    # nodes a point), so it gets fewer points.
+    n = 801 if first_order.closed_form_applies(params) else 181
+    return np.cos(np.linspace(math.pi, 0.0, n))
+
+
+def _cycle_markers(ax: Axes, cycles: Sequence[FirstOrderCycle], colour: str, gid: str) -> None:
+    """Zeros of f on the axis: filled = stable (df/dmu < 0), open = unstable (seed 000, 6.4)."""
+    for stable in (True, False):
+        mus = [c.mu for c in cycles if c.stable == stable]
+        if not mus:
+            continue
+        (line,) = ax.plot(mus, [0.0] * len(mus), "o", ms=9, mec=colour, mew=1.8,
+                          mfc=colour if stable else "white", zorder=5, linestyle="none")
+        line.set_gid(f"{gid}_{'stable' if stable else 'unstable'}")
+
+
+def _exact_markers(ax: Axes, cycles: Sequence[ExactCycle]) -> None:
+    """The full model's cycles as ticks across the axis at their section mu."""
+    for stable in (True, False):
+        mus = [c.section_mu for c in cycles if c.stable == stable]
+        if not mus:
+            continue
+        # offset upwards in points (the data stay at y = 0): at eps = 0.1 the
+        # full model's cycle is a few 1e-3 in mu from the first-order one
+        (line,) = ax.plot(mus, [0.0] * len(mus), "v", ms=8, mec=_EXACT_COLOUR, mew=1.4,
+                          mfc=_EXACT_COLOUR if stable else "white", zorder=6, linestyle="none",
+                          transform=offset_copy(ax.transData, fig=ax.figure, y=11, units="points"))
+        line.set_gid(f"exact_{'stable' if stable else 'unstable'}")
+
+
+def _mu_axes(ax: Axes) -> None:
+    ax.axhline(0.0, color="0.3", lw=0.8, zorder=1)
+    ax.set_xlim(-1.0, 1.0)
+    ax.set_xlabel("μ = cos ρ")
+    ax.set_ylabel("f(μ) = dμ/dτ, first order")
+    ax.grid(True, color="0.9")
+    top = ax.secondary_xaxis("top", functions=(lambda mu: np.degrees(np.arccos(np.clip(mu, -1.0, 1.0))),
+                                               lambda rho: np.cos(np.radians(rho))))
+    top.set_xticks([180, 150, 120, 90, 60, 30, 0])
+    top.set_xlabel("cone angle ρ, deg")
+
+
+def _legend_handles(ax: Axes, colour: str, with_exact: bool) -> None:
+    """Proxy entries explaining the marker code once, whatever the curves."""
+    kw = dict(linestyle="none", mew=1.8)
+    ax.plot([], [], "o", ms=8, mec=colour, mfc=colour, label="stable cycle (first order)", **kw)
+    ax.plot([], [], "o", ms=8, mec=colour, mfc="white", label="unstable cycle (first order)", **kw)
+    if with_exact:
+        ax.plot([], [], "v", ms=8, mec=_EXACT_COLOUR, mfc=_EXACT_COLOUR,
+                label="full model's cycle: μ where it crosses σ = 0 (open: unstable)", **kw)
+
+
+def _mu_figure(legend_rows: int, text_rows: int) -> Tuple[Figure, Axes, Axes, Optional[Axes]]:
+    """A figure with the f(mu) axes and, below, panels for the legend and the numbers.
+
+    Inside the axes a legend would hide a curve or a cycle marker.
+    """
+    heights = [5.0, 0.21 * legend_rows] + ([0.15 * text_rows] if text_rows else [])  # inches
+    fig = _figure(8.0, sum(heights) + 0.1)
+    axes = fig.subplots(len(heights), 1, height_ratios=heights)
+    for extra in axes[1:]:
+        extra.axis("off")
+    return fig, axes[0], axes[1], (axes[2] if text_rows else None)
+
+
+def _legend_below(ax: Axes, info: Axes, ncol: int) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    info.legend(handles, labels, loc="upper left", ncol=ncol, fontsize=8.5, frameon=False,
+                borderaxespad=0.0, columnspacing=2.0)
+
+
+def plot_fmu(values: Mapping[str, Any], out: Optional[_PathLike] = None, with_exact: bool = True) -> Figure:
+    """f(mu) of one gyroscope configuration with its cycles; written to ``out`` (PNG) if given.
+
+    ``values``: simulator parameters (defaults fill the rest, as
+    :func:`gyro_sim.params.resolve`).  First-order cycles (seed 000, eqs.
+    6.1, 6.4) are circles on the axis, the full model's (``with_exact``)
+    diamonds at their section mu; a table lists both with rho.
+    """
+    values = resolve(dict(values))
+    if values["model"] != "esg":
+        raise ParamsError(f"f(mu) is defined for the gyroscope (model esg), not model {values['model']!r}")
+    params = esg_params(values)
+    mu = _mu_grid(params)
+    fo = first_order.cycles(params)
+    ex = exact.cycles(params) if with_exact else []
+    text_rows = max(1, len(fo)) + (max(1, len(ex)) if with_exact else 0)
+    fig, ax, info, table = _mu_figure(2, text_rows)
+    (curve,) = ax.plot(mu, first_order.f(params, mu), color="C0", lw=2.0,
+                       label="f(μ), eq. " + ("(7.7)" if values["base"] == "equatorial" else "(5.1)"))
+    curve.set_gid("f")
+    _cycle_markers(ax, fo, "C0", "first_order")
+    _exact_markers(ax, ex)
+    _legend_handles(ax, "C0", with_exact)
+    _mu_axes(ax)
+    ax.set_title(f"f(μ): {_esg_description(values)}", fontsize=11)
+    rows = [f"first order:  μ = {_num(c.mu, '+.4f')}, ρ = {c.rho_deg:7.3f}°, "
+            f"{'stable' if c.stable else 'unstable'} (df/dμ = {_num(c.slope, '+.4f')})"
+            for c in fo] or ["first order:  no cycle in (−1, 1)"]
+    if with_exact:
+        rows += [f"full model:   μ = {_num(c.section_mu, '+.4f')} at σ = 0, mean ρ = {c.mean_rho_deg:7.3f}°, "
+                 f"{'stable' if c.stable else 'unstable'} (multiplier {c.multiplier:.3f})"
+                 for c in ex] or ["full model:   no closed orbit"]
+    _legend_below(ax, info, ncol=2)
+    assert table is not None
+    table.text(0.0, 1.0, "\n".join(rows), transform=table.transAxes, ha="left", va="top", fontsize=8,
+               family="monospace")
+    _save(fig, out)
+    return fig
+
+
+def _label_positions(curves: Sequence[np.ndarray], mu: np.ndarray) -> List[int]:
+    """For each curve, the grid index (|mu| < 0.9) where it is farthest from all the others."""
+    inside = np.flatnonzero(np.abs(mu) < 0.9)
+    out = []
+    for i, y in enumerate(curves):
+        others = [c for j, c in enumerate(curves) if j != i]
+        if not others:
+            out.append(int(inside[np.argmax(np.abs(y[inside]))]))
+            continue
+        gap = np.min(np.abs(np.array(others)[:, inside] - y[inside]), axis=0)
+        out.append(int(inside[np.argmax(gap)]))
+    return out
+
+
+def plot_seed_figure(n: int, out: Optional[_PathLike] = None) -> Figure:
+    """Seed 000's Fig. ``n`` (1 or 2): every curve of f(mu) with its cycles, x = mu in [-1, 1].
+
+    Fig. 1: polar base, Moscow, m21 = m22 = 0.1 (stable cycle mu ~ 0.786) and
+    m21 = -m22 = 0.1 (unstable, mu ~ -0.786).  Fig. 2: equatorial base, the
+    four curves of (7.7) numbered as in the seed; 1 and 2 have no cycle, 3
+    and 4 one stable and one unstable each (MODEL.md section 2).
+    """
+    if n not in SEED_FIGURES:
+        raise ParamsError(f"seed 000 has figures {', '.join(map(str, SEED_FIGURES))} of f(mu), not {n!r}")
+    title, base, specs = SEED_FIGURES[n]
+    fig, ax, info, _ = _mu_figure(len(specs) + 2, 0)
+    mu = np.cos(np.linspace(math.pi, 0.0, 801))
+    ys = []
+    for i, (label, torques) in enumerate(specs):
+        values = resolve({"latitude_deg": _SEED_LATITUDE_DEG, "base": base, "m21": 0.0, "m22": 0.0, **torques})
+        params = esg_params(values)
+        y = first_order.f(params, mu)
+        ys.append(y)
+        colour = f"C{i}"
+        cycles = first_order.cycles(params)
+        if cycles:
+            label += "   cycles: " + ", ".join(f"μ = {_num(c.mu, '+.3f')} ({'s' if c.stable else 'uns'}table)"
+                                         for c in cycles)
+        else:
+            label += "   no cycle"
+        (curve,) = ax.plot(mu, y, color=colour, lw=2.0, label=label)
+        curve.set_gid(f"curve{i + 1}")
+        _cycle_markers(ax, cycles, colour, f"curve{i + 1}")
+    for i, k in enumerate(_label_positions(ys, mu)):
+        # the seed labels its curves by number next to them
+        ax.annotate(str(i + 1), (mu[k], ys[i][k]), xytext=(0, 7), textcoords="offset points", ha="center",
+                    fontsize=12, fontweight="bold", color=f"C{i}")
+    _legend_handles(ax, "0.2", with_exact=False)
+    _mu_axes(ax)
+    ax.set_title(f"{title}, φ = {_num(_SEED_LATITUDE_DEG)}° (Moscow)", fontsize=11)
+    _legend_below(ax, info, ncol=1)
+    _save(fig, out)
+    return fig
+
+
+# -- a recorded run ------------------------------------------------------------
+class _Trace:
+    """What :func:`analyse_bag` shows the observer: every sample, and the estimator at the end."""
+
+    def __init__(self) -> None:
+        self.t_ns: List[int] = []
+        self.positions: List[Tuple[float, ...]] = []
+        self.instantaneous_deg: List[float] = []
+        self.estimator: Any = None
+
+    def __call__(self, t_ns: int, positions: Tuple[float, ...], est: Any) -> None:
+        self.t_ns.append(t_ns)
+        self.positions.append(tuple(positions))
+        self.instantaneous_deg.append(est.instantaneous_deg())
+        self.estimator = est
+
+    def days(self, earth_rate: float) -> np.ndarray:
+        return np.asarray(self.t_ns, dtype=float) * 1e-9 * earth_rate / (2.0 * math.pi)
+
+
+def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], _Trace]:
+    from gyro_monitor.cli import analyse_bag  # the offline monitor: one bag analysis for every front end
+
+    trace = _Trace()
+    summary = analyse_bag(Path(bag_dir), observe=trace)
+    if trace.estimator is None:
+        raise GyroSimError(f"{bag_dir}: no gimbal sample the monitor could use")
+    return summary, trace
+
+
+def _hline(ax: Axes, y: Optional[float], gid: str, label: str, **kw: Any) -> None:
+    if y is None or not math.isfinite(y):
+        return
+    line = ax.axhline(y, label=f"{label} {y:.3f}°", **kw)
+    line.set_gid(gid)
+
+
+def _esg_predictions(ax: Axes, summary: Mapping[str, Any], values: Mapping[str, Any]) -> None:
+    pred = summary.get("predicted") or {}
+    for c in (pred.get("first_order") or {}).get("cycles", []):
+        _hline(ax, c["rho_deg"], f"first_order_{'stable' if c['stable'] else 'unstable'}",
+               f"first-order {'stable' if c['stable'] else 'unstable'} cycle ρ*", color="0.25", lw=1.4,
+               ls="--" if c["stable"] else ":")
+    for c in (pred.get("exact") or {}).get("cycles", []):
+        _hline(ax, c["mean_rho_deg"], f"exact_{'stable' if c['stable'] else 'unstable'}",
+               f"full model's {'stable' if c['stable'] else 'unstable'} cycle, mean ρ", color=_EXACT_COLOUR,
+               lw=1.4, ls="-" if c["stable"] else ":")
+    data = summary.get("data_only") or {}
+    _hline(ax, data.get("mean_rho_deg"), "data_only", "data only (return-map fit)", color=_DATA_COLOUR,
+           lw=1.2, ls=(0, (6, 4)), zorder=3)
+
+
+def _revolution_means(ax: Axes, history: Sequence[Any], earth_rate: float) -> None:
+    """Per-revolution means as steps over each revolution, dots at the middle."""
+    revs = [r for r in history if r.mean_rho_deg is not None]
+    if not revs:
+        return
+    day_s = 2.0 * math.pi / earth_rate
+    x0 = np.array([r.start_s for r in revs]) / day_s
+    x1 = np.array([r.end_s for r in revs]) / day_s
+    y = np.array([r.mean_rho_deg for r in revs])
+    steps = ax.hlines(y, x0, x1, color="C1", lw=2.2, zorder=4)
+    steps.set_gid("revolution_steps")
+    (dots,) = ax.plot(0.5 * (x0 + x1), y, "o", color="C1", ms=3.5, zorder=5, linestyle="none",
+                      label="mean ρ per revolution (monitor)")
+    dots.set_gid("revolution_means")
+
+
+def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: str) -> None:
+    est = trace.estimator
+    values = est.values
+    rate = float(values["earth_rate"])
+    t = trace.days(rate)
+    rho = np.asarray(trace.instantaneous_deg)
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
+    (line,) = top.plot(t, rho, color="C0", lw=0.8, label="ρ(t), instantaneous")
+    line.set_gid("rho")
+    for ax in (top, bottom):
+        _revolution_means(ax, est.history, rate)
+        _esg_predictions(ax, summary, values)
+        ax.grid(True, color="0.9")
+        ax.set_ylabel("cone angle ρ, deg")
+    top.legend(loc="best", fontsize=8, framealpha=0.9)
+    _time_axes(top, rate)
+    top.set_xlabel("")
+    bottom.set_xlabel("t, sidereal days (= revolutions)")
+    # The lower panel zooms on the means: the gap between first order and
+    # the full model (MODEL.md section 2) is tenths of a degree, far below
+    # the wobble of rho within a revolution.
+    means = [r.mean_rho_deg for r in est.history if r.mean_rho_deg is not None]
+    targets = [v for v in (est.verdict().values.get(k) for k in ("first_order_rho_deg", "exact_rho_deg"))
+               if isinstance(v, float) and math.isfinite(v)]
+    if means or targets:
+        tail = means[len(means) // 3:] if len(means) > 3 else means
+        lo, hi = min(tail + targets), max(tail + targets)
+        pad = max(0.05, 0.25 * (hi - lo))
+        bottom.set_ylim(lo - pad, hi + pad)
+        bottom.set_title("zoom on the per-revolution means", fontsize=9, loc="left")
+    fig.suptitle(f"{name}: gyroscope, {_esg_description(values)}, ρ0 = {_num(values['rho0_deg'])}°\n"
+                 f"{_verdict_text(summary, 110)}", fontsize=10,
+                 color=_LEVEL_COLOURS.get(summary.get("level"), "black"))
+
+
+def _unwrap_near(target: float, data: np.ndarray) -> float:
+    """``target + 2 pi n`` closest to the last of ``data`` (alpha is reported continuous)."""
+    return target + 2.0 * math.pi * round((data[-1] - target) / (2.0 * math.pi))
+
+
+def _plot_compass_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: str) -> None:
+    est = trace.estimator
+    values = est.values
+    p = est.params
+    rate = p.earth_rate
+    t = trace.days(rate)
+    pos = np.asarray(trace.positions, dtype=float)
+    axes = fig.subplots(3, 1, sharex=True)
+    att = est.attractor
+    for ax, col, symbol, label, gid in ((axes[0], 0, "α", "azimuth α, deg", "alpha"),
+                                        (axes[1], 1, "β", "elevation β, deg", "beta")):
+        (line,) = ax.plot(t, np.degrees(pos[:, col]), color="C0", lw=1.2, label=f"recorded {symbol}(t)")
+        line.set_gid(gid)
+        ax.set_ylabel(label)
+        if att is not None:
+            target = _unwrap_near(att.alpha, pos[:, 0]) if col == 0 else att.beta
+            ref = ax.axhline(math.degrees(target), color=_EXACT_COLOUR, lw=1.2, ls="--",
+                             label=f"attractor: {att.name} ({att.alpha_deg:.3f}°, {att.beta_deg:.3f}°)")
+            ref.set_gid(f"attractor_{gid}")
+        ax.grid(True, color="0.9")
+    axes[0].legend(loc="best", fontsize=8)
+    dist = np.asarray(trace.instantaneous_deg, dtype=float)
+    (line,) = axes[2].semilogy(t, np.where(dist > 0.0, dist, np.nan), color="C2", lw=1.2)
+    line.set_gid("distance")
+    tol = axes[2].axhline(est.tolerance_deg, color="0.3", ls=":", lw=1.2, label=f"tolerance {est.tolerance_deg:g}°")
+    tol.set_gid("tolerance")
+    axes[2].set_ylabel("distance to\nattractor, deg")
+    axes[2].legend(loc="best", fontsize=8)
+    axes[2].grid(True, color="0.9", which="both")
+    _time_axes(axes[0], rate)
+    axes[0].set_xlabel("")
+    axes[2].set_xlabel("t, sidereal days")
+    fig.suptitle(f"{name}: gyrocompass, {_compass_description(values, p)}, start "
+                 f"({_num(values['alpha0_deg'])}°, {_num(values['beta0_deg'])}°)\n"
+                 f"{_verdict_text(summary, 110)}", fontsize=10,
+                 color=_LEVEL_COLOURS.get(summary.get("level"), "black"))
+
+
+def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None,
+             summary: Optional[Mapping[str, Any]] = None) -> Figure:
+    """The figure of a recorded run; written to ``out`` (PNG) if given.
+
+    The bag is analysed by the offline monitor (:func:`gyro_monitor.cli.analyse_bag`),
+    which also yields every sample.  ``summary``, if given (``gyro_stack``'s
+    live result), is the verdict shown in the title; otherwise the offline one.
+    Gyroscope: rho(t), per-revolution means, predictions; gyrocompass:
+    alpha(t), beta(t), distance to the attractor.
+    """
+    offline, trace = _analyse(bag_dir)
+    shown = dict(offline)
+    if summary is not None:
+        shown.update({k: summary[k] for k in ("verdict", "level", "message") if k in summary})
+    name = Path(bag_dir).name
+    fig = _figure(9.0, 6.6)
+    if trace.estimator.values.get("model") == "gyrocompass":
+        _plot_compass_bag(fig, shown, trace, name)
+    else:
+        _plot_esg_bag(fig, shown, trace, name)
+    _save(fig, out)
+    return fig
+
+
+# -- the gyrocompass phase portrait ------------------------------------------------
+class _Backward(CompassRhs):
+    """Equations (3) with time reversed: traces a saddle's stable manifold away from it."""
+
+    def rates(self, alpha: float, beta: float) -> Tuple[float, float]:
+        da, db = super().rates(alpha, beta)
+        return -da, -db
+
+
+#: Phase trajectories stop this close to the vertical (equations (3) are singular there).
+_BETA_LIMIT = math.radians(88.0)
+
+
+#: A drawn trajectory advances at most this far (rad, in alpha or beta) between points ...
+_DRAW_STEP = math.radians(3.0)
+#: ... and has at most this many points (a ring spinning round for hours).
+_MAX_POINTS = 3000
+
+
+def _trajectory(rhs: CompassRhs, alpha: float, beta: float, dt_s: float, t_max_s: float,
+                stop: Callable[[float, float], bool]) -> np.ndarray:
+    """``(alpha, beta)`` at most ``dt_s`` apart until ``t_max_s``, ``stop``, or the vertical.
+
+    Points are closer in time where the state moves fast (near the vertical
+    alpha' ~ (k / Gamma) tan(beta) is large), so that the line is smooth.
+    """
+    pts = [(alpha, beta)]
+    t = 0.0
+    while t < t_max_s and len(pts) < _MAX_POINTS:
+        da, db = rhs.rates(alpha, beta)
+        h = min(dt_s, t_max_s - t, _DRAW_STEP / max(abs(da), abs(db), 1e-300))
+        try:
+            alpha, beta, _ = integrate(rhs, alpha, beta, h)
+        except ModelError:
+            break
+        t += h
+        pts.append((alpha, beta))
+        if abs(beta) > _BETA_LIMIT or stop(alpha, beta):
+            break
+    return np.array(pts)
+
+
+def _wrapped_deg(path: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Degrees with alpha wrapped to (-180, 180]; NaN breaks the line where it wraps."""
+    a = np.degrees(np.array([wrap_angle(x) for x in path[:, 0]]))
+    b = np.degrees(path[:, 1])
+    jumps = np.flatnonzero(np.abs(np.diff(a)) > 180.0)
+    return np.insert(a, jumps + 1, np.nan), np.insert(b, jumps + 1, np.nan)
+
+
+def _time_scales(p: CompassParams, eqs: Sequence[Equilibrium]) -> Tuple[float, float]:
+    """(output step, integration time) for the field: 1/40 of the fastest period, 6 e-folds of the slowest decay."""
+    fastest = max([p.earth_rate] + [abs(ev) for e in eqs for ev in e.eigenvalues])
+    dt = 2.0 * math.pi / fastest / 40.0
+    stable = [e.decay_rate for e in eqs if e.stable]
+    horizon = 6.0 / min(stable) if stable else 3.0 * 2.0 * math.pi / p.earth_rate
+    return dt, min(horizon, 20.0 * 2.0 * math.pi / p.earth_rate)
+
+
+#: Field starts: every 30 deg of azimuth on the horizon, then rows above and below it.
+_FIELD_ALPHAS = np.radians(np.arange(-165.0, 180.0, 30.0))
+_FIELD_ROWS = (-0.8, -0.45, 0.45, 0.8)
+
+
+def _beta_extent_deg(horizon: Sequence[np.ndarray]) -> float:
+    """Half-height of the window in beta: what starts on the horizon reach, with a margin.
+
+    A compass with a short period (k >> Gamma w') keeps beta within a few
+    degrees while alpha swings through +-180 (alpha' ~ (k / Gamma) tan(beta),
+    eq. 3): drawn on +-90 deg its portrait would be flat lines.
+    """
+    reach = max((float(np.max(np.abs(path[:, 1]))) for path in horizon), default=0.0)
+    extent = 1.25 * math.degrees(reach)
+    if extent >= 60.0:
+        return 90.0
+    ticks = np.array([0.5, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 45.0, 60.0])
+    return float(ticks[np.searchsorted(ticks, max(extent, 0.5))])
+
+
+def _draw_equilibria(ax: Axes, eqs: Sequence[Equilibrium]) -> None:
+    style = {"stable": ("o", "k", "k"), "unstable": ("o", "k", "white"), "saddle": ("X", "k", "#ffb300"),
+             "centre": ("D", "k", "white")}
+    for kind, (marker, edge, face) in style.items():
+        pts = []
+        for e in eqs:
+            if e.kind != kind:
+                continue
+            a = e.alpha_deg
+            pts.append((a, e.beta_deg))
+            if abs(abs(a) - 180.0) < 1e-6:
+                pts.append((-a, e.beta_deg))  # +180 and -180 are one point (seed 002, Fig. 5)
+        if not pts:
+            continue
+        xs, ys = zip(*pts)
+        (line,) = ax.plot(xs, ys, marker, ms=11, mec=edge, mfc=face, mew=1.6, zorder=8, linestyle="none",
+                          clip_on=False, label=f"{kind} equilibrium")
+        line.set_gid(f"equilibria_{kind}")
+    for e in eqs:
+        if e.name != "other":
+            ax.annotate(e.name, (e.alpha_deg, e.beta_deg), xytext=(8, 8), textcoords="offset points",
+                        fontsize=9, zorder=9, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
+
+
+def _draw_separatrices(ax: Axes, p: CompassParams, eqs: Sequence[Equilibrium], dt: float, t_max: float) -> None:
+    a_sep = separatrix_alpha(p)
+    if a_sep is not None:
+        # seed 002, end of the article: the great circles alpha = +-arccos(-k / Gamma w)
+        a = math.degrees(a_sep)
+        for sign in (1.0, -1.0):
+            line = ax.axvline(sign * a, color="k", lw=3.0, zorder=6,
+                              label=f"separatrices α = ±arccos(−k/Γω) = ±{a:.2f}°" if sign > 0 else None)
+            line.set_gid("separatrix")
+        for lo, hi in ((-180.0, -a), (a, 180.0)):
+            ax.axvspan(lo, hi, facecolor="#f3ede4", edgecolor="0.75", hatch="/", lw=0.0, zorder=0,
+                       label="south basin (hatched in seed 002, Fig. 4)" if lo < 0 else None)
+        return
+    for i, path in enumerate(saddle_separatrices(p, eqs, dt)):
+        xs, ys = _wrapped_deg(path)
+        (line,) = ax.plot(xs, ys, color="k", lw=3.0, zorder=6,
+                          label="separatrices (saddles' stable manifolds)" if i == 0 else None)
+        line.set_gid("separatrix")
+
+
+def saddle_separatrices(p: CompassParams, eqs: Optional[Sequence[Equilibrium]] = None,
+                        dt_s: Optional[float] = None) -> List[np.ndarray]:
+    """The stable manifolds of the saddles of (3): ``(alpha, beta)`` arrays, rad, from each saddle out.
+
+    Each branch starts 1e-4 rad from the saddle along the eigenvector of
+    the linearisation (11) with the negative eigenvalue and is integrated
+    backwards in time for 25 e-folding times of that eigenvalue, or until it
+    reaches the vertical or another non-stable equilibrium.  These curves
+    bound the basins of the stable equilibria (at the equator they are the
+    seed's great circles, :func:`separatrix_alpha`).
+    """
+    eqs = equilibria(p) if eqs is None else eqs
+    if dt_s is None:
+        dt_s = _time_scales(p, eqs)[0]
+    back = _Backward(p)
+    out = []
+    for e in eqs:
+        if e.kind != "saddle":
+            continue
+        w, v = np.linalg.eig(np.array(CompassRhs(p).jacobian(e.alpha, e.beta)))
+        j = int(np.argmin(np.real(w)))
+        vec = np.real(v[:, j])
+        t_max = 25.0 / abs(float(np.real(w[j])))
+        others = [q for q in eqs if q is not e and q.kind != "stable"]
+        for sign in (1.0, -1.0):
+            start = (e.alpha + sign * 1e-4 * vec[0], e.beta + sign * 1e-4 * vec[1])
+            path = _trajectory(back, *start, dt_s, t_max,
+                               lambda a, b: any(angular_distance(a, b, q.alpha, q.beta) < 0.01 for q in others))
+            out.append(np.vstack([[e.alpha, e.beta], path]))
+    return out
+
+
+def _arrow(ax: Axes, xs: np.ndarray, ys: np.ndarray, colour: str) -> None:
+    """An arrowhead a short way along a trajectory: the direction of time."""
+    n = len(xs)
+    for i in range(min(n - 2, max(1, n // 6)), n - 1):
+        if np.isfinite(xs[i:i + 2]).all() and np.hypot(xs[i + 1] - xs[i], ys[i + 1] - ys[i]) > 0.5:
+            ax.annotate("", xy=(xs[i + 1], ys[i + 1]), xytext=(xs[i], ys[i]),
+                        arrowprops=dict(arrowstyle="-|>", color=colour, lw=1.0, mutation_scale=11), zorder=4)
+            return
+
+
+def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
+               bag_dir: Optional[_PathLike] = None) -> Figure:
+    """Seed 002's phase portrait on (alpha, beta), degrees; written to ``out`` (PNG) if given.
+
+    A field of trajectories of equations (3) (the model's RK8 integration),
+    the configured start's trajectory highlighted, the equilibria of (4) by
+    kind, the separatrices, and with ``bag_dir`` the recorded trajectory.
+    """
+    values = resolve(dict(values))
+    if values["model"] != "gyrocompass":
+        raise ParamsError(f"the phase portrait is of the gyrocompass (model gyrocompass), not model {values['model']!r}")
+    p = compass_params(values)
+    eqs = equilibria(p)
+    rhs = CompassRhs(p)
+    dt, t_max = _time_scales(p, eqs)
+    stable = [e for e in eqs if e.stable]
+
+    def captured(a: float, b: float) -> bool:
+        return any(angular_distance(a, b, e.alpha, e.beta) < math.radians(0.5) for e in stable)
+
+    fig = _figure(9.0, 6.0)
+    ax = fig.add_subplot()
+    horizon = [_trajectory(rhs, a, 0.0, dt, t_max, captured) for a in _FIELD_ALPHAS]
+    beta_lim = _beta_extent_deg(horizon)
+    rows = [_trajectory(rhs, a, math.radians(f * beta_lim), dt, t_max, captured)
+            for f in _FIELD_ROWS for a in _FIELD_ALPHAS + math.radians(15.0)]
+    for i, path in enumerate(horizon + rows):
+        xs, ys = _wrapped_deg(path)
+        (line,) = ax.plot(xs, ys, color=_FIELD_COLOUR, lw=0.9, zorder=3,
+                          label="trajectories of eq. (3)" if i == 0 else None)
+        line.set_gid("trajectory")
+        ax.plot(xs[:1], ys[:1], ".", color=_FIELD_COLOUR, ms=3, zorder=3)
+        _arrow(ax, xs, ys, _FIELD_COLOUR)
+    a0, b0 = math.radians(values["alpha0_deg"]), math.radians(values["beta0_deg"])
+    xs, ys = _wrapped_deg(_trajectory(rhs, a0, b0, dt, t_max, captured))
+    (line,) = ax.plot(xs, ys, color="C1", lw=2.2, zorder=7,
+                      label=f"configured start ({_num(values['alpha0_deg'])}°, {_num(values['beta0_deg'])}°)")
+    line.set_gid("start_trajectory")
+    ax.plot(xs[:1], ys[:1], "s", color="C1", ms=7, zorder=7)
+    _arrow(ax, xs, ys, "C1")
+    if bag_dir is not None:
+        _summary, trace = _analyse(bag_dir)
+        if trace.estimator.values.get("model") != "gyrocompass":
+            raise ParamsError(f"{bag_dir}: a bag of model {trace.estimator.values.get('model')!r}, "
+                              "not of the gyrocompass")
+        bx, by = _wrapped_deg(np.asarray(trace.positions, dtype=float))
+        (line,) = ax.plot(bx, by, color="C2", lw=1.6, ls="--", zorder=7, label=f"recorded: {Path(bag_dir).name}")
+        line.set_gid("bag_trajectory")
+    _draw_separatrices(ax, p, eqs, dt, t_max)
+    _draw_equilibria(ax, eqs)
+    ax.set_xlim(-180.0, 180.0)
+    ax.set_ylim(-beta_lim, beta_lim)
+    ax.set_xticks(np.arange(-180, 181, 30))
+    if beta_lim == 90.0:
+        ax.set_yticks(np.arange(-90, 91, 30))
+    ax.set_xlabel("azimuth α of the outer ring, deg (0 = north, positive towards west)")
+    ax.set_ylabel("elevation β of the spin axis, deg")
+    ax.grid(True, color="0.88", zorder=0)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=8.5, framealpha=0.95)
+    ax.set_title(f"Gyrocompass phase portrait (seed 002, Fig. 5): {_compass_description(values, p)}", fontsize=10)
+    _save(fig, out)
+    return fig
+
+
+# -- the README's figures ----------------------------------------------------------
+def write_docs_figures(directory: _PathLike = Path("docs/figures"), bag_dir: _PathLike = DOCS_BAG) -> List[Path]:
+    """Every figure of :data:`DOCS_FIGURES` into ``directory``; returns the paths written."""
+    from .resources import scenario_file
+    from .params import load_params_file
+
+    directory = Path(directory)
+    if not Path(bag_dir).exists():
+        raise GyroSimError(f"{bag_dir}: no such bag; record it first (gyro_stack --scenario moscow_stable) "
+                           "or name another with --bag")
+    directory.mkdir(parents=True, exist_ok=True)
+    out = [directory / name for name in DOCS_FIGURES]
+    plot_seed_figure(1, out[0])
+    plot_seed_figure(2, out[1])
+    plot_bag(bag_dir, out[2])
+    plot_phase(load_params_file(scenario_file(DOCS_PHASE_SCENARIO)), out[3])
+    return out
+
+
+# -- the command line --------------------------------------------------------------
+def _parser() -> argparse.ArgumentParser:
+    parser = ArgumentParser(prog=PROG, description="Figures (PNG) of the gyroscopes' theory and of recorded runs.",
+                            epilog="README figures: gyro_plot docs (from the repository root)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=ArgumentParser)
+
+    def output(p: argparse.ArgumentParser) -> None:
+        p.add_argument("-o", "--output", metavar="OUT.png", type=Path, required=True, help="the PNG to write")
+
+    p = sub.add_parser("fmu", help="f(mu) of one configuration with its cycles (seed 000, eqs. 5.1/7.7)")
+    add_scenario_args(p, default="moscow_stable")
+    p.add_argument("--no-exact", action="store_true", help="skip the full model's cycles (the return-map search)")
+    output(p)
+    for n in SEED_FIGURES:
+        p = sub.add_parser(f"fig{n}", help=f"{SEED_FIGURES[n][0]} (all curves)")
+        output(p)
+    p = sub.add_parser("bag", help="rho(t) of a recorded run against the theory (gyrocompass: alpha, beta)")
+    p.add_argument("bag", metavar="DIR", type=Path, help="a bag directory")
+    output(p)
+    p = sub.add_parser("phase", help="gyrocompass phase portrait on (alpha, beta) (seed 002, Figs. 4, 5)")
+    add_scenario_args(p, default=DOCS_PHASE_SCENARIO)
+    p.add_argument("--bag", metavar="DIR", type=Path, default=None, help="overlay a recorded gyrocompass run")
+    output(p)
+    p = sub.add_parser("docs", help="the README's figures: " + ", ".join(DOCS_FIGURES))
+    p.add_argument("-d", "--directory", metavar="DIR", type=Path, default=Path("docs/figures"),
+                   help="where to write them (default: docs/figures)")
+    p.add_argument("--bag", metavar="DIR", type=Path, default=DOCS_BAG,
+                   help=f"the gyroscope bag to draw (default: {DOCS_BAG})")
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+
+    def body() -> None:
+        if args.command == "fmu":
+            plot_fmu(scenario_values(args), args.output, with_exact=not args.no_exact)
+        elif args.command.startswith("fig"):
+            plot_seed_figure(int(args.command[3:]), args.output)
+        elif args.command == "bag":
+            plot_bag(args.bag, args.output)
+        elif args.command == "phase":
+            plot_phase(scenario_values(args), args.output, bag_dir=args.bag)
+        else:
+            for path in write_docs_figures(args.directory, args.bag):
+                print(path)
+            return
+        print(args.output)
+
+    run(PROG, body)
+
+
+if __name__ == "__main__":
+    main()
