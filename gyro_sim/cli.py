@@ -8,16 +8,18 @@ line on stderr and exit status 2, never a traceback.  Parsing happens before
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
 from pathlib import Path
-from typing import Any, Callable, Dict, List, NoReturn, Optional, Sequence
+from typing import Any, Callable, Dict, Iterator, List, NoReturn, Optional, Sequence
 
 from .errors import GyroSimError
 from .params import SIM_NODE, load_params_file
 from .resources import scenario_file
 
-__all__ = ["ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
+__all__ = ["stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
 
 EXIT_USAGE = 2
 
@@ -81,3 +83,24 @@ def run(prog: str, body: Callable[[], Optional[int]]) -> NoReturn:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(0) from None
     raise SystemExit(0 if code is None else code)
+
+
+@contextlib.contextmanager
+def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[List[int]]:
+    """SIGINT and SIGTERM append to the yielded list instead of interrupting.
+
+    For nodes that must finish cleanly whatever stops them (write the bag's
+    summary, drain a replay): their loop checks the list.  Use with
+    ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.
+    """
+    stop: List[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in signums}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

@@ -20,9 +20,9 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO
 
-from .cli import ArgumentParser, add_scenario_args, fail, params_path, ros_args_split, run
+from .cli import ArgumentParser, add_scenario_args, params_path, ros_args_split, run
 from .errors import GyroSimError, ParamsError
-from .params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
+from .params import SIM_NODE, load_params_file, resolve
 
 __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
@@ -47,25 +47,8 @@ def _parser() -> ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as JSON (CONTRACT.md keys)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
-                   help="override one simulator parameter, e.g. --set m21=0.05 (repeatable)")
+                   help="override one simulator or monitor parameter, e.g. --set m21=0.05 (repeatable)")
     return p
-
-
-def _parse_set(items: Sequence[str]) -> Dict[str, Any]:
-    import yaml
-
-    specs = {s.name: s for s in SIM_PARAMS}
-    out: Dict[str, Any] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or name not in specs:
-            raise ParamsError(f"--set {item!r}: expected NAME=VALUE with a simulator parameter name")
-        value = yaml.safe_load(text)
-        reason = specs[name].check(value)
-        if reason:
-            raise ParamsError(f"--set: {reason}")
-        out[name] = value
-    return out
 
 
 class Progress:
@@ -252,12 +235,15 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     args = parser.parse_args(own)
 
     def body() -> int:
-        path = params_path(args)
-        overrides = load_params_file(path, SIM_NODE) if path else {}
-        overrides.update(_parse_set(args.set))
+        from gyro_monitor.cli import parse_settings
         from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
 
+        path = params_path(args)
+        overrides = load_params_file(path, SIM_NODE) if path else {}
         monitor_options = load_params_file(path, MONITOR_NODE, MONITOR_PARAMS) if path else {}
+        set_options, set_values = parse_settings(args.set)
+        overrides.update(set_values)
+        monitor_options.update(set_options)
         values = resolve(overrides)
         if args.revolutions is not None and args.revolutions <= 0:
             raise ParamsError(f"--revolutions must be a positive number of revolutions, got {args.revolutions}")

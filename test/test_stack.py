@@ -134,7 +134,8 @@ def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_nod
     (["--revolutions", "0"], "--revolutions must be a positive"),
     (["--revolutions", "many"], "invalid int value: 'many'"),
     (["--set", "m21=fast"], "m21 must be a number"),
-    (["--set", "m77=1"], "expected NAME=VALUE"),
+    (["--set", "m77=1"], "unknown parameter 'm77'"),
+    (["--set", "tolerance_deg=-1"], "tolerance_deg must be >="),
     (["--scenario", "moscow_stable", "--params", "x.yaml"], "not allowed with argument"),
 ])
 def test_bad_input_is_one_line_and_exit_2(ros_env, args, message):

@@ -22,13 +22,12 @@ exit 0; per-topic counts go to stdout and to /diagnostics (status
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Set
 
-from ..cli import ArgumentParser, ros_args_split, run
+from ..cli import ArgumentParser, ros_args_split, run, stop_signals
 from ..errors import BagError
 from .metadata import QosProfile
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -295,42 +294,35 @@ def _record(args, ros_args: List[str]) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    stop: List[int] = []
-
-    def on_signal(signum, _frame) -> None:
-        stop.append(signum)
-
-    rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = _make_node_class()(writer, args.topics or None)
-        from rclpy.executors import SingleThreadedExecutor
-
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and node.error is None:
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        error = node.error if node is not None else None
+    with stop_signals() as stop:
+        rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+        node = None
         try:
-            info = writer.finish()
-        except BagError as exc:
-            error = error or str(exc)
-            info = None
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    counts = writer.counts if info is None else {t.name: t.message_count for t in info.topics}
-    print(f"{PROG}: {args.output}: {sum(counts.values())} messages")
-    for topic, n in sorted(counts.items()):
-        print(f"  {topic}  {n}")
-    if error is not None:
-        print(f"{PROG}: error: {' '.join(error.split())}", file=sys.stderr)
-        return 1
-    return 0
+            node = _make_node_class()(writer, args.topics or None)
+            from rclpy.executors import SingleThreadedExecutor
+
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while not stop and node.error is None:
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            error = node.error if node is not None else None
+            try:
+                info = writer.finish()
+            except BagError as exc:
+                error = error or str(exc)
+                info = None
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        counts = writer.counts if info is None else {t.name: t.message_count for t in info.topics}
+        print(f"{PROG}: {args.output}: {sum(counts.values())} messages")
+        for topic, n in sorted(counts.items()):
+            print(f"  {topic}  {n}")
+        if error is not None:
+            print(f"{PROG}: error: {' '.join(error.split())}", file=sys.stderr)
+            return 1
+        return 0
 
 
 def _recover(args) -> int:

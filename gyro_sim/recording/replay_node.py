@@ -21,14 +21,13 @@ plays its intact part instead).
 from __future__ import annotations
 
 import importlib
-import signal
 import sys
 import time
 from collections import deque
 from pathlib import Path
 from typing import Deque, Dict, List, Optional, Sequence
 
-from ..cli import ArgumentParser, ros_args_split, run
+from ..cli import ArgumentParser, ros_args_split, run, stop_signals
 from ..errors import BagError
 from .metadata import TopicInfo
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -247,38 +246,31 @@ def _replay(args, ros_args: List[str]) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    stop: List[int] = []
-
-    def on_signal(signum, _frame) -> None:
-        stop.append(signum)
-
-    rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = rclpy.create_node("gyro_replay")
-        player = _Player(node, reader, args, stop)
-        player.wait_for_subscribers(args.delay, args.wait_for_ackers)
-        ackers = sorted(player.tracker.ackers())
-        node.get_logger().info(f"playing {reader.message_count} messages at rate {args.rate:g}; "
-                               f"acknowledging subscribers: {', '.join(ackers) or 'none'}")
-        while not stop:
-            player.play_once()
-            if not args.loop:
-                break
-            player.tracker.forget()
-            player.window.clear()
-            player.last_sample_ns = None
-        player.drain()
-        print(f"{PROG}: {args.bag}: published {player.published} messages")
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        reader.close()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    with stop_signals() as stop:
+        rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+        try:
+            node = rclpy.create_node("gyro_replay")
+            player = _Player(node, reader, args, stop)
+            player.wait_for_subscribers(args.delay, args.wait_for_ackers)
+            ackers = sorted(player.tracker.ackers())
+            node.get_logger().info(f"playing {reader.message_count} messages at rate {args.rate:g}; "
+                                   f"acknowledging subscribers: {', '.join(ackers) or 'none'}")
+            while not stop:
+                player.play_once()
+                if not args.loop:
+                    break
+                player.tracker.forget()
+                player.window.clear()
+                player.last_sample_ns = None
+            player.drain()
+            print(f"{PROG}: {args.bag}: published {player.published} messages")
+        finally:
+            reader.close()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        return 0
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
