@@ -16,6 +16,9 @@ the repository root by one command::
 
     gyro_plot docs          # = python -m gyro_sim.plot docs -d docs/figures --bag bags/moscow_stable
 
+(``python -m gyro_sim.plot ...`` runs the checkout's code; the ``gyro_plot``
+console script runs the installed package.)
+
 What is drawn:
 
 * f(mu) (seed 000, eq. 5.1 on a polar base or without body torques, 7.7 on
@@ -114,10 +117,13 @@ DOCS_FIGURES = {
     "fig1.png": "seed 000, Fig. 1",
     "fig2.png": "seed 000, Fig. 2",
     "moscow_stable_rho.png": "rho(t) of the example bag bags/moscow_stable",
-    "gyrocompass_phase.png": "phase portrait of scenario gyrocompass_equator_17h (seed 002, Fig. 5)",
+    "gyrocompass_phase.png": "phase portrait of scenario gyrocompass_equator_17h (seed 002, Fig. 5), "
+                             "with the recorded run bags/gyrocompass_equator_17h if present",
 }
 DOCS_BAG = Path("bags/moscow_stable")
 DOCS_PHASE_SCENARIO = "gyrocompass_equator_17h"
+#: overlaid on the docs' phase portrait when present (the same scenario, recorded)
+DOCS_PHASE_BAG = Path("bags/gyrocompass_equator_17h")
 
 _TORQUES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
 _LEVEL_COLOURS = {0: "#1a7f37", 1: "#b35900", 2: "#c62828"}
@@ -134,14 +140,20 @@ def _figure(width: float, height: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, out: Optional[_PathLike]) -> None:
-    if out is None:
-        return
+def _check_output(out: _PathLike) -> Path:
+    """``out`` as a path a PNG can be written to (checked before any work is done)."""
     path = Path(out)
     if path.suffix.lower() != ".png":
         raise ParamsError(f"{path}: the output must be a .png file")
     if not path.parent.is_dir():
         raise GyroSimError(f"{path}: cannot write the figure: no such directory {str(path.parent)!r}")
+    return path
+
+
+def _save(fig: Figure, out: Optional[_PathLike]) -> None:
+    if out is None:
+        return
+    path = _check_output(out)
     # Line art needs far fewer than 2^24 colours: a 128-colour palette
     # (no dithering, which would only add noise) makes the PNGs 3-4 times
     # smaller with no visible change; Pillow comes with matplotlib.
@@ -607,6 +619,8 @@ def _time_scales(p: CompassParams, eqs: Sequence[Equilibrium]) -> Tuple[float, f
 
 
 #: Field starts: every 30 deg of azimuth on the horizon, then rows above and below it.
+#: (Odd multiples of 15 deg: none on the equator's separatrices at +-arccos(-k / Gamma w)
+#: for the scenarios' k = 0.5 Gamma w.)
 _FIELD_ALPHAS = np.radians(np.arange(-165.0, 180.0, 30.0))
 _FIELD_ROWS = (-0.8, -0.45, 0.45, 0.8)
 
@@ -724,6 +738,13 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
     if values["model"] != "gyrocompass":
         raise ParamsError(f"the phase portrait is of the gyrocompass (model gyrocompass), not model {values['model']!r}")
     p = compass_params(values)
+    recorded = None
+    if bag_dir is not None:
+        _summary, trace = _analyse(bag_dir)
+        if trace.estimator.values.get("model") != "gyrocompass":
+            raise ParamsError(f"{bag_dir}: a bag of model {trace.estimator.values.get('model')!r}, "
+                              "not of the gyrocompass")
+        recorded = np.asarray(trace.positions, dtype=float)
     eqs = equilibria(p)
     rhs = CompassRhs(p)
     dt, t_max = _time_scales(p, eqs)
@@ -737,7 +758,7 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
     horizon = [_trajectory(rhs, a, 0.0, dt, t_max, captured) for a in _FIELD_ALPHAS]
     beta_lim = _beta_extent_deg(horizon)
     rows = [_trajectory(rhs, a, math.radians(f * beta_lim), dt, t_max, captured)
-            for f in _FIELD_ROWS for a in _FIELD_ALPHAS + math.radians(15.0)]
+            for f in _FIELD_ROWS for a in _FIELD_ALPHAS]
     for i, path in enumerate(horizon + rows):
         xs, ys = _wrapped_deg(path)
         (line,) = ax.plot(xs, ys, color=_FIELD_COLOUR, lw=0.9, zorder=3,
@@ -752,12 +773,8 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
     line.set_gid("start_trajectory")
     ax.plot(xs[:1], ys[:1], "s", color="C1", ms=7, zorder=7)
     _arrow(ax, xs, ys, "C1")
-    if bag_dir is not None:
-        _summary, trace = _analyse(bag_dir)
-        if trace.estimator.values.get("model") != "gyrocompass":
-            raise ParamsError(f"{bag_dir}: a bag of model {trace.estimator.values.get('model')!r}, "
-                              "not of the gyrocompass")
-        bx, by = _wrapped_deg(np.asarray(trace.positions, dtype=float))
+    if recorded is not None:
+        bx, by = _wrapped_deg(recorded)
         (line,) = ax.plot(bx, by, color="C2", lw=1.6, ls="--", zorder=7, label=f"recorded: {Path(bag_dir).name}")
         line.set_gid("bag_trajectory")
     _draw_separatrices(ax, p, eqs, dt, t_max)
@@ -791,7 +808,8 @@ def write_docs_figures(directory: _PathLike = Path("docs/figures"), bag_dir: _Pa
     plot_seed_figure(1, out[0])
     plot_seed_figure(2, out[1])
     plot_bag(bag_dir, out[2])
-    plot_phase(load_params_file(scenario_file(DOCS_PHASE_SCENARIO)), out[3])
+    phase_bag = DOCS_PHASE_BAG if (DOCS_PHASE_BAG / "metadata.yaml").is_file() else None
+    plot_phase(load_params_file(scenario_file(DOCS_PHASE_SCENARIO)), out[3], bag_dir=phase_bag)
     return out
 
 
@@ -830,6 +848,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
 
     def body() -> None:
+        if args.command != "docs":
+            _check_output(args.output)
         if args.command == "fmu":
             plot_fmu(scenario_values(args), args.output, with_exact=not args.no_exact)
         elif args.command.startswith("fig"):
