@@ -223,3 +223,36 @@ def test_every_parameter_has_a_descriptor_matching_the_table(rclpy_node, procs):
             assert d.floating_point_range[0].to_value == spec.max
         if spec.kind == "integer" and spec.min is not None:
             assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (spec.min, spec.max)
+
+
+def test_a_torque_change_takes_effect_at_the_next_step(rclpy_node, procs):
+    """Set m21 mid-run: the samples equal the model integrated with m21 switched after the
+    sample the simulator names in its log."""
+    import re
+
+    from rclpy.parameter_client import AsyncParameterClient
+
+    values = _scenario("moscow_stable", revolutions=2, wait_for_ackers=1)
+    rtf = sample_period_s(values) / 0.004  # 250 samples per wall second
+    watcher = Watcher(rclpy_node)
+    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", "revolutions:=2",
+                                                        "-p", "wait_for_ackers:=1", "-p", f"real_time_factor:={rtf}"))
+    client = AsyncParameterClient(rclpy_node, SIM_NODE)
+    assert client.wait_for_services(20.0)
+    spin_until(rclpy_node, lambda: len(watcher.gimbal) >= 100, 30, "100 samples")
+    (result,) = _set(rclpy_node, client, m21=0.05)
+    assert result.successful, result.reason
+    spin_until(rclpy_node, lambda: sim.poll() is not None, 60, "the simulator to finish")
+    assert sim.returncode == 0
+    changed_at = int(re.search(r"parameters changed at sample (\d+): m21=0.05", procs.log(sim)).group(1))
+    assert 100 <= changed_at < 700
+    stepper = EsgStepper(values)
+    worst = 0.0
+    for i, msg in enumerate(watcher.gimbal, start=1):
+        if i == changed_at + 1:
+            stepper.set_values({"m21": 0.05})
+        stepper.advance(sample_period_s(values))
+        worst = max(worst, *(abs(a - b) for a, b in zip(msg.position, stepper.positions())))
+    assert len(watcher.gimbal) == 720 and worst <= 1e-9
+    # and the change is in the configuration that a bag would record
+    assert yaml.safe_load(watcher.config[-1].data)[SIM_NODE]["ros__parameters"]["m21"] == 0.05
