@@ -41,6 +41,7 @@ __all__ = [
     "cycles",
     "RTOL",
     "ATOL",
+    "SCAN_RTOL",
     "SIGMA_RATE_MIN",
     "SIN_RHO_MIN",
     "MAX_EVALUATIONS",
@@ -52,6 +53,10 @@ __all__ = [
 #: (test_exact.py).
 RTOL = 1e-12
 ATOL = 1e-13
+#: Looser tolerances for the scan, which only needs the sign of P(mu) - mu;
+#: every bracket is re-evaluated at RTOL before it is solved.
+SCAN_RTOL = 1e-9
+SCAN_ATOL = 1e-10
 #: The map exists only while sigma' <= -SIGMA_RATE_MIN along the whole turn
 #: (the generating solution has sigma' = -1) ...
 SIGMA_RATE_MIN = 0.1
@@ -64,8 +69,8 @@ MAX_EVALUATIONS = 20000
 #: Scan grid for fixed points: rho from 1 to 179 degrees in steps of 2.
 SCAN_RHO_DEG: Tuple[float, ...] = tuple(1.0 + 2.0 * i for i in range(90))
 
-# |P(mu) - mu| below this is integration noise, not a sign.
-_G_NOISE = 1e-10
+# |P(mu) - mu| below this is integration noise (at SCAN_RTOL), not a sign.
+_G_NOISE = 1e-9
 # Step of the central difference for the multiplier P'(mu*): the map is
 # accurate to ~1e-12, so this leaves ~1e-7 in the multiplier.
 _D_MU = 1e-5
@@ -98,12 +103,13 @@ def _sigma_rhs(params: EsgParams) -> Callable[[float, Sequence[float]], Tuple[fl
     return rhs
 
 
-def _one_turn(params: EsgParams, mu: float) -> Optional[Tuple[float, float, float]]:
+def _one_turn(params: EsgParams, mu: float, rtol: float = RTOL,
+              atol: float = ATOL) -> Optional[Tuple[float, float, float]]:
     if not -1.0 < mu < 1.0:
         return None
     try:
         sol = solve_ivp(_sigma_rhs(params), (SECTION_SIGMA, SECTION_SIGMA - 2.0 * math.pi), (mu, 0.0, 0.0),
-                        method="DOP853", rtol=RTOL, atol=ATOL)
+                        method="DOP853", rtol=rtol, atol=atol)
     except _NoReturn:
         return None
     if sol.status != 0:
@@ -130,8 +136,8 @@ def return_map(params: EsgParams, mu: float) -> Optional[Tuple[float, float, flo
     return out[0], out[1], math.degrees(out[2])
 
 
-def _g(params: EsgParams, mu: float) -> Optional[float]:
-    out = _one_turn(params, mu)
+def _g(params: EsgParams, mu: float, rtol: float = RTOL, atol: float = ATOL) -> Optional[float]:
+    out = _one_turn(params, mu, rtol, atol)
     return None if out is None else out[0] - mu
 
 
@@ -202,7 +208,7 @@ def _cycles(params: EsgParams) -> Tuple[ExactCycle, ...]:
             if abs(c.mu + d) < 1.0:
                 grid.add(c.mu + d)
     mus = sorted(grid)
-    vals = [_g(params, m) for m in mus]
+    vals = [_g(params, m, SCAN_RTOL, SCAN_ATOL) for m in mus]
     defined = [abs(v) for v in vals if v is not None]
     if not defined or max(defined) < _G_NOISE:
         return ()  # no map, or no torque: every cone closes and none is isolated
