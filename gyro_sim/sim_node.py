@@ -55,11 +55,14 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     # Types are checked by the spec (dynamic_typing), so that a refusal names the
     # parameter and the value, and an integer is accepted where a double is due.
     d = ParameterDescriptor(description=spec.description, read_only=spec.read_only, dynamic_typing=True)
-    text = spec.range_text()
+    when = ("read-only: set it at start-up (-p NAME:=VALUE or a params file)" if spec.read_only
+            else "may change at runtime: takes effect at the next integration step")
     if spec.choices:
-        d.additional_constraints = "one of: " + ", ".join(spec.choices)
-    elif text:
-        d.additional_constraints = text
+        d.additional_constraints = "one of: " + ", ".join(spec.choices) + "; " + when
+    elif spec.kind == "double[]" and spec.range_text():
+        d.additional_constraints = f"{spec.length} values in {spec.range_text()}; {when}"
+    else:
+        d.additional_constraints = when
     if spec.kind == "double" and spec.min is not None and spec.max is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max), step=0.0)]
     elif spec.kind == "integer" and spec.min is not None and spec.max is not None:
@@ -79,7 +82,14 @@ class GyroSimNode(Node):
         super().__init__(SIM_NODE, **kwargs)
         self._specs = {s.name: s for s in SIM_PARAMS}
         self._starting = True
+        self.add_pre_set_parameters_callback(self._as_declared_type)
         self.add_on_set_parameters_callback(self._validate)
+        # Start-up values (-p, params files) do not pass the pre-set callback;
+        # rclpy keeps them in this dict until they are declared.
+        overrides = getattr(self, "_parameter_overrides", None)
+        if isinstance(overrides, dict):
+            for p in self._as_declared_type(list(overrides.values())):
+                overrides[p.name] = p
         self.add_post_set_parameters_callback(self._apply)
         for spec in SIM_PARAMS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
@@ -126,6 +136,17 @@ class GyroSimNode(Node):
                ", as fast as acknowledging subscribers keep up"))
 
     # -- parameters -------------------------------------------------------
+    def _as_declared_type(self, params: List[Parameter]) -> List[Parameter]:
+        """An integer given for a double parameter (``m21:=1``) is stored as a double,
+        so that tools see the type the table declares."""
+        out = []
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is not None and spec.kind == "double" and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+        return out
+
     def _validate(self, params: List[Parameter]) -> SetParametersResult:
         result = SetParametersResult(successful=True)
         for p in params:

@@ -261,7 +261,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             from .plot import plot_bag
 
             figure = bag.parent / f"{bag.name}.png"
-            plot_bag(bag, figure)
+            plot_bag(bag, figure, summary=result)
             result["figure"] = str(figure)
         if args.json:
             print(json.dumps(_jsonable(result), indent=2))
