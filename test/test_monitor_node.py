@@ -81,8 +81,8 @@ def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy
 
     polar_focus's torques (m11 .. mc2 all non-zero, unlike the defaults) show in section 8's
     centre: alpha1c = mc1 + m21 cos phi - m22 sin 2 phi from the configuration (1.1178 deg),
-    alpha2c = mc2 - m11 cos phi + m12 sin 2 phi with the monitor's mc2 = -0.03 (-1.8311 deg;
-    the file's -0.01 would give -0.6843 deg)."""
+    alpha2c = mc2 - m11 cos phi + m12 sin 2 phi with the monitor's mc2 = -0.03 (-2.4744 deg;
+    the file's -0.01 would give -1.3284 deg)."""
     node = rclpy_node
     diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
     sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/polar_focus.yaml",
@@ -96,7 +96,7 @@ def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy
     status, values = diag_values(diag.messages[-1])
     phi = math.radians(55.8)
     a1c = 0.01 + 0.05 * math.cos(phi) - 0.02 * math.sin(2 * phi)
-    a2c = -0.03 - 0.02 * math.cos(phi) + 0.01 * math.sin(2 * phi)
+    a2c = -0.03 - 0.04 * math.cos(phi) + 0.01 * math.sin(2 * phi)  # m11 = 0.04 from the file
     assert float(values["theory_alpha1c_deg"]) == pytest.approx(math.degrees(a1c), abs=1e-8)
     assert float(values["theory_alpha2c_deg"]) == pytest.approx(math.degrees(a2c), abs=1e-8)
     assert values["state"] == "POLAR_FOCUS" and status.level == b"\x00"
