@@ -33,13 +33,30 @@ def diag_values(array: DiagnosticArray):
 def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     node = rclpy_node
     cone = Collector(node, Float64, "/gyro/cone_angle", ALL)
+    # The probe takes part in the flow control too: it acknowledges a sample once it also
+    # holds the monitor's cone angle for it, so the monitor's keep-last(1000) writer can
+    # never get a thousand messages ahead of the probe (it would overwrite them).
+    from sensor_msgs.msg import JointState
+
+    from gyro_sim.flow import DATA_QOS, Acker, stamp_ns
+
+    acker, gimbal_stamps = Acker(node), []
+
+    def ack() -> None:
+        n = min(len(gimbal_stamps), len(cone.messages))
+        if n:
+            acker.processed(gimbal_stamps[n - 1])
+
+    node.create_subscription(JointState, "/gyro/gimbal", lambda m: (gimbal_stamps.append(stamp_ns(m.header.stamp)),
+                                                                    ack()), DATA_QOS)
+    node.create_subscription(Float64, "/gyro/cone_angle", lambda m: ack(), ALL)
     mean = Collector(node, Float64, "/gyro/cone_angle_mean", ALL)
     conv = Collector(node, Bool, "/gyro/converged", LATCHED_QOS)
     diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
     markers = Collector(node, MarkerArray, "/gyro/markers", ALL)
     monitor = procs.python("gyro_monitor.cli", name="monitor", env=ros_env)
     sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/moscow_stable.yaml",
-                       "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
+                       "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=2", name="sim", env=ros_env)
     spin_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
     assert sim.returncode == 0, procs.log(sim)
     published = REVS * 360
