@@ -19,8 +19,8 @@
 2. **The stack in separate processes**: gyro_sim (real_time_factor 0, as fast
    as the acknowledgements allow) -> gyro_monitor + gyro_record, moscow_stable
    at 360 samples per revolution.  Counted at the receiving end: the bag's
-   per-topic counts and receive (log) times, and this process counting the
-   monitor's /gyro/cone_angle (one per sample it processed).
+   per-topic counts and receive (log) times, and the monitor's count of the
+   samples it processed (one /gyro/cone_angle each; from its /diagnostics).
 3. **The in-process main job** (gyro_stack: the three nodes in one executor),
    same scenario, run for the full revolutions (the monitor's
    hold_revolutions is raised so that the verdict does not end it early).
@@ -250,12 +250,23 @@ def _bag_rate(bag: Path) -> Tuple[Dict[str, int], float, float]:
 
 def stack_processes(node, tmp: Path, revolutions: int, spr: int, log) -> Dict:
     import rclpy
-    from std_msgs.msg import Float64
+    from diagnostic_msgs.msg import DiagnosticArray
 
     bag = tmp / "processes"
     params = _params_file(tmp, spr)
+    # The monitor's own count of processed samples (one cone angle published each), from its
+    # diagnostics: a few messages a second.  Counting /gyro/cone_angle here instead would make
+    # this process a non-acknowledging subscriber of a keep-last stream, which drops when it lags.
     cone: List[int] = [0]
-    node.create_subscription(Float64, "/gyro/cone_angle", lambda _m: cone.__setitem__(0, cone[0] + 1), _keep_all())
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == "gyro_monitor":
+                used = {kv.key: kv.value for kv in status.values}.get("samples_used")
+                if used is not None:
+                    cone[0] = max(cone[0], int(used))
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, _keep_all())
     py = [sys.executable, "-m"]
     logs = {name: open(tmp / f"{name}.err", "w") for name in ("monitor", "record", "sim")}
     monitor = subprocess.Popen([*py, "gyro_monitor.cli", "--ros-args", "--params-file", str(params)], cwd=str(REPO),
@@ -299,10 +310,13 @@ def stack_processes(node, tmp: Path, revolutions: int, spr: int, log) -> Dict:
            for name, p in (("sim", sim), ("monitor", monitor), ("record", recorder))}
     log(f"processes: {counts.get('/gyro/gimbal')} samples in {span_s:.2f} s = {rate:.0f} samples/s; "
         f"cone angles {cone[0]}; CPU " + ", ".join(f"{k} {v:.0%}" for k, v in cpu.items()))
-    lost = max(n - counts.get(t, 0) for t in ("/clock", "/gyro/gimbal", "/gyro/spin_axis")) + max(0, n - cone[0])
+    short = {t: n - counts.get(t, 0) for t in ("/clock", "/gyro/gimbal", "/gyro/spin_axis")}
+    short["monitor (cone angles published)"] = n - cone[0]
+    lost = sum(short.values())
+    where = ", ".join(f"{t} {k}" for t, k in short.items() if k)
     return {"samples": n, "rate": rate, "lost": lost, "counts": counts, "cone": cone[0], "cpu": cpu,
             "note": f"CPU over the run: sim {cpu['sim']:.0%}, monitor {cpu['monitor']:.0%}, "
-                    f"recorder {cpu['record']:.0%} of a core"}
+                    f"recorder {cpu['record']:.0%} of a core" + (f"; missing: {where}" if where else "")}
 
 
 def stack_in_process(tmp: Path, revolutions: int, spr: int, log) -> Dict:
@@ -324,10 +338,13 @@ def stack_in_process(tmp: Path, revolutions: int, spr: int, log) -> Dict:
     log(f"gyro_stack: {counts.get('/gyro/gimbal')} samples in {span_s:.2f} s = {rate:.0f} samples/s; "
         f"published/monitored/recorded {result['samples_published']}/{result['samples_monitored']}/"
         f"{result['samples_recorded']}")
-    lost = max(n - counts.get(t, 0) for t in ("/clock", "/gyro/gimbal", "/gyro/spin_axis", "/gyro/cone_angle"))
-    lost += n - int(result["samples_monitored"])
+    short = {t: n - counts.get(t, 0) for t in ("/clock", "/gyro/gimbal", "/gyro/spin_axis", "/gyro/cone_angle")}
+    short["monitor"] = n - int(result["samples_monitored"])
+    lost = sum(short.values())
+    where = ", ".join(f"{t} {k}" for t, k in short.items() if k)
     return {"samples": n, "rate": rate, "lost": lost, "counts": counts, "cpu": cpu,
-            "note": f"one process, one executor; CPU {cpu:.0%} of a core over the whole run"}
+            "note": f"one process, one executor; CPU {cpu:.0%} of a core over the whole run"
+                    + (f"; missing: {where}" if where else "")}
 
 
 # -- report --------------------------------------------------------------------------------------
@@ -368,7 +385,8 @@ def run(args) -> List[Dict]:
         row(f"{name}: subscription deliveries (6 per sample)", 6 * r["rate"], "msg/s",
             f"{6 * r['rate'] / ceiling:.0%} of the bare ceiling: recorder takes /clock, /gyro/gimbal, "
             "/gyro/spin_axis, /gyro/cone_angle, the monitor /gyro/gimbal and /clock (sim time)")
-        row(f"{name}: messages lost", r["lost"], "msg", "bag counts and monitor cone angles vs published")
+        row(f"{name}: messages lost", r["lost"], "msg", "bag counts and monitor cone angles vs published"
+            + (f" ({r['note'].split('missing: ')[1]})" if "missing: " in r["note"] else ""))
     below = 3 * max(procs["rate"], inproc["rate"]) < lossy
     row("default settings below the loss onset", 1.0 if below else 0.0, "yes=1",
         f"stack {3 * max(procs['rate'], inproc['rate']):.0f} msg/s vs bare loss from {lossy:.0f} msg/s; "
