@@ -40,8 +40,11 @@ MONITOR = "gyro_monitor.cli"
 SIM = "gyro_sim.sim_node"
 #: samples per revolution and revolutions of the fault runs: a few seconds at rate 0
 SPR = 90
-REVS = 20
+REVS = 50  # long enough (about 5 s) that the random moment falls inside the run
 ACK_WINDOW = 200  # the simulator's default ack_window (gyro_sim/params.py)
+#: sim seconds per wall second for PACED_RATE samples per second at SPR samples per revolution
+PACED_RATE = 700
+PACED_RTF = PACED_RATE * 86164.0905 / SPR  # sidereal day / SPR = one sample period
 SIGNALS = {"SIGTERM": signal.SIGTERM, "SIGINT": signal.SIGINT, "SIGKILL": signal.SIGKILL}
 
 
@@ -153,12 +156,14 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
     status = Status(rclpy_node)
     bag = tmp_path / "bag"
     envs = {victim: short_lease_env(ros_env)} if sig == signal.SIGKILL else {}
-    sim, monitor, recorder = _start_stack(procs, ros_env, bag, envs=envs)
+    # paced, so that the run lasts long enough for a signal "in the middle" however loaded the
+    # machine is (at rate 0 a quiet machine would finish in about a second)
+    sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}", envs=envs)
     dt_s = sample_period_s(_values(samples_per_revolution=SPR))
     total = REVS * SPR
     # under way (the monitor reports each revolution; the simulator starts only once both ack)
     spin_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
-    _spin_for(rclpy_node, rng.uniform(0.0, 0.6))
+    _spin_for(rclpy_node, rng.uniform(0.0, 1.2))  # the run lasts REVS * SPR / PACED_RATE = 2.6 s
     target = {"sim": sim, "monitor": monitor, "record": recorder}[victim]
     others = [p for p in (sim, monitor, recorder) if p is not target]
     assert sim.poll() is None, f"the run ended before the fault (seed {seed}): make it longer"
