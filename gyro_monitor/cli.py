@@ -177,27 +177,33 @@ def _check_params_files(ros: Sequence[str]) -> None:
 def _run_node(ros: List[str]) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    from gyro_sim.cli import stop_signals
+    from gyro_sim.spinning import spin_until_done
 
     from .node import GyroMonitorNode
 
     _check_params_files(ros)
-    rclpy.init(args=[PROG, *ros])
-    node = None
-    try:
+    # our own SIGINT/SIGTERM handling: rclpy's would invalidate the context mid-callback
+    with stop_signals(restore=False) as stop:
+        rclpy.init(args=[PROG, *ros], signal_handler_options=SignalHandlerOptions.NO)
+        node = None
         try:
-            node = GyroMonitorNode()
-        except (rclpy.exceptions.ParameterException, GyroSimError) as exc:
-            fail(PROG, str(exc))
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            if node.estimator is not None:
-                v = node.estimator.verdict()
-                print(f"{v.state}: {v.message}", flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+            try:
+                node = GyroMonitorNode()
+            except (rclpy.exceptions.ParameterException, GyroSimError) as exc:
+                fail(PROG, str(exc))
+            spin_until_done([node], lambda: bool(stop), stop)
+        except ExternalShutdownException:
+            pass
+        finally:
+            if node is not None:
+                if node.estimator is not None:
+                    v = node.estimator.verdict()
+                    print(f"{v.state}: {v.message}", flush=True)
+                node.destroy_node()
+            rclpy.try_shutdown()
 
 
 def _parser() -> argparse.ArgumentParser:

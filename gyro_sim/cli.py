@@ -86,12 +86,16 @@ def run(prog: str, body: Callable[[], Optional[int]]) -> NoReturn:
 
 
 @contextlib.contextmanager
-def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[List[int]]:
+def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
+                 restore: bool = True) -> Iterator[List[int]]:
     """SIGINT and SIGTERM append to the yielded list instead of interrupting.
 
     For nodes that must finish cleanly whatever stops them (write the bag's
     summary, drain a replay): their loop checks the list.  Use with
-    ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.
+    ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.  An
+    executable that exits right after passes ``restore=False``, so that a
+    signal arriving while it tears down cannot turn a clean run into a
+    killed one.
     """
     stop: List[int] = []
 
@@ -102,5 +106,6 @@ def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> It
     try:
         yield stop
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        if restore:
+            for s, h in old.items():
+                signal.signal(s, h)

@@ -110,6 +110,7 @@ class AckTracker:
         self._node = node
         self._acked: Dict[str, int] = {}
         self._expected: frozenset = frozenset()
+        self._founding: frozenset = frozenset()
         self._graph_period_ns = int(graph_period_s * 1e9)
         self._graph_checked_ns = -self._graph_period_ns
         node.create_subscription(Header, ACK_TOPIC, self._on_ack, ACK_QOS)
@@ -129,6 +130,15 @@ class AckTracker:
             self._graph_checked_ns = now
         return self._expected
 
+    def begin(self) -> None:
+        """The run starts now: the acknowledgers on the graph now are waited for from the first sample.
+
+        One that appears later (a monitor or recorder started late) has missed
+        the start anyway; it is waited for from its first acknowledgement on,
+        instead of stalling the run for samples it never got.
+        """
+        self._founding = self.ackers()
+
     def slowest_ns(self, published_ns: int) -> Optional[int]:
         """The least stamp acked by every acker (None when there is no acker).
 
@@ -136,14 +146,16 @@ class AckTracker:
         restarted simulator) and counts as nothing acked yet.
         """
         ackers = self.ackers()
-        if not ackers:
-            return None
-        least = published_ns
+        least: Optional[int] = None
         for name in ackers:
-            t = self._acked.get(name, 0)
-            if t > published_ns:
+            t = self._acked.get(name)
+            if t is None or t > published_ns:
+                if name not in self._founding:
+                    continue  # a late joiner: not waited for before it acknowledges
                 t = 0
-            least = min(least, t)
+            least = t if least is None else min(least, t)
+        if least is None:
+            return None if not ackers or published_ns == 0 else published_ns
         return least
 
     def forget(self) -> None:

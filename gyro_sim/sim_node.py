@@ -19,6 +19,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -27,11 +28,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from .cli import ArgumentParser, fail, ros_args_split
+from .cli import ArgumentParser, fail, ros_args_split, stop_signals
 from .errors import GyroSimError, ParamsError
 from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
 from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
 from .params import SIM_NODE, SIM_PARAMS, ParamSpec, load_params_file
+from .spinning import spin_until_done
 
 __all__ = ["GyroSimNode", "main", "descriptor", "config_yaml", "TOPIC_CLOCK", "TOPIC_GIMBAL", "TOPIC_SPIN_AXIS",
            "TOPIC_CONFIG"]
@@ -47,7 +49,7 @@ BATCH = 50
 #: Timer period when running as fast as allowed, s.
 FAST_PERIOD_S = 0.001
 #: How long the last samples may take to reach every matched reader at exit, s.
-DRAIN_TIMEOUT_S = 5.0
+DRAIN_TIMEOUT_S = 2.0
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -107,6 +109,8 @@ class GyroSimNode(Node):
         #: the sample after which the run ends (None: until stopped)
         self.limit: Optional[int] = int(self.values["revolutions"]) * self.samples_per_revolution or None
         self.published = 0
+        #: why the run ended early, if it did
+        self.error: Optional[str] = None
         self.finished = Future()
 
         self._pub_clock = self.create_publisher(ClockMsg, TOPIC_CLOCK, DATA_QOS)
@@ -218,8 +222,13 @@ class GyroSimNode(Node):
             n = min(n, due)
         if self.limit is not None:
             n = min(n, self.limit - self.published)
-        for _ in range(max(0, n)):
-            self._step_and_publish()
+        try:
+            for _ in range(max(0, n)):
+                self._step_and_publish()
+        except GyroSimError as exc:  # the model cannot go on (e.g. a gyrocompass axis at the vertical)
+            self.error = f"stopped at sample {self.published}: {exc}"
+            self.get_logger().error(self.error)
+            self.request_stop()
 
     def _ready(self) -> bool:
         """Before the first sample: the awaited acknowledgers are on the graph and
@@ -227,6 +236,7 @@ class GyroSimNode(Node):
         need = int(self.values["wait_for_ackers"])
         ackers = len(self._acks.ackers())
         if ackers >= need and self._pub_gimbal.get_subscription_count() >= ackers:
+            self._acks.begin()
             return True
         if not self._waiting_logged:
             self.get_logger().info(f"waiting for {need} acknowledging subscriber(s) on /gyro/ack")
@@ -260,8 +270,9 @@ class GyroSimNode(Node):
             # What the acks do not cover (the other topics' last samples, and
             # non-acknowledging subscribers) must at least reach the readers'
             # caches before this process and its writers go away.
+            deadline = time.monotonic() + DRAIN_TIMEOUT_S
             for pub in (self._pub_clock, self._pub_gimbal, self._pub_axis, self._pub_config):
-                pub.wait_for_all_acked(Duration(seconds=DRAIN_TIMEOUT_S))
+                pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
             self.get_logger().info(
                 f"done: {self.published} samples ({self.published / self.samples_per_revolution:g} revolutions)")
             self.finished.set_result(self.published)
@@ -300,20 +311,25 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         # the scenario first, so that the user's own --ros-args override it
         ros = ["--ros-args", "--params-file", str(path), *ros[1:]]
     _check_params_files(parser.prog, ros)
-    rclpy.init(args=[parser.prog, *ros])
-    node = None
-    try:
+    with stop_signals(restore=False) as stop:
+        rclpy.init(args=[parser.prog, *ros], signal_handler_options=SignalHandlerOptions.NO)
+        node = None
         try:
-            node = GyroSimNode()
-        except (rclpy.exceptions.ParameterException, ParamsError) as exc:
-            fail(parser.prog, str(exc))
-        rclpy.spin_until_future_complete(node, node.finished)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            try:
+                node = GyroSimNode()
+            except (rclpy.exceptions.ParameterException, ParamsError) as exc:
+                fail(parser.prog, str(exc))
+            # SIGINT/SIGTERM: publish no more, let the acknowledging subscribers catch up, exit 0
+            spin_until_done([node], node.finished.done, stop, on_stop=node.request_stop)
+        except ExternalShutdownException:
+            pass
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+    if node is not None and node.error:
+        print(f"{parser.prog}: error: {node.error}", file=sys.stderr)
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":

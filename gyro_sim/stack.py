@@ -20,9 +20,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO
 
-from .cli import ArgumentParser, add_scenario_args, params_path, ros_args_split, run
+from .cli import ArgumentParser, add_scenario_args, params_path, ros_args_split, run, stop_signals
 from .errors import GyroSimError, ParamsError
 from .params import SIM_NODE, load_params_file, resolve
+from .spinning import spin_until_done
 
 __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
@@ -90,17 +91,26 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
               ros_args: Sequence[str] = ()) -> StackResult:
     """Run the three nodes in one executor; return the contract's result keys."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from .recording.writer import BagWriter
+
+    writer = BagWriter(bag) if bag is not None else None  # refuses an existing directory before DDS starts
+    sim_values = dict(values, revolutions=max_revolutions, wait_for_ackers=2 if writer else 1)
+    with stop_signals() as stop:
+        rclpy.init(args=["gyro_stack", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+        return _run_nodes(sim_values, monitor_options, writer, bag, progress, stop)
+
+
+def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writer: Any, bag: Optional[Path],
+               progress: Optional[Progress], stop: List[int]) -> StackResult:
+    import rclpy
     from rclpy.parameter import Parameter
 
     from gyro_monitor.node import GyroMonitorNode
 
-    from .recording.writer import BagWriter
     from .sim_node import GyroSimNode
 
-    writer = BagWriter(bag) if bag is not None else None  # refuses an existing directory before DDS starts
-    sim_values = dict(values, revolutions=max_revolutions, wait_for_ackers=2 if writer else 1)
-    rclpy.init(args=["gyro_stack", *ros_args])
     nodes: List[Any] = []
     t0 = time.monotonic()
     try:
@@ -114,32 +124,34 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
 
             recorder = Recorder(writer)
             nodes.append(recorder)
-        executor = SingleThreadedExecutor()
-        for node in nodes:
-            executor.add_node(node)
-
         hold = int(monitor.options.get("hold_revolutions", 3))
-        held_state, held_since = None, 0
-        while not sim.finished.done():
-            executor.spin_once(timeout_sec=0.05)
+        held = {"state": None, "since": 0}
+
+        def each() -> None:
+            """After every callback: progress, and the end of the run once the verdict settles."""
+            if recorder is not None and recorder.error is not None:
+                raise GyroSimError(f"recording failed: {recorder.error}")
             est = monitor.estimator
             if est is None:
-                continue
+                return
             verdict = est.verdict()
             revs = int(getattr(est, "revolutions", 0) or est.summary().get("revolutions") or 0)
             if progress is not None:
-                progress.update(revs, verdict.values.get("rho_mean_deg") if isinstance(
-                    verdict.values.get("rho_mean_deg"), float) else None, verdict.state)
+                rho = verdict.values.get("rho_mean_deg")
+                progress.update(revs, rho if isinstance(rho, float) else None, verdict.state)
             if sim.limit is not None and sim.published < sim.limit:
-                if verdict.state != held_state:
-                    held_state, held_since = verdict.state, revs
+                if verdict.state != held["state"]:
+                    held["state"], held["since"] = verdict.state, revs
                 if verdict.state == "CONVERGED" or (
-                        verdict.state in SETTLED_STATES and revs - held_since >= hold):
+                        verdict.state in SETTLED_STATES and revs - held["since"] >= hold):
                     sim.request_stop()
-            if recorder is not None and recorder.error is not None:
-                raise GyroSimError(f"recording failed: {recorder.error}")
+
+        # SIGINT/SIGTERM: the simulator stops and drains; the bag and the table are still written
+        spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each)
         # the simulator has drained: monitor and recorder acknowledged every sample
         wall_s = time.monotonic() - t0
+        if monitor.estimator is None:
+            raise GyroSimError("the monitor never received the simulator's configuration")
         summary = monitor.estimator.summary()
         if progress is not None:
             rho = summary.get("rho_mean_deg")
@@ -152,6 +164,7 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
             "rho_mean_deg": summary.get("rho_mean_deg"),
             "predicted": summary.get("predicted"),
             "samples_published": sim.published,
+            "simulator_error": sim.error,
             "samples_recorded": 0,
             "bag": None,
             "message": summary.get("message"),
@@ -235,41 +248,46 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     args = parser.parse_args(own)
 
     def body() -> int:
-        from gyro_monitor.cli import parse_settings
-        from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
-
-        path = params_path(args)
-        overrides = load_params_file(path, SIM_NODE) if path else {}
-        monitor_options = load_params_file(path, MONITOR_NODE, MONITOR_PARAMS) if path else {}
-        set_options, set_values = parse_settings(args.set)
-        overrides.update(set_values)
-        monitor_options.update(set_options)
-        values = resolve(overrides)
-        if args.revolutions is not None and args.revolutions <= 0:
-            raise ParamsError(f"--revolutions must be a positive number of revolutions, got {args.revolutions}")
-        max_revs = args.revolutions or values["revolutions"] or DEFAULT_MAX_REVOLUTIONS
-        name = args.scenario or (path.stem if args.params else DEFAULT_SCENARIO)
-        bag = None
-        if not args.no_bag:
-            bag = args.output or Path("runs") / f"{name}_{datetime.now():%Y%m%d_%H%M%S}"
-            if bag.exists():
-                raise ParamsError(f"{bag}: already exists; choose another --output")
-            bag.parent.mkdir(parents=True, exist_ok=True)
-        progress = Progress(sys.stderr, max_revs, enabled=not args.quiet)
-        result = run_stack(values, monitor_options, bag, max_revs, progress, ros)
-        if bag is not None and not args.no_plot:
-            from .plot import plot_bag
-
-            figure = bag.parent / f"{bag.name}.png"
-            plot_bag(bag, figure, summary=result)
-            result["figure"] = str(figure)
-        if args.json:
-            print(json.dumps(_jsonable(result), indent=2))
-        else:
-            print(format_table(result))
-        return 0
+        with stop_signals(restore=False):  # a signal after the run must not kill the figure and table
+            return _main_body(args, ros)
 
     run(parser.prog, body)
+
+
+def _main_body(args, ros: Sequence[str]) -> int:
+    from gyro_monitor.cli import parse_settings
+    from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
+
+    path = params_path(args)
+    overrides = load_params_file(path, SIM_NODE) if path else {}
+    monitor_options = load_params_file(path, MONITOR_NODE, MONITOR_PARAMS) if path else {}
+    set_options, set_values = parse_settings(args.set)
+    overrides.update(set_values)
+    monitor_options.update(set_options)
+    values = resolve(overrides)
+    if args.revolutions is not None and args.revolutions <= 0:
+        raise ParamsError(f"--revolutions must be a positive number of revolutions, got {args.revolutions}")
+    max_revs = args.revolutions or values["revolutions"] or DEFAULT_MAX_REVOLUTIONS
+    name = args.scenario or (path.stem if args.params else DEFAULT_SCENARIO)
+    bag = None
+    if not args.no_bag:
+        bag = args.output or Path("runs") / f"{name}_{datetime.now():%Y%m%d_%H%M%S}"
+        if bag.exists():
+            raise ParamsError(f"{bag}: already exists; choose another --output")
+        bag.parent.mkdir(parents=True, exist_ok=True)
+    progress = Progress(sys.stderr, max_revs, enabled=not args.quiet)
+    result = run_stack(values, monitor_options, bag, max_revs, progress, ros)
+    if bag is not None and not args.no_plot:
+        from .plot import plot_bag
+
+        figure = bag.parent / f"{bag.name}.png"
+        plot_bag(bag, figure, summary=result)
+        result["figure"] = str(figure)
+    if args.json:
+        print(json.dumps(_jsonable(result), indent=2))
+    else:
+        print(format_table(result))
+    return 0
 
 
 if __name__ == "__main__":

@@ -29,7 +29,6 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    Metadata,
     MetadataIndex,
     Schema,
     Statistics,

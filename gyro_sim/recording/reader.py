@@ -26,7 +26,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, NamedTuple, Optional, Tuple, Union
+from typing import Dict, Iterable, Iterator, List, NamedTuple, Optional, Union
 
 from mcap.opcode import Opcode
 from mcap.records import Channel, Schema, Statistics

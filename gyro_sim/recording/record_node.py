@@ -294,7 +294,7 @@ def _record(args, ros_args: List[str]) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    with stop_signals() as stop:
+    with stop_signals(restore=False) as stop:
         rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
         node = None
         try:

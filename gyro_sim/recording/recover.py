@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, List, Optional, Union
 
-from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Schema
 
 from ..errors import BagError

@@ -246,13 +246,14 @@ def _replay(args, ros_args: List[str]) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    with stop_signals() as stop:
+    with stop_signals(restore=False) as stop:
         rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
         node = None
         try:
             node = rclpy.create_node("gyro_replay")
             player = _Player(node, reader, args, stop)
             player.wait_for_subscribers(args.delay, args.wait_for_ackers)
+            player.tracker.begin()  # the acknowledgers present now are waited for from the first message
             ackers = sorted(player.tracker.ackers())
             node.get_logger().info(f"playing {reader.message_count} messages at rate {args.rate:g}; "
                                    f"acknowledging subscribers: {', '.join(ackers) or 'none'}")
