@@ -21,10 +21,10 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from gyro_sim.cli import ArgumentParser, fail, ros_args_split, run
+from gyro_sim.cli import ArgumentParser, check_params_files, fail, ros_args_split, run
 from gyro_sim.errors import BagError, GyroSimError, ParamsError
 from gyro_sim.model.stepper import sample_period_s
-from gyro_sim.params import SIM_PARAMS, load_params_file, node_section, resolve
+from gyro_sim.params import SIM_PARAMS, resolve
 
 from .params import MONITOR_NODE, MONITOR_PARAMS, resolve_options
 from .verdict import make_estimator
@@ -37,7 +37,6 @@ TOPIC_CONFIG = "/gyro/config"
 _MONITOR = {s.name: s for s in MONITOR_PARAMS}
 _SIM = {s.name: s for s in SIM_PARAMS}
 #: rclpy's own parameters a params file for this node may set
-_RCLPY_PARAMS = {"use_sim_time"}
 
 
 def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]]:
@@ -155,25 +154,6 @@ def format_summary(summary: Dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _check_params_files(ros: Sequence[str]) -> None:
-    """Every ``--params-file`` checked for this node before rclpy reads it: one clear line, exit 2."""
-    specs = (*MONITOR_PARAMS, *SIM_PARAMS)
-    for i, arg in enumerate(ros):
-        if arg != "--params-file":
-            continue
-        if i + 1 >= len(ros):
-            fail(PROG, "--params-file needs a file name")
-        path = ros[i + 1]
-        try:
-            values = load_params_file(path, MONITOR_NODE, specs=specs, strict=False)
-            doc = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-        except (ParamsError, OSError, yaml.YAMLError) as exc:
-            fail(PROG, str(exc))
-        for name in node_section(doc, MONITOR_NODE, path):
-            if name not in values and name not in _RCLPY_PARAMS:
-                fail(PROG, f"{path}: unknown parameter {name!r} for node {MONITOR_NODE}")
-
-
 def _run_node(ros: List[str]) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -184,7 +164,7 @@ def _run_node(ros: List[str]) -> None:
 
     from .node import GyroMonitorNode
 
-    _check_params_files(ros)
+    check_params_files(PROG, ros, MONITOR_NODE, (*MONITOR_PARAMS, *SIM_PARAMS))
     # our own SIGINT/SIGTERM handling: rclpy's would invalidate the context mid-callback
     with stop_signals(restore=False) as stop:
         rclpy.init(args=[PROG, *ros], signal_handler_options=SignalHandlerOptions.NO)

@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any, Callable, Dict, Iterator, List, NoReturn, Optional, Sequence
 
 from .errors import GyroSimError
-from .params import SIM_NODE, load_params_file
+from .params import SIM_NODE, USE_SIM_TIME, ParamSpec, load_params_file
 from .resources import scenario_file
 
-__all__ = ["stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
+__all__ = ["check_params_files", "stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
 
 EXIT_USAGE = 2
 
@@ -68,6 +68,23 @@ def ros_args_split(argv: Sequence[str]) -> tuple[List[str], List[str]]:
         i = argv.index("--ros-args")
         return argv[:i], argv[i:]
     return argv, []
+
+
+def check_params_files(prog: str, ros_args: Sequence[str], node: str, specs: Sequence[ParamSpec] = ()) -> None:
+    """Every ``--params-file`` in ``ros_args`` checked before rclpy reads it: one line, exit 2.
+
+    rcl parses the whole file for every node, so the whole file must be
+    sound; the section for ``node`` may set only ``specs`` (and use_sim_time).
+    """
+    for i, arg in enumerate(ros_args):
+        if arg != "--params-file":
+            continue
+        if i + 1 >= len(ros_args):
+            fail(prog, "--params-file needs a file name")
+        try:
+            load_params_file(ros_args[i + 1], node, (*specs, USE_SIM_TIME))
+        except GyroSimError as exc:
+            fail(prog, str(exc))
 
 
 def run(prog: str, body: Callable[[], Optional[int]]) -> NoReturn:

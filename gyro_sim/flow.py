@@ -110,7 +110,7 @@ class AckTracker:
         self._node = node
         self._acked: Dict[str, int] = {}
         self._expected: frozenset = frozenset()
-        self._founding: frozenset = frozenset()
+        self._founding: Optional[frozenset] = None
         self._graph_period_ns = int(graph_period_s * 1e9)
         self._graph_checked_ns = -self._graph_period_ns
         node.create_subscription(Header, ACK_TOPIC, self._on_ack, ACK_QOS)
@@ -146,16 +146,18 @@ class AckTracker:
         restarted simulator) and counts as nothing acked yet.
         """
         ackers = self.ackers()
-        least: Optional[int] = None
+        if not ackers:
+            return None
+        # before begin(), every acknowledger on the graph is waited for
+        founding = ackers if self._founding is None else self._founding
+        least = published_ns
         for name in ackers:
             t = self._acked.get(name)
             if t is None or t > published_ns:
-                if name not in self._founding:
+                if name not in founding:
                     continue  # a late joiner: not waited for before it acknowledges
                 t = 0
-            least = t if least is None else min(least, t)
-        if least is None:
-            return None if not ackers or published_ns == 0 else published_ns
+            least = min(least, t)
         return least
 
     def forget(self) -> None:

@@ -22,6 +22,8 @@ __all__ = [
     "ParamSpec",
     "SIM_PARAMS",
     "SIM_NODE",
+    "USE_SIM_TIME",
+    "check_document",
     "check_value",
     "check_values",
     "load_params_file",
@@ -121,7 +123,10 @@ def _check_number(spec: ParamSpec, value: Any, kind: type) -> Optional[str]:
     return None
 
 
-_T = 1e3  # torques are dimensionless and O(0.01..0.1); allow far more, refuse nonsense
+# Torques are dimensionless, O(0.01..0.1) in real instruments (seed 000, section 3);
+# the precessional model needs them well below 1, and the integrator's default
+# step keeps its accuracy up to 1 (test_model.py): beyond that is refused.
+_T = 1.0
 
 SIM_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("model", "esg", "which gyroscope: esg (seed 000) or gyrocompass (seed 002)",
@@ -178,6 +183,9 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
 )
 
 _BY_NAME: Dict[str, ParamSpec] = {s.name: s for s in SIM_PARAMS}
+
+#: rclpy's own parameter, which every node has
+USE_SIM_TIME = ParamSpec("use_sim_time", False, "run on /clock instead of the system clock")
 
 
 def check_value(name: str, value: Any, specs: Mapping[str, ParamSpec] = _BY_NAME) -> Optional[str]:
@@ -239,6 +247,36 @@ def node_section(doc: Any, node: str, source: str) -> Dict[str, Any]:
     return merged
 
 
+def check_document(doc: Any, source: str) -> None:
+    """What rcl needs of the *whole* file, whichever node reads it: a mapping of node
+    names (or namespaces) to ``ros__parameters`` mappings, with no value left empty."""
+    if doc is None:
+        return
+    if not isinstance(doc, dict):
+        raise ParamsError(f"{source}: expected a mapping of node names to ros__parameters, got {type(doc).__name__}")
+
+    def walk(section: Any, where: str) -> None:
+        if not isinstance(section, dict):
+            raise ParamsError(f"{source}: {where} must be a mapping with ros__parameters, got {section!r}")
+        if "ros__parameters" in section:
+            params = section["ros__parameters"] or {}
+            if not isinstance(params, dict):
+                raise ParamsError(f"{source}: {where}.ros__parameters must be a mapping, got {type(params).__name__}")
+            for name, value in params.items():
+                if value is None:
+                    raise ParamsError(f"{source}: {where}.ros__parameters.{name} has no value")
+            return
+        if not section:
+            raise ParamsError(f"{source}: section {where!r} has no 'ros__parameters' mapping")
+        for key, sub in section.items():
+            if not isinstance(sub, dict):
+                raise ParamsError(f"{source}: section {where!r} has no 'ros__parameters' mapping")
+            walk(sub, f"{where}.{key}")  # a namespace
+
+    for key, section in doc.items():
+        walk(section, str(key))
+
+
 def load_params_file(path: "str | Path", node: str = SIM_NODE,
                      specs: Sequence[ParamSpec] = SIM_PARAMS, strict: bool = True) -> Dict[str, Any]:
     """Read and check one node's parameters from a ROS 2 params file.
@@ -260,6 +298,7 @@ def load_params_file(path: "str | Path", node: str = SIM_NODE,
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ParamsError(f"{path}: not valid YAML{where}: {problem}") from None
+    check_document(doc, str(path))
     values = node_section(doc, node, str(path))
     table = {s.name: s for s in specs}
     if strict:

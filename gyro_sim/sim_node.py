@@ -28,11 +28,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from .cli import ArgumentParser, fail, ros_args_split, stop_signals
+from .cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
 from .errors import GyroSimError, ParamsError
 from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
 from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
-from .params import SIM_NODE, SIM_PARAMS, ParamSpec, load_params_file
+from .params import SIM_NODE, SIM_PARAMS, ParamSpec
 from .spinning import spin_until_done
 
 __all__ = ["GyroSimNode", "main", "descriptor", "config_yaml", "TOPIC_CLOCK", "TOPIC_GIMBAL", "TOPIC_SPIN_AXIS",
@@ -278,18 +278,6 @@ class GyroSimNode(Node):
             self.finished.set_result(self.published)
 
 
-def _check_params_files(prog: str, ros_args: Sequence[str]) -> None:
-    """Validate every ``--params-file`` before rclpy reads it: one clear line, exit 2."""
-    for i, arg in enumerate(ros_args):
-        if arg == "--params-file":
-            if i + 1 >= len(ros_args):
-                fail(prog, "--params-file needs a file name")
-            try:
-                load_params_file(ros_args[i + 1], SIM_NODE)
-            except ParamsError as exc:
-                fail(prog, str(exc))
-
-
 def main(argv: Optional[Sequence[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     own, ros = ros_args_split(argv)
@@ -310,7 +298,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             fail(parser.prog, str(exc))
         # the scenario first, so that the user's own --ros-args override it
         ros = ["--ros-args", "--params-file", str(path), *ros[1:]]
-    _check_params_files(parser.prog, ros)
+    check_params_files(parser.prog, ros, SIM_NODE, SIM_PARAMS)
     with stop_signals(restore=False) as stop:
         rclpy.init(args=[parser.prog, *ros], signal_handler_options=SignalHandlerOptions.NO)
         node = None

@@ -204,3 +204,15 @@ def test_alpha_form_equals_vector_form_hypothesis(m, rpy, latitude, rho0, sigma0
     if (m[4] or m[5]) and np.max(np.abs(ref @ outer)) > 0.999:
         return
     assert np.max(np.abs(ks[:, 2] - ref[:, 2])) <= 1e-8
+
+
+def test_accuracy_holds_up_to_the_largest_torques_the_parameters_allow():
+    """params.py refuses |m| > 1; at 1 the default step still meets the documented accuracy."""
+    from gyro_sim.params import SIM_PARAMS
+
+    bound = max(s.max for s in SIM_PARAMS if s.name in ("m11", "m12", "m21", "m22", "mc1", "mc2"))
+    assert bound == 1.0
+    params = EsgParams(m11=bound, m12=-bound, m21=bound, m22=bound, mc1=bound / 2, mc2=-bound / 2)
+    ks, _ = run_alpha(params, 60.0, 0.0, 3)
+    ref = run_vector(params, 60.0, 0.0, 3)
+    assert np.max(np.abs(ks[:, 2] - ref[:, 2])) <= 1e-8

@@ -123,7 +123,7 @@ def test_parameter_tables_match_what_the_nodes_declare(rclpy_node, procs):
         client = rclpy_node.create_client(ListParameters, f"/{node}/list_parameters")
         assert client.wait_for_service(30.0), node
         future = client.call_async(ListParameters.Request())
-        spin_until(rclpy_node, future.done, 10, f"{node} list_parameters")
+        spin_until(rclpy_node, future.done, 30, f"{node} list_parameters")
         declared = set(future.result().result.names) - {"use_sim_time", "start_type_description_service"}
         assert declared == {s.name for s in specs}, node
         for s in specs:

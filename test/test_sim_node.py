@@ -259,7 +259,7 @@ def test_a_torque_change_takes_effect_at_the_next_step(rclpy_node, procs):
 
 
 def test_integers_given_for_doubles_are_stored_as_doubles(rclpy_node, procs):
-    """`-p latitude_deg:=55` or `ros2 param set /gyro_sim m22 2`: tools then see the declared type."""
+    """`-p latitude_deg:=55` or `ros2 param set /gyro_sim m22 1`: tools then see the declared type."""
     from rcl_interfaces.msg import ParameterType
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter_client import AsyncParameterClient
@@ -268,11 +268,11 @@ def test_integers_given_for_doubles_are_stored_as_doubles(rclpy_node, procs):
                  name="sim")
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
-    (result,) = _set(rclpy_node, client, m22=2)
+    (result,) = _set(rclpy_node, client, m22=1)
     assert result.successful, result.reason
     raw = rclpy_node.create_client(GetParameters, f"/{SIM_NODE}/get_parameters")
     future = raw.call_async(GetParameters.Request(names=["latitude_deg", "real_time_factor", "m22"]))
     spin_until(rclpy_node, future.done, 10, "get_parameters")
     values = future.result().values
     assert [v.type for v in values] == [ParameterType.PARAMETER_DOUBLE] * 3
-    assert [v.double_value for v in values] == [55.0, 1.0, 2.0]
+    assert [v.double_value for v in values] == [55.0, 1.0, 1.0]

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Set
 
-from ..cli import ArgumentParser, ros_args_split, run, stop_signals
+from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
 from ..errors import BagError
 from .metadata import QosProfile
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -43,12 +43,16 @@ GYRO_PREFIX = "/gyro/"
 EXCLUDED_BY_DEFAULT = frozenset({"/gyro/ack"})
 #: The simulator's per-sample topics (CONTRACT.md): what the recorder acknowledges.
 PER_SAMPLE_TOPICS = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
-#: Types fixed by the contract: subscribed before their publisher exists, so a
-#: simulator started after the recorder loses no early sample.
+#: Per-sample (volatile) topics whose types the contract fixes: subscribed before
+#: their publisher exists, so a simulator or monitor started after the recorder
+#: loses no early message.  (Latched topics wait for their publisher: a
+#: transient-local reader would not match a volatile writer.)
 CONTRACT_TYPES = {
     "/clock": "rosgraph_msgs/msg/Clock",
     "/gyro/gimbal": "sensor_msgs/msg/JointState",
     "/gyro/spin_axis": "geometry_msgs/msg/Vector3Stamped",
+    "/gyro/cone_angle": "std_msgs/msg/Float64",
+    "/gyro/cone_angle_mean": "std_msgs/msg/Float64",
 }
 GRAPH_PERIOD_S = 0.25
 FLUSH_PERIOD_S = 0.1  # below the writer's 1 s chunk age, so no chunk stays open much longer
@@ -336,6 +340,7 @@ def _recover(args) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> None:
     own, ros_args = ros_args_split(sys.argv[1:] if argv is None else argv)
     args = parse_args(own)
+    check_params_files(PROG, ros_args, "gyro_record")  # before a bag directory or DDS exists
     run(PROG, lambda: _recover(args) if args.recover is not None else _record(args, ros_args))
 
 

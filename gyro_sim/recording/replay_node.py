@@ -27,7 +27,7 @@ from collections import deque
 from pathlib import Path
 from typing import Deque, Dict, List, Optional, Sequence
 
-from ..cli import ArgumentParser, ros_args_split, run, stop_signals
+from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
 from ..errors import BagError
 from .metadata import TopicInfo
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -277,6 +277,7 @@ def _replay(args, ros_args: List[str]) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> None:
     own, ros_args = ros_args_split(sys.argv[1:] if argv is None else argv)
     args = parse_args(own)
+    check_params_files(PROG, ros_args, "gyro_replay")  # before a bag directory or DDS exists
     run(PROG, lambda: _replay(args, ros_args))
 
 
