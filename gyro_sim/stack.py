@@ -29,6 +29,8 @@ __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
 DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
+#: how often the run loop looks at the verdict, wall s
+VERDICT_PERIOD_S = 0.05
 #: verdicts that end a run once held (CONVERGED holds by itself)
 SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK")
 
@@ -125,15 +127,18 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             recorder = Recorder(writer)
             nodes.append(recorder)
         hold = int(monitor.options.get("hold_revolutions", 3))
-        held = {"state": None, "since": 0}
+        held = {"state": None, "since": 0, "checked": 0.0}
 
         def each() -> None:
-            """After every callback: progress, and the end of the run once the verdict settles."""
+            """Between callbacks, at most every VERDICT_PERIOD_S: progress, and the end of
+            the run once the verdict settles (a verdict is not free; samples are)."""
             if recorder is not None and recorder.error is not None:
                 raise GyroSimError(f"recording failed: {recorder.error}")
+            now = time.monotonic()
             est = monitor.estimator
-            if est is None:
+            if est is None or now - held["checked"] < VERDICT_PERIOD_S:
                 return
+            held["checked"] = now
             verdict = est.verdict()
             revs = int(getattr(est, "revolutions", 0) or est.summary().get("revolutions") or 0)
             if progress is not None:
