@@ -118,7 +118,10 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
     try:
         sim = GyroSimNode(parameter_overrides=[Parameter(k, value=v) for k, v in sim_values.items()])
         nodes.append(sim)
-        monitor = GyroMonitorNode(parameter_overrides=[Parameter(k, value=v) for k, v in monitor_options.items()])
+        # In one process the monitor needs no /clock subscription of its own: its stamps
+        # come from the samples, its timers are wall-clock; that saves a take per sample.
+        monitor = GyroMonitorNode(parameter_overrides=[Parameter("use_sim_time", value=False)] + [
+            Parameter(k, value=v) for k, v in monitor_options.items()])
         nodes.append(monitor)
         recorder = None
         if writer is not None:
