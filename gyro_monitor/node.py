@@ -123,6 +123,8 @@ class GyroMonitorNode(Node):
         self.estimator: Optional[Estimator] = None
         self.values: Optional[Dict[str, Any]] = None
         self.samples_received = 0
+        #: messages published per topic (what a recorder in the same run should hold)
+        self.published: Dict[str, int] = {TOPIC_CONE_ANGLE: 0, TOPIC_CONE_ANGLE_MEAN: 0}
         self._pending: Deque[Tuple[int, Tuple[float, ...]]] = deque(maxlen=DATA_DEPTH)
         self._dropped_before_config = 0
         self._revs = 0
@@ -226,6 +228,7 @@ class GyroMonitorNode(Node):
         if accepted:
             self._last_ns = t_ns
             self._pub_cone.publish(Float64(data=math.radians(est.instantaneous_deg())))
+            self.published[TOPIC_CONE_ANGLE] += 1
         revs = getattr(est, "revolutions", None)
         if isinstance(revs, int) and revs != self._revs:
             self._revs = revs
@@ -238,6 +241,7 @@ class GyroMonitorNode(Node):
         mean = history[-1].mean_rho_deg if history else getattr(est, "rho_mean_deg", None)
         if mean is not None:
             self._pub_mean.publish(Float64(data=math.radians(mean)))
+            self.published[TOPIC_CONE_ANGLE_MEAN] += 1
         self._publish_verdict()
 
     # -- verdict out ------------------------------------------------------
@@ -258,6 +262,7 @@ class GyroMonitorNode(Node):
                 mean = self.estimator.summary().get("rho_mean_deg")
                 if mean is not None:
                     self._pub_mean.publish(Float64(data=math.radians(mean)))
+                    self.published[TOPIC_CONE_ANGLE_MEAN] += 1
         self._publish_verdict()
 
     def _stamp(self, msg_stamp) -> bool:

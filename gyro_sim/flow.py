@@ -20,6 +20,7 @@ do not slow the simulator and see whatever their queues keep.
 
 from __future__ import annotations
 
+import time
 from typing import Dict, Optional
 
 from rclpy.node import Node
@@ -29,6 +30,10 @@ from std_msgs.msg import Header
 __all__ = ["ACK_TOPIC", "ACK_QOS", "DATA_QOS", "DATA_DEPTH", "LATCHED_QOS", "Acker", "AckTracker", "stamp_ns", "to_time"]
 
 ACK_TOPIC = "/gyro/ack"
+
+#: What the graph reports for a publisher whose participant's node names are not
+#: discovered yet (rmw's placeholder); its acks would carry the real name.
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 #: Queue depth of every per-sample topic; larger than the largest ack_window.
 DATA_DEPTH = 1000
@@ -106,27 +111,41 @@ class Acker:
 class AckTracker:
     """The simulator's side: how far the slowest acknowledging subscriber is."""
 
-    def __init__(self, node: Node, graph_period_s: float = 0.1):
+    def __init__(self, node: Node, graph_period_s: float = 0.1, absent_grace_s: float = 1.0):
         self._node = node
         self._acked: Dict[str, int] = {}
         self._expected: frozenset = frozenset()
         self._founding: Optional[frozenset] = None
+        self._last_seen_ns: Dict[str, int] = {}
         self._graph_period_ns = int(graph_period_s * 1e9)
+        self._absent_grace_ns = int(absent_grace_s * 1e9)
         self._graph_checked_ns = -self._graph_period_ns
         node.create_subscription(Header, ACK_TOPIC, self._on_ack, ACK_QOS)
 
     def _on_ack(self, msg: Header) -> None:
         self._acked[msg.frame_id] = stamp_ns(msg.stamp)
+        self._last_seen_ns[msg.frame_id] = time.monotonic_ns()
 
     def ackers(self) -> frozenset:
-        """Fully qualified names of the nodes that publish on /gyro/ack (graph cached briefly)."""
-        now = self._node.get_clock().now().nanoseconds
+        """Fully qualified names of the nodes that publish on /gyro/ack (graph cached briefly).
+
+        A node stays expected until it has been missing from the graph (and
+        silent) for ``absent_grace_s``: graph queries can miss a participant
+        for a moment, and dropping a live acknowledger would let the
+        simulator run past it.
+        """
+        now = time.monotonic_ns()
         if now - self._graph_checked_ns >= self._graph_period_ns:
-            names = set()
             for info in self._node.get_publishers_info_by_topic(ACK_TOPIC):
+                if info.node_name == UNKNOWN_NODE:
+                    continue  # discovered before its node's name: not an acknowledger we can match yet
                 ns = info.node_namespace.rstrip("/")
-                names.add(f"{ns}/{info.node_name}")
-            self._expected = frozenset(names)
+                self._last_seen_ns[f"{ns}/{info.node_name}"] = now
+            expected = frozenset(n for n, t in self._last_seen_ns.items() if now - t <= self._absent_grace_ns)
+            if expected != self._expected:
+                self._node.get_logger().info(
+                    "acknowledging subscribers: " + (", ".join(sorted(expected)) or "none"))
+            self._expected = expected
             self._graph_checked_ns = now
         return self._expected
 

@@ -29,6 +29,8 @@ __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
 DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
+#: how long the recorder may take to catch up with the monitor's last outputs, s
+MONITOR_DRAIN_S = 5.0
 #: how often the run loop looks at the verdict, wall s
 VERDICT_PERIOD_S = 0.05
 #: verdicts that end a run once held (CONVERGED holds by itself)
@@ -155,7 +157,12 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
                     sim.request_stop()
 
         # SIGINT/SIGTERM: the simulator stops and drains; the bag and the table are still written
-        spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each)
+        if spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each) and recorder:
+            # The simulator has drained; the monitor's last outputs may still be on their way
+            # to the recorder.
+            deadline = time.monotonic() + MONITOR_DRAIN_S
+            spin_until_done(nodes, lambda: time.monotonic() > deadline or all(
+                writer.counts.get(t, 0) >= n for t, n in monitor.published.items()), stop)
         # the simulator has drained: monitor and recorder acknowledged every sample
         wall_s = time.monotonic() - t0
         if monitor.estimator is None:

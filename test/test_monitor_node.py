@@ -105,11 +105,16 @@ def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy
     sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/polar_focus.yaml",
                        "-p", "revolutions:=3", "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
     spin_until(node, lambda: "waiting for 1 acknowledging" in procs.log(sim), 30, "the simulator to wait")
-    procs.python("gyro_monitor.cli", "--ros-args", "-p", "mc2:=-0.03", "-p", "tolerance_deg:=0.2",
-                 name="monitor", env=ros_env)
+    monitor = procs.python("gyro_monitor.cli", "--ros-args", "-p", "mc2:=-0.03", "-p", "tolerance_deg:=0.2",
+                           name="monitor", env=ros_env)
     spin_until(node, lambda: sim.poll() is not None, 120, "the simulator to finish")
-    spin_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("samples_used") == "1080",
-               30, "diagnostics after the last sample")
+    used = lambda: diag_values(diag.messages[-1])[1].get("samples_used") if diag.messages else None  # noqa: E731
+    try:
+        spin_until(node, lambda: used() == "1080", 30, "diagnostics after the last sample")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; last samples_used {used()!r}; {len(diag.messages)} diagnostics; "
+                             f"{diag_values(diag.messages[-1])[1] if diag.messages else None}; monitor:\n"
+                             + procs.log(monitor)[-2000:]) from None
     status, values = diag_values(diag.messages[-1])
     phi = math.radians(55.8)
     a1c = 0.01 + 0.05 * math.cos(phi) - 0.02 * math.sin(2 * phi)
