@@ -223,18 +223,7 @@ def bare_ceiling(node, tmp: Path, trial_s: float, log) -> Tuple[float, float, Li
 # -- the stack -----------------------------------------------------------------------------------
 
 def _params_file(tmp: Path, spr: int) -> Path:
-    """moscow_stable at ``spr`` samples per revolution; the monitor never calls it settled."""
-    import yaml
-
-    from gyro_sim.params import load_params_file
-    from gyro_sim.resources import scenario_file
-
-    values = load_params_file(scenario_file("moscow_stable"))
-    values["samples_per_revolution"] = spr
-    path = tmp / "bench_live.yaml"
-    path.write_text(yaml.safe_dump({"gyro_sim": {"ros__parameters": values},
-                                    "gyro_monitor": {"ros__parameters": {"hold_revolutions": 1_000_000}}}))
-    return path
+    return support.write_unsettled_params(tmp / "bench_live.yaml", spr)
 
 
 def _bag_rate(bag: Path) -> Tuple[Dict[str, int], float, float]:

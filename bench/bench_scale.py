@@ -44,17 +44,7 @@ import support  # noqa: E402  (test/support.py: claimed ROS domains)
 
 
 def _params(tmp: Path, spr: int) -> Path:
-    import yaml
-
-    from gyro_sim.params import load_params_file
-    from gyro_sim.resources import scenario_file
-
-    values = load_params_file(scenario_file("moscow_stable"))
-    values["samples_per_revolution"] = spr
-    path = tmp / "scale.yaml"
-    path.write_text(yaml.safe_dump({"gyro_sim": {"ros__parameters": values},
-                                    "gyro_monitor": {"ros__parameters": {"hold_revolutions": 1_000_000}}}))
-    return path
+    return support.write_unsettled_params(tmp / "scale.yaml", spr)
 
 
 def _rss_kib(pid: int) -> int:

@@ -149,3 +149,18 @@ def spin_until(node, predicate: Callable[[], bool], timeout: float, what: str = 
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         rclpy.spin_once(node, timeout_sec=0.05)
+
+
+def write_unsettled_params(path: Path, spr: int) -> Path:
+    """moscow_stable at ``spr`` samples per revolution in a params file whose monitor never
+    calls the run settled (benchmarks run a fixed number of revolutions)."""
+    import yaml
+
+    from gyro_sim.params import load_params_file
+    from gyro_sim.resources import scenario_file
+
+    values = load_params_file(scenario_file("moscow_stable"))
+    values["samples_per_revolution"] = spr
+    path.write_text(yaml.safe_dump({"gyro_sim": {"ros__parameters": values},
+                                    "gyro_monitor": {"ros__parameters": {"hold_revolutions": 1_000_000}}}))
+    return path
