@@ -12,8 +12,11 @@ sample can be overwritten in any acknowledging subscriber's queue.
 Protocol, topic ``/gyro/ack`` (std_msgs/Header, reliable, volatile):
 ``frame_id`` is the acknowledging node's fully qualified name and ``stamp``
 the sim time of the last sample it has completely handled.  The simulator
-waits for every node that has a publisher on ``/gyro/ack``, so a monitor
-that is still starting holds the simulator back instead of missing samples.
+waits for every node that has a publisher on ``/gyro/ack`` when the run
+starts (``wait_for_ackers`` holds the start until enough are there), so a
+monitor that is still starting holds the simulator back instead of missing
+samples; one that joins a run under way is waited for from its first
+acknowledgement on.
 Tools that do not acknowledge (``ros2 topic echo``, PlotJuggler, Foxglove)
 do not slow the simulator and see whatever their queues keep.
 """
