@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from gyro_sim.cli import ArgumentParser, check_params_files, fail, ros_args_split, run
+from gyro_sim.cli import ArgumentParser, check_params_files, fail, json_safe, ros_args_split, run
 from gyro_sim.errors import BagError, GyroSimError, ParamsError
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import SIM_PARAMS, resolve
@@ -220,23 +219,12 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         summary = analyse_bag(args.bag, options, overrides, salvage=args.salvage)
         if args.json:
             out = {k: v for k, v in summary.items() if k not in ("values", "level", "message")}
-            print(json.dumps(_finite(out), indent=2, allow_nan=False))
+            print(json.dumps(json_safe(out), indent=2, allow_nan=False))
         else:
             print(format_summary(summary))
         return 0
 
     run(PROG, body)
-
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN: non-finite numbers become null."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -19,7 +20,7 @@ from .errors import GyroSimError
 from .params import SIM_NODE, USE_SIM_TIME, ParamSpec, load_params_file
 from .resources import scenario_file
 
-__all__ = ["check_params_files", "stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
+__all__ = ["json_safe", "check_params_files", "stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
 
 EXIT_USAGE = 2
 
@@ -126,3 +127,15 @@ def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
         if restore:
             for s, h in old.items():
                 signal.signal(s, h)
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` ready for strict JSON (``allow_nan=False``): non-finite floats become null,
+    mapping keys strings, tuples lists."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj

@@ -20,7 +20,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO
 
-from .cli import ArgumentParser, add_scenario_args, params_path, ros_args_split, run, stop_signals
+from .cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from .errors import GyroSimError, ParamsError
 from .params import SIM_NODE, load_params_file, resolve
 from .spinning import spin_until_done
@@ -246,16 +246,6 @@ def format_table(r: StackResult) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
-
-
 def main(argv: Optional[Sequence[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     own, ros = ros_args_split(argv)
@@ -299,7 +289,7 @@ def _main_body(args, ros: Sequence[str]) -> int:
         plot_bag(bag, figure, summary=result)
         result["figure"] = str(figure)
     if args.json:
-        print(json.dumps(_jsonable(result), indent=2))
+        print(json.dumps(json_safe(result), indent=2, allow_nan=False))
     else:
         print(format_table(result))
     return 0
