@@ -159,7 +159,7 @@ def _run_node(ros: List[str]) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     from gyro_sim.cli import stop_signals
-    from gyro_sim.spinning import spin_until_done
+    from gyro_sim.spinning import shutdown_rclpy, spin_until_done
 
     from .node import GyroMonitorNode
 
@@ -182,7 +182,7 @@ def _run_node(ros: List[str]) -> None:
                     v = node.estimator.verdict()
                     print(f"{v.state}: {v.message}", flush=True)
                 node.destroy_node()
-            rclpy.try_shutdown()
+            shutdown_rclpy()
 
 
 def _parser() -> argparse.ArgumentParser:

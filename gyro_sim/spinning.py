@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 from typing import Callable, Iterable, List, Optional
 
-__all__ = ["spin_until_done", "GRACE_S"]
+__all__ = ["spin_until_done", "shutdown_rclpy", "GRACE_S"]
 
 #: How long after the first signal the work may take to wind down, s.
 GRACE_S = 3.0
@@ -44,3 +44,22 @@ def spin_until_done(nodes: Iterable, done: Callable[[], bool], stop: List[int],
     finally:
         executor.shutdown(timeout_sec=0.0)
     return stopped_at is None
+
+
+def shutdown_rclpy() -> None:
+    """``rclpy.try_shutdown()``, keeping this process's own SIGINT/SIGTERM handlers.
+
+    rclpy's shutdown puts back, at the C level, the handlers it found when it
+    was loaded (the defaults), behind Python's back: a signal in the last
+    moments of a run would then kill the process.  Re-setting the handlers
+    Python still records re-installs them.
+    """
+    import signal
+
+    import rclpy
+
+    rclpy.try_shutdown()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(signum)
+        if handler is not None:
+            signal.signal(signum, handler)

@@ -23,7 +23,7 @@ from typing import Any, Dict, List, Optional, Sequence, TextIO
 from .cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from .errors import GyroSimError, ParamsError
 from .params import SIM_NODE, load_params_file, resolve
-from .spinning import spin_until_done
+from .spinning import shutdown_rclpy, spin_until_done
 
 __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
@@ -108,7 +108,6 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
 
 def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writer: Any, bag: Optional[Path],
                progress: Optional[Progress], stop: List[int]) -> StackResult:
-    import rclpy
     from rclpy.parameter import Parameter
 
     from gyro_monitor.node import GyroMonitorNode
@@ -194,7 +193,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
     finally:
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown()
+        shutdown_rclpy()
         if writer is not None:
             writer.finish()
     if writer is not None:

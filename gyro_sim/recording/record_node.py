@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Set
 
 from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
+from ..spinning import shutdown_rclpy
 from ..errors import BagError
 from .metadata import QosProfile
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -318,7 +319,7 @@ def _record(args, ros_args: List[str]) -> int:
                 info = None
             if node is not None:
                 node.destroy_node()
-            rclpy.try_shutdown()
+            shutdown_rclpy()
         counts = writer.counts if info is None else {t.name: t.message_count for t in info.topics}
         print(f"{PROG}: {args.output}: {sum(counts.values())} messages")
         for topic, n in sorted(counts.items()):
