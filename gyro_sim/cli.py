@@ -111,9 +111,10 @@ def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
     For nodes that must finish cleanly whatever stops them (write the bag's
     summary, drain a replay): their loop checks the list.  Use with
     ``rclpy.init(signal_handler_options=SignalHandlerOptions.NO)``.  An
-    executable that exits right after passes ``restore=False``, so that a
-    signal arriving while it tears down cannot turn a clean run into a
-    killed one.
+    executable that exits right after passes ``restore=False``: the signals
+    are then ignored from the end of the block on, so that one arriving while
+    it tears down cannot turn a clean run into a killed one (Python's own
+    finalization would put the default handlers back for the last moments).
     """
     stop: List[int] = []
 
@@ -124,9 +125,8 @@ def stop_signals(signums: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
     try:
         yield stop
     finally:
-        if restore:
-            for s, h in old.items():
-                signal.signal(s, h)
+        for s, h in old.items():
+            signal.signal(s, h if restore else signal.SIG_IGN)
 
 
 def json_safe(obj: Any) -> Any:

@@ -225,10 +225,12 @@ def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, signa
     rng = random.Random(seed)
     sig = SIGNALS[signame]
     bag = tmp_path / "stack_bag"
-    # far from the cycle and many revolutions: the verdict cannot settle before the signal
+    # many revolutions and a verdict that never settles: the run is under way when the signal
+    # comes (rho0 = 120 deg alone still converged within 29 revolutions, so CI once signalled
+    # a stack that was already exiting)
     stack = procs.python("gyro_sim.stack", "--scenario", "moscow_stable", "--revolutions", "400", "--no-plot",
                          "--quiet", "-o", str(bag), "--set", "rho0_deg=120", "--set", f"samples_per_revolution={SPR}",
-                         name="stack", env=ros_env)
+                         "--set", "hold_revolutions=1000000", name="stack", env=ros_env)
     mcap = bag / f"{bag.name}_0.mcap"
     deadline = time.monotonic() + 40
     while not (mcap.is_file() and mcap.stat().st_size > 20_000):

@@ -3,7 +3,8 @@
 Isolation: this pytest process's claimed ROS domain and localhost discovery
 (test/conftest.py); the subprocesses get the same environment.  The probe
 node subscribes before the simulator starts; the simulator waits for the
-monitor's acknowledgements (wait_for_ackers:=1), so no sample is lost.
+acknowledgements of the monitor (and of the probe, where it counts every
+cone angle), so no sample is lost.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool, Float64
 from visualization_msgs.msg import Marker, MarkerArray
@@ -40,11 +42,11 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
 
     from gyro_sim.flow import DATA_QOS, Acker, stamp_ns
 
-    acker, gimbal_stamps = Acker(node), []
+    acker, gimbal_stamps = None, []
 
     def ack() -> None:
         n = min(len(gimbal_stamps), len(cone.messages))
-        if n:
+        if n and acker is not None:
             acker.processed(gimbal_stamps[n - 1])
 
     node.create_subscription(JointState, "/gyro/gimbal", lambda m: (gimbal_stamps.append(stamp_ns(m.header.stamp)),
@@ -54,17 +56,33 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     conv = Collector(node, Bool, "/gyro/converged", LATCHED_QOS)
     diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
     markers = Collector(node, MarkerArray, "/gyro/markers", ALL)
+    # Counting cone angles against samples needs the first cone angle too.  A reader matched
+    # on our side is not yet matched on the monitor's (it may publish its first 200 cone
+    # angles to nobody: CI once stalled so), so the probe joins the flow control only once
+    # the monitor's first log line reaches it on the latched /rosout: the monitor's
+    # participant has then matched the readers this node announced alongside.
+    rosout = Collector(node, Log, "/rosout", QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                                        reliability=ReliabilityPolicy.RELIABLE,
+                                                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
     monitor = procs.python("gyro_monitor.cli", name="monitor", env=ros_env)
+    spin_until(node, lambda: any(m.name == "gyro_monitor" for m in rosout.messages)
+               and cone.sub.get_publisher_count() >= 1, 30, "the monitor's first log line on /rosout")
+    acker = Acker(node)
     sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/moscow_stable.yaml",
                        "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=2", name="sim", env=ros_env)
-    spin_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
+    try:
+        spin_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; the probe holds {len(gimbal_stamps)} samples and {len(cone.messages)} "
+                             f"cone angles; simulator:\n{procs.log(sim)[-1500:]}\nmonitor:\n"
+                             f"{procs.log(monitor)[-1500:]}") from None
     assert sim.returncode == 0, procs.log(sim)
     published = REVS * 360
     assert f"done: {published} samples" in procs.log(sim)
     spin_until(node, lambda: len(cone.messages) >= published, 30, "every cone angle")
-    # the last revolution's diagnostics follow its cone angles; wait for a 1 s tick too
-    spin_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("revolutions") == "28",
-               30, "diagnostics of the last revolution")
+    # the last revolution's diagnostics come before the last samples: wait for a 1 s tick with them all
+    spin_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("samples_used") == str(published),
+               30, "diagnostics after the last sample")
     assert len(cone.messages) == published  # one per sample, none lost or doubled
     assert monitor.poll() is None  # still running, waiting for more
 
@@ -74,7 +92,7 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     assert float(values["rho_mean_deg"]) == pytest.approx(38.347, abs=0.05)
     assert float(values["exact_rho_deg"]) == pytest.approx(38.347, abs=5e-4)
     assert float(values["first_order_gap_deg"]) == pytest.approx(-0.166, abs=2e-3)
-    assert values["samples_used"] == str(published)
+    assert values["samples_used"] == str(published) and values["revolutions"] == "28"
     assert all(a.header.stamp.sec > 0 for a in diag.messages)  # sim time, never zero
 
     assert conv.messages[-1].data is True
