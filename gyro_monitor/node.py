@@ -7,7 +7,8 @@ estimator, its verdict out:
   monitor started late still learns the configuration); simulator parameters
   given to this node (``-p m21:=...``) override the configuration's;
 * acknowledges every processed sample on ``/gyro/ack`` (:class:`gyro_sim.flow.Acker`),
-  so the simulator never outruns it;
+  so the simulator never outruns it (in ``gyro_stack`` it gets the samples
+  directly instead, :mod:`gyro_sim.local`, and needs no acknowledgements);
 * publishes ``/gyro/cone_angle`` (one per sample), ``/gyro/cone_angle_mean``
   (one per completed revolution), ``/gyro/converged`` (latched, on change),
   ``/diagnostics`` (each revolution and every ``diagnostics_period_s`` of wall
@@ -21,6 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from functools import partial
 from typing import Any, Deque, Dict, List, Optional, Tuple
 
 import yaml
@@ -37,6 +39,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from gyro_sim.errors import GyroSimError
 from gyro_sim.flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, stamp_ns, to_time
+from gyro_sim.local import LocalBus
 from gyro_sim.params import SIM_NODE, SIM_PARAMS, node_section, resolve
 from gyro_sim.sim_node import TOPIC_CONFIG, TOPIC_GIMBAL, descriptor
 
@@ -97,7 +100,9 @@ def positions_of(msg: JointState, joints: Tuple[str, str]) -> Tuple[float, ...]:
 class GyroMonitorNode(Node):
     """Feeds /gyro/gimbal to the estimator and publishes its verdict."""
 
-    def __init__(self, **kwargs: Any):
+    def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
+        """``bus``: take the simulator's messages from it and publish through it
+        (:mod:`gyro_sim.local`, one process); no acknowledgements are needed then."""
         super().__init__(MONITOR_NODE, **kwargs)
         # Sim time by default: the stamps are sim time and timers should follow /clock.
         overrides = getattr(self, "_parameter_overrides", {})  # what --ros-args / params files set
@@ -132,20 +137,25 @@ class GyroMonitorNode(Node):
         self._last_ns = 0
         self._joints = JOINTS["esg"]
 
-        self._pub_cone = self.create_publisher(Float64, TOPIC_CONE_ANGLE, DATA_QOS)
-        self._pub_mean = self.create_publisher(Float64, TOPIC_CONE_ANGLE_MEAN, DATA_QOS)
-        self._pub_conv = self.create_publisher(Bool, TOPIC_CONVERGED, LATCHED_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
-        self._pub_markers = self.create_publisher(MarkerArray, TOPIC_MARKERS, 10)
-        self.acker = Acker(self)
-        self.create_subscription(String, TOPIC_CONFIG, self._on_config, LATCHED_QOS)
-        self.create_subscription(JointState, TOPIC_GIMBAL, self._on_gimbal, DATA_QOS)
+        publisher = self.create_publisher if bus is None else partial(bus.create_publisher, self)
+        self._pub_cone = publisher(Float64, TOPIC_CONE_ANGLE, DATA_QOS)
+        self._pub_mean = publisher(Float64, TOPIC_CONE_ANGLE_MEAN, DATA_QOS)
+        self._pub_conv = publisher(Bool, TOPIC_CONVERGED, LATCHED_QOS)
+        self._pub_diag = publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        self._pub_markers = publisher(MarkerArray, TOPIC_MARKERS, 10)
+        self.acker = Acker(self) if bus is None else None
         # Wall-clock timers: diagnostics must flow while sim time stands still.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._t_start = time.monotonic()
         self._diag_timer = self.create_timer(self.options["diagnostics_period_s"], self._on_timer, clock=wall)
         self.get_logger().info("waiting for /gyro/config and /gyro/gimbal"
                                + (f" (own overrides: {self.own_values})" if self.own_values else ""))
+        if bus is None:
+            self.create_subscription(String, TOPIC_CONFIG, self._on_config, LATCHED_QOS)
+            self.create_subscription(JointState, TOPIC_GIMBAL, self._on_gimbal, DATA_QOS)
+        else:  # last: a latched configuration already on the bus comes at once
+            bus.subscribe(self, TOPIC_CONFIG, self._on_config)
+            bus.subscribe(self, TOPIC_GIMBAL, self._on_gimbal)
 
     # -- parameters -------------------------------------------------------
     def _validate(self, params: List[Parameter]) -> SetParametersResult:
@@ -233,7 +243,8 @@ class GyroMonitorNode(Node):
         if isinstance(revs, int) and revs != self._revs:
             self._revs = revs
             self._on_revolution()
-        self.acker.processed(t_ns)
+        if self.acker is not None:
+            self.acker.processed(t_ns)
 
     def _on_revolution(self) -> None:
         est = self.estimator

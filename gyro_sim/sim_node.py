@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import sys
 import time
+from functools import partial
 from typing import Any, Dict, List, Optional, Sequence
 
 import rclpy
@@ -31,6 +32,7 @@ from std_msgs.msg import String
 from .cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
 from .errors import GyroSimError, ParamsError
 from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
+from .local import LocalBus
 from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
 from .params import SIM_NODE, SIM_PARAMS, ParamSpec
 from .spinning import shutdown_rclpy, spin_until_done
@@ -80,7 +82,8 @@ def config_yaml(values: Dict[str, Any]) -> str:
 class GyroSimNode(Node):
     """Integrates the configured model and publishes /clock, /gyro/gimbal, /gyro/spin_axis, /gyro/config."""
 
-    def __init__(self, **kwargs: Any):
+    def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
+        """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.local`)."""
         super().__init__(SIM_NODE, **kwargs)
         self._specs = {s.name: s for s in SIM_PARAMS}
         self._starting = True
@@ -113,10 +116,11 @@ class GyroSimNode(Node):
         self.error: Optional[str] = None
         self.finished = Future()
 
-        self._pub_clock = self.create_publisher(ClockMsg, TOPIC_CLOCK, DATA_QOS)
-        self._pub_gimbal = self.create_publisher(JointState, TOPIC_GIMBAL, DATA_QOS)
-        self._pub_axis = self.create_publisher(Vector3Stamped, TOPIC_SPIN_AXIS, DATA_QOS)
-        self._pub_config = self.create_publisher(String, TOPIC_CONFIG, LATCHED_QOS)
+        publisher = self.create_publisher if bus is None else partial(bus.create_publisher, self)
+        self._pub_clock = publisher(ClockMsg, TOPIC_CLOCK, DATA_QOS)
+        self._pub_gimbal = publisher(JointState, TOPIC_GIMBAL, DATA_QOS)
+        self._pub_axis = publisher(Vector3Stamped, TOPIC_SPIN_AXIS, DATA_QOS)
+        self._pub_config = publisher(String, TOPIC_CONFIG, LATCHED_QOS)
         self._acks = AckTracker(self)
 
         self._msg_clock = ClockMsg()
@@ -224,6 +228,8 @@ class GyroSimNode(Node):
             n = min(n, self.limit - self.published)
         try:
             for _ in range(max(0, n)):
+                if self.limit is not None and self.published >= self.limit:
+                    break  # a subscriber in this process stopped the run (gyro_sim.local)
                 self._step_and_publish()
         except GyroSimError as exc:  # the model cannot go on (e.g. a gyrocompass axis at the vertical)
             self.error = f"stopped at sample {self.published}: {exc}"

@@ -1,13 +1,14 @@
 """``gyro_stack``: the main job — simulator, monitor and recorder in one process.
 
-The three nodes run in one executor (ros2/examples' composed pattern) and
-talk over DDS exactly as they would in separate processes, so the flow
-control that keeps every sample (``gyro_sim.flow``) is the same.  The run
-ends when the verdict settles (CONVERGED held, or DIVERGING / NO_CYCLE /
-GIMBAL_LOCK held for ``hold_revolutions`` revolutions) or after
-``--revolutions``; then every published sample is drained into the monitor
-and the bag, the bag is closed, a figure is drawn, and a table (or JSON)
-is printed.
+The three nodes run in one executor (ros2/examples' composed pattern).
+They hand each other their messages directly (:mod:`gyro_sim.local`, what
+rclcpp's intra-process communication does), and every topic still goes out
+over DDS, where other processes' subscribers see it as they would see the
+separate executables' (and an acknowledging one, say a second recorder,
+is waited for as ``gyro_sim.flow`` says).  The run ends when the verdict
+settles (CONVERGED held, or DIVERGING / NO_CYCLE / GIMBAL_LOCK held for
+``hold_revolutions`` revolutions) or after ``--revolutions``; then the
+bag is closed, a figure is drawn, and a table (or JSON) is printed.
 """
 
 from __future__ import annotations
@@ -29,8 +30,6 @@ __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
 DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
-#: how long the recorder may take to catch up with the monitor's last outputs, s
-MONITOR_DRAIN_S = 5.0
 #: how often the run loop looks at the verdict, wall s
 VERDICT_PERIOD_S = 0.05
 #: verdicts that end a run once held (CONVERGED holds by itself)
@@ -100,7 +99,7 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
     from .recording.writer import BagWriter
 
     writer = BagWriter(bag) if bag is not None else None  # refuses an existing directory before DDS starts
-    sim_values = dict(values, revolutions=max_revolutions, wait_for_ackers=2 if writer else 1)
+    sim_values = dict(values, revolutions=max_revolutions)
     with stop_signals() as stop:
         rclpy.init(args=["gyro_stack", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
         return _run_nodes(sim_values, monitor_options, writer, bag, progress, stop)
@@ -110,39 +109,34 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
                progress: Optional[Progress], stop: List[int]) -> StackResult:
     from rclpy.parameter import Parameter
 
-    from gyro_monitor.node import GyroMonitorNode
+    from gyro_monitor.node import TOPIC_CONE_ANGLE_MEAN, GyroMonitorNode
 
+    from .local import LocalBus
     from .sim_node import GyroSimNode
 
     nodes: List[Any] = []
+    bus = LocalBus()
     t0 = time.monotonic()
     try:
-        sim = GyroSimNode(parameter_overrides=[Parameter(k, value=v) for k, v in sim_values.items()])
+        sim = GyroSimNode(bus, parameter_overrides=[Parameter(k, value=v) for k, v in sim_values.items()])
         nodes.append(sim)
-        # In one process the monitor needs no /clock subscription of its own: its stamps
-        # come from the samples, its timers are wall-clock; that saves a take per sample.
-        monitor = GyroMonitorNode(parameter_overrides=[Parameter("use_sim_time", value=False)] + [
+        # The monitor's stamps come from the samples and its timers are wall-clock:
+        # it needs no /clock of its own.
+        monitor = GyroMonitorNode(bus, parameter_overrides=[Parameter("use_sim_time", value=False)] + [
             Parameter(k, value=v) for k, v in monitor_options.items()])
         nodes.append(monitor)
         recorder = None
         if writer is not None:
             from .recording.record_node import Recorder
 
-            recorder = Recorder(writer)
+            recorder = Recorder(writer, bus=bus)
             nodes.append(recorder)
         hold = int(monitor.options.get("hold_revolutions", 3))
         held = {"state": None, "since": 0, "checked": 0.0}
 
-        def each() -> None:
-            """Between callbacks, at most every VERDICT_PERIOD_S: progress, and the end of
-            the run once the verdict settles (a verdict is not free; samples are)."""
-            if recorder is not None and recorder.error is not None:
-                raise GyroSimError(f"recording failed: {recorder.error}")
-            now = time.monotonic()
+        def look() -> None:
+            """The end of the run once the verdict settles; progress."""
             est = monitor.estimator
-            if est is None or now - held["checked"] < VERDICT_PERIOD_S:
-                return
-            held["checked"] = now
             verdict = est.verdict()
             revs = int(getattr(est, "revolutions", 0) or est.summary().get("revolutions") or 0)
             if progress is not None:
@@ -155,14 +149,23 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
                         verdict.state in SETTLED_STATES and revs - held["since"] >= hold):
                     sim.request_stop()
 
+        # Each revolution's mean comes in the same call as its last sample: the run ends on the
+        # sample that settles the verdict, the same one every time.
+        bus.subscribe(monitor, TOPIC_CONE_ANGLE_MEAN, lambda _mean: look())
+
+        def each() -> None:
+            """Between callbacks, at most every VERDICT_PERIOD_S (a verdict is not free; samples
+            are): a failed recording, and progress within a revolution."""
+            if recorder is not None and recorder.error is not None:
+                raise GyroSimError(f"recording failed: {recorder.error}")
+            now = time.monotonic()
+            if monitor.estimator is not None and now - held["checked"] >= VERDICT_PERIOD_S:
+                held["checked"] = now
+                look()
+
         # SIGINT/SIGTERM: the simulator stops and drains; the bag and the table are still written
-        if spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each) and recorder:
-            # The simulator has drained; the monitor's last outputs may still be on their way
-            # to the recorder.
-            deadline = time.monotonic() + MONITOR_DRAIN_S
-            spin_until_done(nodes, lambda: time.monotonic() > deadline or all(
-                writer.counts.get(t, 0) >= n for t, n in monitor.published.items()), stop)
-        # the simulator has drained: monitor and recorder acknowledged every sample
+        spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each)
+        # the monitor and the recorder took every sample as it was published
         wall_s = time.monotonic() - t0
         if monitor.estimator is None:
             raise GyroSimError("the monitor never received the simulator's configuration")

@@ -129,6 +129,52 @@ def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_nod
     assert monitor.poll() is None
 
 
+def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rclpy_node, procs, tmp_path):
+    """The stack's nodes hand each other their messages directly (gyro_sim.local), and every
+    topic still goes out over DDS.  A subscriber in another process (this one) that
+    acknowledges, as a second recorder would, holds the stack back and misses nothing:
+    what it gets is what the bag holds."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosbags.highlevel import AnyReader
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, String
+
+    from gyro_sim.flow import Acker, stamp_ns
+
+    node = rclpy_node
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    acker, stamps, cones, configs = Acker(node), [], [], []
+
+    def on_gimbal(msg: JointState) -> None:
+        stamps.append(stamp_ns(msg.header.stamp))
+        acker.processed(stamps[-1])
+
+    node.create_subscription(JointState, "/gyro/gimbal", on_gimbal, DATA_QOS)
+    node.create_subscription(Float64, "/gyro/cone_angle", lambda m: cones.append(m.data), keep_all)
+    node.create_subscription(String, "/gyro/config", configs.append, LATCHED_QOS)
+    bag = tmp_path / "bag"
+    stack = procs.python("gyro_sim.stack", "--scenario", "moscow_stable", "--revolutions", "4", "--json",
+                         "--quiet", "--no-plot", "-o", str(bag), "--set", "wait_for_ackers=1", name="stack")
+    spin_until(node, lambda: stack.poll() is not None, 120, "gyro_stack to finish")
+    assert stack.returncode == 0, procs.log(stack)
+    result = json.loads(procs.log(stack, "out"))
+    published = result["samples_published"]
+    assert published == 4 * 360 and result["samples_recorded"] == published
+    spin_until(node, lambda: len(cones) >= published, 20, "every cone angle")
+    with AnyReader([bag]) as reader:
+        def decoded(topic):
+            conns = [c for c in reader.connections if c.topic == topic]
+            return [reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages(connections=conns)]
+
+        bag_stamps = [stamp_ns(m.header.stamp) for m in decoded("/gyro/gimbal")]
+        bag_cones = [m.data for m in decoded("/gyro/cone_angle")]
+        (bag_config,) = decoded("/gyro/config")
+    assert stamps == bag_stamps and len(stamps) == published  # every sample, in order, once
+    assert cones == bag_cones  # the monitor's outputs too, bit for bit
+    assert configs and configs[-1].data == bag_config.data
+
+
 @pytest.mark.parametrize("args,message", [
     (["--scenario", "nowhere"], "unknown scenario 'nowhere'"),
     (["--revolutions", "0"], "--revolutions must be a positive"),

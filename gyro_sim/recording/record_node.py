@@ -17,6 +17,10 @@ that have a publisher, of the last stamp written, so the simulator never
 outruns it.  SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and
 exit 0; per-topic counts go to stdout and to /diagnostics (status
 ``gyro_record``).
+
+In ``gyro_stack`` the recorder writes the topics of its own process's nodes
+as they publish them (:mod:`gyro_sim.local`) and needs no acknowledgements;
+other processes' publishers on those topics are then not recorded.
 """
 
 from __future__ import annotations
@@ -122,9 +126,12 @@ def _make_node_class():
     class Recorder(Node):
         """Subscribes (raw) to the selected topics and writes every message it takes to the bag."""
 
-        def __init__(self, writer: BagWriter, topics: Optional[Sequence[str]] = None) -> None:
+        def __init__(self, writer: BagWriter, topics: Optional[Sequence[str]] = None, bus=None) -> None:
+            """``bus`` (a :class:`gyro_sim.local.LocalBus`): the topics it carries are written
+            from it, as they are published in this process, instead of over DDS."""
             super().__init__("gyro_record")
             self.writer = writer
+            self._bus = bus
             self.error: Optional[str] = None
             self._explicit = list(topics) if topics else None
             self._subs: Dict[str, object] = {}
@@ -138,17 +145,25 @@ def _make_node_class():
             self._received = 0
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             for name, type_name in CONTRACT_TYPES.items():
-                if self._wanted(name):
+                if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
-            self._acker = Acker(self)
-            self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self._acker = Acker(self) if bus is None else None
+            if bus is None:
+                self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            else:
+                self._diag = bus.create_publisher(self, DiagnosticArray, "/diagnostics", 10)
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
             self.create_timer(FLUSH_PERIOD_S, self._flush, clock=steady)
             self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
             self._poll_graph()
+            if bus is not None:
+                bus.subscribe_serialized(self._on_local)
 
         # -- which topics ---------------------------------------------------------------------
+        def _local(self, name: str) -> bool:
+            return self._bus is not None and self._bus.carries(name)
+
         def _wanted(self, name: str) -> bool:
             if self._explicit is not None:
                 return name in self._explicit
@@ -192,7 +207,7 @@ def _make_node_class():
 
         def _poll_graph(self) -> None:
             for name, types in self.get_topic_names_and_types():
-                if not types or not self._wanted(name):
+                if not types or not self._wanted(name) or self._local(name):
                     continue
                 if name not in self._subs:
                     pubs = self.get_publishers_info_by_topic(name)
@@ -215,6 +230,15 @@ def _make_node_class():
                 self._ack()
 
         # -- recording ------------------------------------------------------------------------
+        def _on_local(self, name: str, data: bytes) -> None:
+            if not self._wanted(name):
+                return
+            if name not in self._types:
+                cls = self._bus.msg_type(name)
+                self._types[name] = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+                self._stamped[name] = has_leading_stamp(self._types[name])
+            self._on_message(name, data, None)  # received now
+
         def _on_message(self, name: str, data: bytes, info) -> None:
             if self.error is not None or name in self._skipped:
                 return
@@ -247,7 +271,7 @@ def _make_node_class():
                 self._ack()
 
         def _ack(self) -> None:
-            if not self._acking:
+            if not self._acking or self._acker is None:
                 return
             least = None
             for t in self._acking:

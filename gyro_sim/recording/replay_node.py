@@ -33,6 +33,7 @@ from ..errors import BagError
 from .metadata import TopicInfo
 from .msgdefs import has_leading_stamp, leading_stamp_ns
 from .reader import BagReader
+from .record_node import PER_SAMPLE_TOPICS
 
 __all__ = ["main", "parse_args", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
 
@@ -40,7 +41,6 @@ PROG = "gyro_replay"
 #: Samples the player may run ahead of the slowest acknowledging subscriber;
 #: the simulator's default ack_window, below flow.DATA_DEPTH.
 ACK_WINDOW = 200
-PER_SAMPLE_TOPICS = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
 #: After the last message: how long acknowledging subscribers get to catch up.
 DRAIN_TIMEOUT_S = 10.0
 
