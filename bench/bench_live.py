@@ -21,15 +21,18 @@
    at 360 samples per revolution.  Counted at the receiving end: the bag's
    per-topic counts and receive (log) times, and the monitor's count of the
    samples it processed (one /gyro/cone_angle each; from its /diagnostics).
-3. **The in-process main job** (gyro_stack: the three nodes in one executor),
-   same scenario, run for the full revolutions (the monitor's
-   hold_revolutions is raised so that the verdict does not end it early).
+3. **The in-process main job** (gyro_stack: the three nodes in one executor,
+   handing each other their messages directly, gyro_sim.local, while every
+   topic also goes out over DDS), same scenario, run for the full
+   revolutions (the monitor's hold_revolutions is raised so that the
+   verdict does not end it early).
 
 Messages per second of the stack = 3 x samples per second: each sample is
 /clock + /gyro/gimbal + /gyro/spin_axis, all three received and written by
 the recorder (which also receives the monitor's /gyro/cone_angle: 4 messages
 per sample into the busiest process; with the monitor's /gyro/gimbal and
-/clock, 6 subscription deliveries per sample, each one executor callback).
+/clock, 6 subscription deliveries per sample, each one executor callback, in
+separate processes; none in gyro_stack).
 The rate is taken between the first
 and the last /gyro/gimbal receive time in the bag (start-up excluded).  CPU
 per process over the same window says what limits the rate.

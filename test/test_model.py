@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
@@ -39,13 +39,24 @@ def run_alpha(params: EsgParams, rho0_deg: float, sigma0_deg: float, revolutions
     return ks, it
 
 
+class ReferenceTooSlow(Exception):
+    """scipy's reference took more right-hand-side calls than it was given."""
+
+
 def run_vector(params: EsgParams, rho0_deg: float, sigma0_deg: float, revolutions: int, spr: int = 360,
-               rtol: float = 1e-13):
+               rtol: float = 1e-13, max_rhs: int = 2_000_000):
     """The same grid from the vector form (numpy, scipy DOP853 at a tight tolerance)."""
     k0 = np.array(k_from_rho_sigma(math.radians(rho0_deg), math.radians(sigma0_deg)))
     taus = np.arange(1, revolutions * spr + 1) * TWO_PI / spr
-    sol = solve_ivp(vector_rhs_numpy(params), (0.0, taus[-1]), k0, method="DOP853", rtol=rtol, atol=rtol * 1e-2,
-                    t_eval=taus)
+    rhs, calls = vector_rhs_numpy(params), [0]
+
+    def counted(t, k):
+        calls[0] += 1
+        if calls[0] > max_rhs:
+            raise ReferenceTooSlow(f"more than {max_rhs} rhs calls by tau = {t:.6g}")
+        return rhs(t, k)
+
+    sol = solve_ivp(counted, (0.0, taus[-1]), k0, method="DOP853", rtol=rtol, atol=rtol * 1e-2, t_eval=taus)
     assert sol.success, sol.message
     return sol.y.T
 
@@ -198,11 +209,15 @@ def test_alpha_form_equals_vector_form_hypothesis(m, rpy, latitude, rho0, sigma0
     params = EsgParams(latitude_deg=latitude, base="custom", base_rpy_deg=rpy, m11=m[0], m12=m[1], m21=m[2],
                        m22=m[3], mc1=m[4], mc2=m[5])
     ks, _ = run_alpha(params, rho0, sigma0, 3, spr=72)
-    ref = run_vector(params, rho0, sigma0, 3, spr=72)
-    # body torques are not smooth at gimbal lock itself; stay clear of trajectories that graze it
+    # Body torques are not smooth at gimbal lock itself, and the vector-form reference crawls
+    # through it (a CI run sat in scipy for minutes): trajectories that graze it are not this
+    # property's; they are rejected before the reference runs.
     outer = np.array(mat_t_vec(params.matrix, (1.0, 0.0, 0.0)))
-    if (m[4] or m[5]) and np.max(np.abs(ref @ outer)) > 0.999:
-        return
+    assume(not ((m[4] or m[5]) and np.max(np.abs(ks @ outer)) > 0.999))
+    try:  # a normal example takes a few thousand calls; should another kind crawl, it is rejected too
+        ref = run_vector(params, rho0, sigma0, 3, spr=72, max_rhs=200_000)
+    except ReferenceTooSlow:
+        assume(False)
     assert np.max(np.abs(ks[:, 2] - ref[:, 2])) <= 1e-8
 
 
