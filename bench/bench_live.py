@@ -15,7 +15,10 @@
    kept up.  Above that rate the backlog grows without bound; keep-all hides
    it for a while, a keep-last queue (the stack's DATA_QOS, depth 1000) loses
    samples as soon as the backlog passes its depth.  The ceiling is the
-   highest sustained rate.
+   highest sustained rate.  The same pair is then stepped again with a
+   subscriber that, after each message, takes what is already queued
+   (gyro_sim.flow.subscribe_draining, as the stack's monitor and recorder
+   do): the ceiling of the stack's own way of taking.
 2. **The stack in separate processes**: gyro_sim (real_time_factor 0, as fast
    as the acknowledgements allow) -> gyro_monitor + gyro_record, moscow_stable
    at 360 samples per revolution.  Counted at the receiving end: the bag's
@@ -89,8 +92,10 @@ def _cpu_s(pid: int) -> Optional[float]:
 
 # -- the bare pair ---------------------------------------------------------------------------------
 
-def subscriber_main() -> None:
-    """The bare subscriber: counts per trial (frame_id), reports every 0.1 s."""
+def subscriber_main(draining: bool = False) -> None:
+    """The bare subscriber: counts per trial (frame_id), reports every 0.1 s.  ``draining``: it
+    takes what is queued after each message, as the stack's monitor and recorder do
+    (gyro_sim.flow.subscribe_draining), instead of one message per executor wait."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from sensor_msgs.msg import JointState
@@ -109,7 +114,12 @@ def subscriber_main() -> None:
             c[0] += 1
             c[2] = now
 
-    node.create_subscription(JointState, BARE_TOPIC, on_msg, _keep_all())
+    if draining:
+        from gyro_sim.flow import subscribe_draining
+
+        subscribe_draining(node, JointState, BARE_TOPIC, lambda msg, _info: on_msg(msg), _keep_all())
+    else:
+        node.create_subscription(JointState, BARE_TOPIC, on_msg, _keep_all())
     report = node.create_publisher(String, REPORT_TOPIC, 10)
     node.create_timer(0.1, lambda: report.publish(String(data=json.dumps(counts))))
     executor = SingleThreadedExecutor()
@@ -124,13 +134,14 @@ def subscriber_main() -> None:
 
 
 class BarePair:
-    def __init__(self, node, tmp: Path):
+    def __init__(self, node, tmp: Path, draining: bool = False):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
         self.node = node
-        self.proc = subprocess.Popen([sys.executable, __file__, "--role", "subscriber"], cwd=str(REPO),
-                                     stdout=open(tmp / "bare_sub.out", "w"), stderr=subprocess.STDOUT)
+        role = "draining-subscriber" if draining else "subscriber"
+        self.proc = subprocess.Popen([sys.executable, __file__, "--role", role], cwd=str(REPO),
+                                     stdout=open(tmp / f"bare_{role}.out", "w"), stderr=subprocess.STDOUT)
         self.pub = node.create_publisher(JointState, BARE_TOPIC, _keep_all())
         self.report: Dict[str, List[int]] = {}
         node.create_subscription(String, REPORT_TOPIC, lambda m: setattr(self, "report", json.loads(m.data)), 10)
@@ -190,16 +201,17 @@ class BarePair:
             self.proc.wait()
 
 
-def bare_ceiling(node, tmp: Path, trial_s: float, log) -> Tuple[float, float, List[Dict]]:
+def bare_ceiling(node, tmp: Path, trial_s: float, log, draining: bool = False) -> Tuple[float, float, List[Dict]]:
     """(highest sustained rate, lowest unsustained rate tried), trials."""
-    pair = BarePair(node, tmp)
+    pair = BarePair(node, tmp, draining)
+    name = "bare, draining" if draining else "bare"
     trials: List[Dict] = []
     try:
         lo, hi = 0.0, None
         for rate in LADDER:
             t = pair.trial(rate, trial_s)
             trials.append(t)
-            log(f"bare {rate:>8.0f} msg/s: received {t['received']}/{t['sent']}, lag {t['lag_s']:.3f} s, "
+            log(f"{name} {rate:>8.0f} msg/s: received {t['received']}/{t['sent']}, lag {t['lag_s']:.3f} s, "
                 f"{'sustained' if t['ok'] else 'NOT sustained'}")
             if not t["ok"]:
                 hi = rate
@@ -212,7 +224,7 @@ def bare_ceiling(node, tmp: Path, trial_s: float, log) -> Tuple[float, float, Li
                 mid = round((lo + hi) / 2, -1)
                 t = pair.trial(mid, trial_s)
                 trials.append(t)
-                log(f"bare {mid:>8.0f} msg/s: received {t['received']}/{t['sent']}, lag {t['lag_s']:.3f} s, "
+                log(f"{name} {mid:>8.0f} msg/s: received {t['received']}/{t['sent']}, lag {t['lag_s']:.3f} s, "
                     f"{'sustained' if t['ok'] else 'NOT sustained'}")
                 if t["ok"]:
                     lo = mid
@@ -355,6 +367,7 @@ def run(args) -> List[Dict]:
         node = rclpy.create_node("bench_live")
         try:
             ceiling, lossy, trials = bare_ceiling(node, tmp, args.trial_s, log)
+            drained, drained_lossy, _ = bare_ceiling(node, tmp, args.trial_s, log, draining=True)
             procs = stack_processes(node, tmp, args.revolutions, args.spr, log)
         finally:
             node.destroy_node()
@@ -368,21 +381,28 @@ def run(args) -> List[Dict]:
         f"JointState, reliable keep-all, separate-process SingleThreadedExecutor subscriber; {args.trial_s:g} s trials")
     row("bare pair: lowest unsustained rate tried", lossy, "msg/s",
         "the subscriber falls behind: loss begins between the two (at once with a depth-limited queue)")
+    row("bare pair, draining subscriber: highest sustained rate", drained, "msg/s",
+        f"the same pair, its subscriber taking what is queued after each message as the stack's do; "
+        f"lowest unsustained rate tried {drained_lossy:,.0f} msg/s")
     for name, r in (("stack, separate processes", procs), ("gyro_stack, one process", inproc)):
         msgs = 3 * r["rate"]
         row(f"{name}: samples", r["rate"], "samples/s",
             f"{r['samples']} samples ({args.revolutions} rev x {args.spr}), lost {r['lost']}")
         row(f"{name}: messages (3 per sample)", msgs, "msg/s",
-            f"{msgs / ceiling:.0%} of the bare ceiling (target {TARGET:.0%}); {r['note']}")
-        row(f"{name}: subscription deliveries (6 per sample)", 6 * r["rate"], "msg/s",
-            f"{6 * r['rate'] / ceiling:.0%} of the bare ceiling: recorder takes /clock, /gyro/gimbal, "
-            "/gyro/spin_axis, /gyro/cone_angle, the monitor /gyro/gimbal and /clock (sim time)")
+            f"{msgs / ceiling:.0%} of the bare ceiling (target {TARGET:.0%}), {msgs / drained:.0%} of the draining "
+            f"pair's; {r['note']}")
         row(f"{name}: messages lost", r["lost"], "msg", "bag counts and monitor cone angles vs published"
             + (f" ({r['note'].split('missing: ')[1]})" if "missing: " in r["note"] else ""))
-    below = 3 * max(procs["rate"], inproc["rate"]) < lossy
+    row("stack, separate processes: subscription deliveries (6 per sample)", 6 * procs["rate"], "msg/s",
+        f"{6 * procs['rate'] / ceiling:.0%} of the bare ceiling: the recorder takes /clock, /gyro/gimbal, "
+        "/gyro/spin_axis, /gyro/cone_angle, the monitor /gyro/gimbal and /clock (sim time); in gyro_stack "
+        "they take none (gyro_sim.local)")
+    below = 3 * procs["rate"] < drained_lossy
     row("default settings below the loss onset", 1.0 if below else 0.0, "yes=1",
-        f"stack {3 * max(procs['rate'], inproc['rate']):.0f} msg/s vs bare loss from {lossy:.0f} msg/s; "
-        "rate 0 is paced by acknowledgements, so it never outruns its subscribers")
+        f"separate processes {3 * procs['rate']:.0f} msg/s vs loss from {drained_lossy:.0f} msg/s for a "
+        "subscriber that takes as the stack's do, without flow control: real_time_factor 0 is paced by "
+        "acknowledgements, so it never outruns the subscribers that acknowledge; gyro_stack's own monitor "
+        "and recorder take each sample in the call that publishes it (no queue; its lost row counts them)")
     return rows
 
 
@@ -398,15 +418,16 @@ def format_rows(rows: List[Dict]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--role", choices=("driver", "subscriber"), default="driver", help=argparse.SUPPRESS)
+    parser.add_argument("--role", choices=("driver", "subscriber", "draining-subscriber"), default="driver",
+                        help=argparse.SUPPRESS)
     parser.add_argument("--quick", action="store_true", help="shorter trials and runs (for bench/run_all.py)")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
     parser.add_argument("--revolutions", type=int, default=None, help="stack runs: revolutions (default 20, quick 8)")
     parser.add_argument("--spr", type=int, default=360, help="stack runs: samples per revolution (default 360)")
     parser.add_argument("--trial-s", type=float, default=None, help="bare trials: seconds each (default 2, quick 1)")
     args = parser.parse_args()
-    if args.role == "subscriber":
-        subscriber_main()
+    if args.role != "driver":
+        subscriber_main(draining=args.role == "draining-subscriber")
         return
     args.revolutions = args.revolutions or (8 if args.quick else 20)
     args.trial_s = args.trial_s or (1.0 if args.quick else 2.0)

@@ -38,7 +38,7 @@ from std_msgs.msg import Bool, ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from gyro_sim.errors import GyroSimError
-from gyro_sim.flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, stamp_ns, to_time
+from gyro_sim.flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, stamp_ns, subscribe_draining, to_time
 from gyro_sim.local import LocalBus
 from gyro_sim.params import SIM_NODE, SIM_PARAMS, node_section, resolve
 from gyro_sim.sim_node import TOPIC_CONFIG, TOPIC_GIMBAL, descriptor
@@ -152,7 +152,7 @@ class GyroMonitorNode(Node):
                                + (f" (own overrides: {self.own_values})" if self.own_values else ""))
         if bus is None:
             self.create_subscription(String, TOPIC_CONFIG, self._on_config, LATCHED_QOS)
-            self.create_subscription(JointState, TOPIC_GIMBAL, self._on_gimbal, DATA_QOS)
+            subscribe_draining(self, JointState, TOPIC_GIMBAL, lambda msg, _info: self._on_gimbal(msg), DATA_QOS)
         else:  # last: a latched configuration already on the bus comes at once
             bus.subscribe(self, TOPIC_CONFIG, self._on_config)
             bus.subscribe(self, TOPIC_GIMBAL, self._on_gimbal)

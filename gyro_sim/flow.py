@@ -24,13 +24,14 @@ do not slow the simulator and see whatever their queues keep.
 from __future__ import annotations
 
 import time
-from typing import Dict, Optional
+from typing import Any, Callable, Dict, Optional
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-__all__ = ["ACK_TOPIC", "ACK_QOS", "DATA_QOS", "DATA_DEPTH", "LATCHED_QOS", "Acker", "AckTracker", "stamp_ns", "to_time"]
+__all__ = ["ACK_TOPIC", "ACK_QOS", "DATA_QOS", "DATA_DEPTH", "LATCHED_QOS", "Acker", "AckTracker", "stamp_ns", "to_time",
+           "subscribe_draining", "DRAIN_LIMIT"]
 
 ACK_TOPIC = "/gyro/ack"
 
@@ -73,6 +74,35 @@ def stamp_ns(stamp) -> int:
 def to_time(t_ns: int, msg) -> None:
     """Fill a builtin_interfaces/Time ``msg`` from nanoseconds."""
     msg.sec, msg.nanosec = divmod(int(t_ns), 1_000_000_000)
+
+
+#: Messages one callback may take from its subscription's queue at most (see :func:`subscribe_draining`).
+DRAIN_LIMIT = 200
+
+
+def subscribe_draining(node: Node, msg_type: Any, topic: str, callback: Callable[[Any, Any], None],
+                       qos: QoSProfile, raw: bool = False) -> Any:
+    """``node.create_subscription`` whose callback, after each message, also takes what is already
+    queued on the subscription (up to :data:`DRAIN_LIMIT`) and hands each to ``callback(msg, info)``.
+
+    An executor builds a wait set for every message it takes, which costs far more than the take
+    (about half of a busy subscriber's time here); a per-sample stream arrives in bursts (the
+    simulator publishes up to ``ack_window`` ahead), so one wait can serve many messages.  Order
+    is kept: it is the one queue, taken front first, as the executor takes it (``take_message``).
+    """
+    sub = None
+
+    def on_message(msg: Any, info: Any) -> None:
+        callback(msg, info)
+        for _ in range(DRAIN_LIMIT):
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            callback(*taken)
+
+    sub = node.create_subscription(msg_type, topic, on_message, qos, raw=raw)
+    return sub
 
 
 class Acker:

@@ -378,8 +378,13 @@ def test_stale_shared_memory_from_a_crash_does_not_break_a_new_run(rclpy_node, p
         sim, monitor, recorder = _start_stack(procs, ros_env, bag, revolutions=10)
         assert procs.wait(sim, 90) == 0, procs.log(sim)[-3000:]
         total = 10 * SPR
-        spin_until(rclpy_node, lambda: status.monitored() == total and status.recorded() == total, 20,
-                   f"all {total} samples at the monitor and the recorder")
+        try:
+            spin_until(rclpy_node, lambda: status.monitored() == total and status.recorded() == total, 20,
+                       f"all {total} samples at the monitor and the recorder")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}: monitored {status.monitored()}, recorded {status.recorded()}, "
+                                 f"{len(status.arrays)} diagnostics; monitor:\n{procs.log(monitor)[-1500:]}"
+                                 f"\nrecorder:\n{procs.log(recorder)[-1500:]}") from None
         for proc in (monitor, recorder):
             proc.send_signal(signal.SIGINT)
             assert procs.wait(proc, 20) == 0

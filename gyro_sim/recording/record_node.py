@@ -121,7 +121,7 @@ def _make_node_class():
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from ..flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker
+    from ..flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, subscribe_draining
 
     class Recorder(Node):
         """Subscribes (raw) to the selected topics and writes every message it takes to the bag."""
@@ -197,7 +197,7 @@ def _make_node_class():
             self._types[name] = type_name
             self._reliable[name] = qos.reliability == ReliabilityPolicy.RELIABLE
             self._stamped[name] = has_leading_stamp(type_name)
-            self._subs[name] = self.create_subscription(msg_class, name, self._callback(name), qos, raw=True)
+            self._subs[name] = subscribe_draining(self, msg_class, name, self._callback(name), qos, raw=True)
 
         def _callback(self, name: str) -> Callable:
             def on_message(data: bytes, info) -> None:
