@@ -159,7 +159,7 @@ def _run_node(ros: List[str]) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     from gyro_sim.cli import stop_signals
-    from gyro_sim.spinning import shutdown_rclpy, spin_until_done
+    from gyro_sim.spinning import spin_until_done, teardown
 
     from .node import GyroMonitorNode
 
@@ -177,12 +177,10 @@ def _run_node(ros: List[str]) -> None:
         except ExternalShutdownException:
             pass
         finally:
-            if node is not None:
-                if node.estimator is not None:
-                    v = node.estimator.verdict()
-                    print(f"{v.state}: {v.message}", flush=True)
-                node.destroy_node()
-            shutdown_rclpy()
+            if node is not None and node.estimator is not None:
+                v = node.estimator.verdict()
+                print(f"{v.state}: {v.message}", flush=True)
+            teardown([node])
 
 
 def _parser() -> argparse.ArgumentParser:

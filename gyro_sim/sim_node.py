@@ -35,7 +35,7 @@ from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
 from .local import LocalBus
 from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
 from .params import SIM_NODE, SIM_PARAMS, ParamSpec
-from .spinning import shutdown_rclpy, spin_until_done
+from .spinning import spin_until_done, teardown
 
 __all__ = ["GyroSimNode", "main", "descriptor", "config_yaml", "TOPIC_CLOCK", "TOPIC_GIMBAL", "TOPIC_SPIN_AXIS",
            "TOPIC_CONFIG"]
@@ -318,9 +318,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         except ExternalShutdownException:
             pass
         finally:
-            if node is not None:
-                node.destroy_node()
-            shutdown_rclpy()
+            teardown([node])
     if node is not None and node.error:
         print(f"{parser.prog}: error: {node.error}", file=sys.stderr)
         raise SystemExit(1)

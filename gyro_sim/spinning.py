@@ -13,10 +13,12 @@ from __future__ import annotations
 import time
 from typing import Callable, Iterable, List, Optional
 
-__all__ = ["spin_until_done", "shutdown_rclpy", "GRACE_S"]
+__all__ = ["spin_until_done", "shutdown_rclpy", "teardown", "GRACE_S", "TEARDOWN_TIMEOUT_S"]
 
 #: How long after the first signal the work may take to wind down, s.
 GRACE_S = 3.0
+#: How long destroying the nodes and shutting rclpy down may take before the process exits anyway, s.
+TEARDOWN_TIMEOUT_S = 10.0
 
 
 def spin_until_done(nodes: Iterable, done: Callable[[], bool], stop: List[int],
@@ -63,3 +65,26 @@ def shutdown_rclpy() -> None:
         handler = signal.getsignal(signum)
         if handler is not None:
             signal.signal(signum, handler)
+
+
+def teardown(nodes: Iterable) -> None:
+    """Destroy ``nodes`` (None entries skipped) and shut rclpy down, within :data:`TEARDOWN_TIMEOUT_S`.
+
+    Fast DDS 2.14 can deadlock while this process's participant is destroyed and
+    another one leaves: ``DomainParticipant::set_listener`` waits for a discovery
+    callback that waits for a lock the destroying thread holds (seen in a CI
+    rehearsal, a monitor and a recorder stopped together, eProsima/Fast-DDS has
+    several such reports).  By then the work is done (a bag is finished before
+    its node goes), so a watchdog that needs no GIL (:mod:`faulthandler`'s)
+    prints where the process hung and exits 1 instead of hanging for ever.
+    """
+    import faulthandler
+
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
+    try:
+        for node in nodes:
+            if node is not None:
+                node.destroy_node()
+        shutdown_rclpy()
+    finally:
+        faulthandler.cancel_dump_traceback_later()

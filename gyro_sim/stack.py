@@ -24,7 +24,7 @@ from typing import Any, Dict, List, Optional, Sequence, TextIO
 from .cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from .errors import GyroSimError, ParamsError
 from .params import SIM_NODE, load_params_file, resolve
-from .spinning import shutdown_rclpy, spin_until_done
+from .spinning import spin_until_done, teardown
 
 __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
@@ -194,9 +194,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             "parameters": sim.values,
         }
     finally:
-        for node in nodes:
-            node.destroy_node()
-        shutdown_rclpy()
+        teardown(nodes)
         if writer is not None:
             writer.finish()
     if writer is not None:

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Set
 
 from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
-from ..spinning import shutdown_rclpy
+from ..spinning import teardown
 from ..errors import BagError
 from .metadata import QosProfile
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -341,9 +341,7 @@ def _record(args, ros_args: List[str]) -> int:
             except BagError as exc:
                 error = error or str(exc)
                 info = None
-            if node is not None:
-                node.destroy_node()
-            shutdown_rclpy()
+            teardown([node])
         counts = writer.counts if info is None else {t.name: t.message_count for t in info.topics}
         print(f"{PROG}: {args.output}: {sum(counts.values())} messages")
         for topic, n in sorted(counts.items()):

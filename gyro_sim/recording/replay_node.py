@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Deque, Dict, List, Optional, Sequence
 
 from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
-from ..spinning import shutdown_rclpy
+from ..spinning import teardown
 from ..errors import BagError
 from .metadata import TopicInfo
 from .msgdefs import has_leading_stamp, leading_stamp_ns
@@ -269,9 +269,7 @@ def _replay(args, ros_args: List[str]) -> int:
             print(f"{PROG}: {args.bag}: published {player.published} messages")
         finally:
             reader.close()
-            if node is not None:
-                node.destroy_node()
-            shutdown_rclpy()
+            teardown([node])
         return 0
 
 
