@@ -35,7 +35,6 @@ TOPIC_GIMBAL = "/gyro/gimbal"
 TOPIC_CONFIG = "/gyro/config"
 _MONITOR = {s.name: s for s in MONITOR_PARAMS}
 _SIM = {s.name: s for s in SIM_PARAMS}
-#: rclpy's own parameters a params file for this node may set
 
 
 def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]]:

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from functools import partial
 from typing import Any, Deque, Dict, List, Optional, Tuple
 
 import yaml
@@ -39,7 +38,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from gyro_sim.errors import GyroSimError
 from gyro_sim.flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, stamp_ns, subscribe_draining, to_time
-from gyro_sim.local import LocalBus
+from gyro_sim.local import LocalBus, publisher_factory
 from gyro_sim.params import SIM_NODE, SIM_PARAMS, node_section, resolve
 from gyro_sim.sim_node import TOPIC_CONFIG, TOPIC_GIMBAL, descriptor
 
@@ -128,8 +127,6 @@ class GyroMonitorNode(Node):
         self.estimator: Optional[Estimator] = None
         self.values: Optional[Dict[str, Any]] = None
         self.samples_received = 0
-        #: messages published per topic (what a recorder in the same run should hold)
-        self.published: Dict[str, int] = {TOPIC_CONE_ANGLE: 0, TOPIC_CONE_ANGLE_MEAN: 0}
         self._pending: Deque[Tuple[int, Tuple[float, ...]]] = deque(maxlen=DATA_DEPTH)
         self._dropped_before_config = 0
         self._revs = 0
@@ -137,7 +134,7 @@ class GyroMonitorNode(Node):
         self._last_ns = 0
         self._joints = JOINTS["esg"]
 
-        publisher = self.create_publisher if bus is None else partial(bus.create_publisher, self)
+        publisher = publisher_factory(self, bus)
         self._pub_cone = publisher(Float64, TOPIC_CONE_ANGLE, DATA_QOS)
         self._pub_mean = publisher(Float64, TOPIC_CONE_ANGLE_MEAN, DATA_QOS)
         self._pub_conv = publisher(Bool, TOPIC_CONVERGED, LATCHED_QOS)
@@ -238,7 +235,6 @@ class GyroMonitorNode(Node):
         if accepted:
             self._last_ns = t_ns
             self._pub_cone.publish(Float64(data=math.radians(est.instantaneous_deg())))
-            self.published[TOPIC_CONE_ANGLE] += 1
         revs = getattr(est, "revolutions", None)
         if isinstance(revs, int) and revs != self._revs:
             self._revs = revs
@@ -252,7 +248,6 @@ class GyroMonitorNode(Node):
         mean = history[-1].mean_rho_deg if history else getattr(est, "rho_mean_deg", None)
         if mean is not None:
             self._pub_mean.publish(Float64(data=math.radians(mean)))
-            self.published[TOPIC_CONE_ANGLE_MEAN] += 1
         self._publish_verdict()
 
     # -- verdict out ------------------------------------------------------
@@ -273,7 +268,6 @@ class GyroMonitorNode(Node):
                 mean = self.estimator.summary().get("rho_mean_deg")
                 if mean is not None:
                     self._pub_mean.publish(Float64(data=math.radians(mean)))
-                    self.published[TOPIC_CONE_ANGLE_MEAN] += 1
         self._publish_verdict()
 
     def _stamp(self, msg_stamp) -> bool:

@@ -27,9 +27,9 @@ other processes are flow-controlled by ``/gyro/ack`` as before
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, Dict, List, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
-__all__ = ["LocalBus", "LocalPublisher", "serialize", "cdr_size"]
+__all__ = ["LocalBus", "LocalPublisher", "publisher_factory", "serialize", "cdr_size"]
 
 MessageCallback = Callable[[Any], None]
 SerializedCallback = Callable[[str, bytes], None]
@@ -114,7 +114,6 @@ class LocalPublisher:
 
     def publish(self, msg: Any) -> None:
         serialized = self._bus._serialized
-        data = None
         if serialized or self._latched:
             data = serialize(msg)
             self._pub.publish(data)  # rclpy publishes bytes as they are: one serialization in all
@@ -133,6 +132,14 @@ class LocalPublisher:
 
     def wait_for_all_acked(self, timeout: Any) -> bool:
         return self._pub.wait_for_all_acked(timeout)
+
+
+def publisher_factory(node: Any, bus: "Optional[LocalBus]") -> Callable[..., Any]:
+    """``create(msg_type, topic, qos)`` for ``node``: its own ``create_publisher``, or,
+    with a ``bus``, one whose publishers deliver to the bus too."""
+    if bus is None:
+        return node.create_publisher
+    return functools.partial(bus.create_publisher, node)
 
 
 class LocalBus:

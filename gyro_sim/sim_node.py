@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 import time
-from functools import partial
 from typing import Any, Dict, List, Optional, Sequence
 
 import rclpy
@@ -32,7 +31,7 @@ from std_msgs.msg import String
 from .cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
 from .errors import GyroSimError, ParamsError
 from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
-from .local import LocalBus
+from .local import LocalBus, publisher_factory
 from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
 from .params import SIM_NODE, SIM_PARAMS, ParamSpec
 from .spinning import spin_until_done, teardown
@@ -116,7 +115,7 @@ class GyroSimNode(Node):
         self.error: Optional[str] = None
         self.finished = Future()
 
-        publisher = self.create_publisher if bus is None else partial(bus.create_publisher, self)
+        publisher = publisher_factory(self, bus)
         self._pub_clock = publisher(ClockMsg, TOPIC_CLOCK, DATA_QOS)
         self._pub_gimbal = publisher(JointState, TOPIC_GIMBAL, DATA_QOS)
         self._pub_axis = publisher(Vector3Stamped, TOPIC_SPIN_AXIS, DATA_QOS)

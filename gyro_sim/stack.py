@@ -194,9 +194,11 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             "parameters": sim.values,
         }
     finally:
-        teardown(nodes)
-        if writer is not None:
-            writer.finish()
+        try:
+            if writer is not None:
+                writer.finish()  # nothing spins any more: the bag is complete before DDS goes
+        finally:
+            teardown(nodes)
     if writer is not None:
         result["samples_recorded"] = int(writer.counts.get("/gyro/gimbal", 0))
         result["bag"] = str(bag)

@@ -8,21 +8,16 @@ at the same size, accepted by rosbags' size-checking decoder, and equal.
 
 from __future__ import annotations
 
-import importlib
 from collections import Counter
 from pathlib import Path
 
 import pytest
 
 from gyro_sim.local import cdr_size, serialize
+from gyro_sim.recording.msgdefs import message_class
 
 BAGS = sorted(p.parent for p in (Path(__file__).resolve().parent.parent / "bags").glob("*/metadata.yaml"))
 PER_TOPIC = 200
-
-
-def _message_class(type_name: str):
-    pkg, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 @pytest.mark.parametrize("bag", BAGS, ids=[b.name for b in BAGS])
@@ -36,7 +31,7 @@ def test_serialize_gives_what_dds_delivered(bag):
             if seen[conn.topic] >= PER_TOPIC:
                 continue
             seen[conn.topic] += 1
-            cls = _message_class(conn.msgtype)
+            cls = message_class(conn.msgtype)
             msg = deserialize_message(raw, cls)
             data = serialize(msg)
             assert len(data) == cdr_size(msg) == len(raw), (conn.topic, len(data), len(raw))

@@ -25,7 +25,6 @@ other processes' publishers on those topics are then not recorded.
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 from pathlib import Path
@@ -35,7 +34,7 @@ from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_
 from ..spinning import teardown
 from ..errors import BagError
 from .metadata import QosProfile
-from .msgdefs import has_leading_stamp, leading_stamp_ns
+from .msgdefs import has_leading_stamp, leading_stamp_ns, message_class, type_name_of
 from .recover import recover
 from .writer import BagWriter
 
@@ -89,12 +88,6 @@ def parse_args(argv: Sequence[str]):
     return args
 
 
-def _message_class(type_name: str):
-    pkg, _, name = type_name.rpartition("/")
-    module = importlib.import_module(pkg.replace("/", "."))
-    return getattr(module, name)
-
-
 def _duration(d) -> tuple:
     return divmod(int(d.nanoseconds), 1_000_000_000)
 
@@ -122,6 +115,7 @@ def _make_node_class():
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from ..flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, subscribe_draining
+    from ..local import publisher_factory
 
     class Recorder(Node):
         """Subscribes (raw) to the selected topics and writes every message it takes to the bag."""
@@ -148,10 +142,7 @@ def _make_node_class():
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
             self._acker = Acker(self) if bus is None else None
-            if bus is None:
-                self._diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-            else:
-                self._diag = bus.create_publisher(self, DiagnosticArray, "/diagnostics", 10)
+            self._diag = publisher_factory(self, bus)(DiagnosticArray, "/diagnostics", 10)
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
             self.create_timer(FLUSH_PERIOD_S, self._flush, clock=steady)
@@ -185,7 +176,7 @@ def _make_node_class():
 
         def _subscribe(self, name: str, type_name: str, publishers) -> None:
             try:
-                msg_class = _message_class(type_name)
+                msg_class = message_class(type_name)
             except (ImportError, AttributeError, ValueError):
                 self.get_logger().warning(f"not recording {name}: message type {type_name} is not installed")
                 self._subs[name] = None
@@ -234,8 +225,7 @@ def _make_node_class():
             if not self._wanted(name):
                 return
             if name not in self._types:
-                cls = self._bus.msg_type(name)
-                self._types[name] = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+                self._types[name] = type_name_of(self._bus.msg_type(name))
                 self._stamped[name] = has_leading_stamp(self._types[name])
             self._on_message(name, data, None)  # received now
 

@@ -20,7 +20,6 @@ plays its intact part instead).
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 from collections import deque
@@ -31,7 +30,7 @@ from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_
 from ..spinning import teardown
 from ..errors import BagError
 from .metadata import TopicInfo
-from .msgdefs import has_leading_stamp, leading_stamp_ns
+from .msgdefs import has_leading_stamp, leading_stamp_ns, message_class
 from .reader import BagReader
 from .record_node import PER_SAMPLE_TOPICS
 
@@ -106,11 +105,6 @@ def _qos(topic: TopicInfo):
     )
 
 
-def _message_class(type_name: str):
-    pkg, _, name = type_name.rpartition("/")
-    return getattr(importlib.import_module(pkg.replace("/", ".")), name)
-
-
 class _Player:
     """Publishing loop; spins the node while it waits, so acks and signals are handled."""
 
@@ -125,7 +119,7 @@ class _Player:
         for name in self.selected:
             info = reader.topics[name]
             try:
-                cls = _message_class(info.type)
+                cls = message_class(info.type)
             except (ImportError, AttributeError, ValueError):
                 raise BagError(f"cannot play {name}: message type {info.type!r} is not installed") from None
             self.pubs[name] = node.create_publisher(cls, name, _qos(info))
