@@ -74,13 +74,6 @@ LAG_FRACTION = 0.02
 TARGET = 0.8
 
 
-def _keep_all():
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
 def _cpu_s(pid: int) -> Optional[float]:
     """User + system CPU seconds of a live process (None once it is gone)."""
     try:
@@ -117,9 +110,9 @@ def subscriber_main(draining: bool = False) -> None:
     if draining:
         from gyro_sim.flow import subscribe_draining
 
-        subscribe_draining(node, JointState, BARE_TOPIC, lambda msg, _info: on_msg(msg), _keep_all())
+        subscribe_draining(node, JointState, BARE_TOPIC, lambda msg, _info: on_msg(msg), support.keep_all_qos())
     else:
-        node.create_subscription(JointState, BARE_TOPIC, on_msg, _keep_all())
+        node.create_subscription(JointState, BARE_TOPIC, on_msg, support.keep_all_qos())
     report = node.create_publisher(String, REPORT_TOPIC, 10)
     node.create_timer(0.1, lambda: report.publish(String(data=json.dumps(counts))))
     executor = SingleThreadedExecutor()
@@ -142,7 +135,7 @@ class BarePair:
         role = "draining-subscriber" if draining else "subscriber"
         self.proc = subprocess.Popen([sys.executable, __file__, "--role", role], cwd=str(REPO),
                                      stdout=open(tmp / f"bare_{role}.out", "w"), stderr=subprocess.STDOUT)
-        self.pub = node.create_publisher(JointState, BARE_TOPIC, _keep_all())
+        self.pub = node.create_publisher(JointState, BARE_TOPIC, support.keep_all_qos())
         self.report: Dict[str, List[int]] = {}
         node.create_subscription(String, REPORT_TOPIC, lambda m: setattr(self, "report", json.loads(m.data)), 10)
         self.msg = JointState(name=["alpha1", "alpha2"], position=[0.5, 0.25], velocity=[1e-5, -2e-5])
@@ -270,7 +263,7 @@ def stack_processes(node, tmp: Path, revolutions: int, spr: int, log) -> Dict:
                 if used is not None:
                     cone[0] = max(cone[0], int(used))
 
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, _keep_all())
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, support.keep_all_qos())
     py = [sys.executable, "-m"]
     logs = {name: open(tmp / f"{name}.err", "w") for name in ("monitor", "record", "sim")}
     monitor = subprocess.Popen([*py, "gyro_monitor.cli", "--ros-args", "--params-file", str(params)], cwd=str(REPO),

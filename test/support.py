@@ -132,6 +132,14 @@ class ProcessGroup:
                 proc.wait()
 
 
+def keep_all_qos():
+    """Reliable, keep-all, volatile: a probe that must see every message of a stream."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 class Collector:
     """Subscribes in the test's node and keeps every message (with its arrival order)."""
 

@@ -28,7 +28,7 @@ from typing import Dict, List, Optional
 
 import pytest
 
-from support import Collector, remove_stale_shm, shm_files, spin_until
+from support import Collector, keep_all_qos, remove_stale_shm, shm_files, spin_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.params import load_params_file, resolve
@@ -54,19 +54,13 @@ def _values(scenario: str = "moscow_stable", **overrides) -> Dict:
     return resolve(v)
 
 
-def _diag_qos():
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-
-
 class Status:
     """The latest /diagnostics status of the monitor and of the recorder."""
 
     def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
 
-        self.arrays = Collector(node, DiagnosticArray, "/diagnostics", _diag_qos()).messages
+        self.arrays = Collector(node, DiagnosticArray, "/diagnostics", keep_all_qos()).messages
 
     def values(self, name: str) -> Optional[Dict[str, str]]:
         for array in reversed(self.arrays):

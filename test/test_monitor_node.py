@@ -19,11 +19,10 @@ from std_msgs.msg import Bool, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
 from gyro_sim.flow import LATCHED_QOS
-from support import Collector, spin_until
+from support import Collector, keep_all_qos, spin_until
 
 #: the probe keeps everything: the monitor publishes as fast as the simulator runs
-ALL = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE)
+ALL = keep_all_qos()
 REVS = 30
 
 

@@ -218,14 +218,20 @@ def test_fig2_reproduces_the_seed(tmp_path):
 
 
 # -- bags ---------------------------------------------------------------------------
-def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
-    from gyro_monitor.cli import analyse_bag
+def _bag_figure(tmp_path: Path, bag: Path):
+    """``gyro_plot bag`` writes a sound PNG; the same figure, drawn here, to look into."""
     from gyro_sim.plot import plot_bag
 
-    out = tmp_path / "rho.png"
-    gyro_plot("bag", esg_bag, "-o", out)
+    out = tmp_path / f"{bag.name}.png"
+    gyro_plot("bag", bag, "-o", out)
     check_png(out)
-    fig = plot_bag(esg_bag)
+    return plot_bag(bag)
+
+
+def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
+    from gyro_monitor.cli import analyse_bag
+
+    fig = _bag_figure(tmp_path, esg_bag)
     summary = analyse_bag(esg_bag)
     assert summary["verdict"] == "CONVERGED"
     assert "CONVERGED" in fig.get_suptitle() and "m21 = 0.1" in fig.get_suptitle()
@@ -261,12 +267,7 @@ def _bag_positions(path: Path):
 
 
 def test_bag_figure_of_the_gyrocompass(tmp_path, compass_bag):
-    from gyro_sim.plot import plot_bag
-
-    out = tmp_path / "compass.png"
-    gyro_plot("bag", compass_bag, "-o", out)
-    check_png(out)
-    fig = plot_bag(compass_bag)
+    fig = _bag_figure(tmp_path, compass_bag)
     pos = _bag_positions(compass_bag)
     (alpha,) = by_gid(fig, "alpha")
     (beta,) = by_gid(fig, "beta")

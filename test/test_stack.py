@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from support import spin_until
+from support import keep_all_qos, spin_until
 
 from gyro_sim.flow import DATA_QOS, LATCHED_QOS
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
@@ -134,7 +134,6 @@ def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rc
     topic still goes out over DDS.  A subscriber in another process (this one) that
     acknowledges, as a second recorder would, holds the stack back and misses nothing:
     what it gets is what the bag holds."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, String
@@ -142,8 +141,7 @@ def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rc
     from gyro_sim.flow import Acker, stamp_ns
 
     node = rclpy_node
-    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+    keep_all = keep_all_qos()
     acker, stamps, cones, configs = Acker(node), [], [], []
 
     def on_gimbal(msg: JointState) -> None:
