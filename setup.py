@@ -7,13 +7,13 @@ from setuptools import find_packages, setup
 PACKAGE = "gyro_sim"
 
 EXECUTABLES = {
-    "gyro_sim": "gyro_sim.sim_node:main",
-    "gyro_monitor": "gyro_monitor.cli:main",
-    "gyro_record": "gyro_sim.recording.record_node:main",
-    "gyro_replay": "gyro_sim.recording.replay_node:main",
-    "gyro_stack": "gyro_sim.stack:main",
-    "gyro_predict": "gyro_sim.predict:main",
-    "gyro_plot": "gyro_sim.plot:main",
+    "gyro_sim": "gyro_sim.ros.sim_node:main",
+    "gyro_monitor": "gyro_sim.app.monitor:main",
+    "gyro_record": "gyro_sim.ros.record_node:main",
+    "gyro_replay": "gyro_sim.ros.replay_node:main",
+    "gyro_stack": "gyro_sim.app.stack:main",
+    "gyro_predict": "gyro_sim.app.predict:main",
+    "gyro_plot": "gyro_sim.app.plot:main",
 }
 
 setup(

@@ -17,7 +17,7 @@
    samples as soon as the backlog passes its depth.  The ceiling is the
    highest sustained rate.  The same pair is then stepped again with a
    subscriber that, after each message, takes what is already queued
-   (gyro_sim.flow.subscribe_draining, as the stack's monitor and recorder
+   (gyro_sim.ros.flow.subscribe_draining, as the stack's monitor and recorder
    do): the ceiling of the stack's own way of taking.
 2. **The stack in separate processes**: gyro_sim (real_time_factor 0, as fast
    as the acknowledgements allow) -> gyro_monitor + gyro_record, moscow_stable
@@ -25,7 +25,7 @@
    per-topic counts and receive (log) times, and the monitor's count of the
    samples it processed (one /gyro/cone_angle each; from its /diagnostics).
 3. **The in-process main job** (gyro_stack: the three nodes in one executor,
-   handing each other their messages directly, gyro_sim.local, while every
+   handing each other their messages directly, gyro_sim.ros.local, while every
    topic also goes out over DDS), same scenario, run for the full
    revolutions (the monitor's hold_revolutions is raised so that the
    verdict does not end it early).
@@ -88,7 +88,7 @@ def _cpu_s(pid: int) -> Optional[float]:
 def subscriber_main(draining: bool = False) -> None:
     """The bare subscriber: counts per trial (frame_id), reports every 0.1 s.  ``draining``: it
     takes what is queued after each message, as the stack's monitor and recorder do
-    (gyro_sim.flow.subscribe_draining), instead of one message per executor wait."""
+    (gyro_sim.ros.flow.subscribe_draining), instead of one message per executor wait."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from sensor_msgs.msg import JointState
@@ -108,7 +108,7 @@ def subscriber_main(draining: bool = False) -> None:
             c[2] = now
 
     if draining:
-        from gyro_sim.flow import subscribe_draining
+        from gyro_sim.ros.flow import subscribe_draining
 
         subscribe_draining(node, JointState, BARE_TOPIC, lambda msg, _info: on_msg(msg), support.keep_all_qos())
     else:
@@ -154,7 +154,7 @@ class BarePair:
             rclpy.spin_once(self.node, timeout_sec=0.02)
 
     def trial(self, rate: float, seconds: float) -> Dict:
-        from gyro_sim.flow import to_time
+        from gyro_sim.stamps import to_time
 
         self.trials += 1
         tid = f"trial{self.trials}"
@@ -266,11 +266,11 @@ def stack_processes(node, tmp: Path, revolutions: int, spr: int, log) -> Dict:
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, support.keep_all_qos())
     py = [sys.executable, "-m"]
     logs = {name: open(tmp / f"{name}.err", "w") for name in ("monitor", "record", "sim")}
-    monitor = subprocess.Popen([*py, "gyro_monitor.cli", "--ros-args", "--params-file", str(params)], cwd=str(REPO),
+    monitor = subprocess.Popen([*py, "gyro_sim.app.monitor", "--ros-args", "--params-file", str(params)], cwd=str(REPO),
                                stdout=subprocess.DEVNULL, stderr=logs["monitor"])
-    recorder = subprocess.Popen([*py, "gyro_sim.recording.record_node", "-o", str(bag)], cwd=str(REPO),
+    recorder = subprocess.Popen([*py, "gyro_sim.ros.record_node", "-o", str(bag)], cwd=str(REPO),
                                 stdout=subprocess.DEVNULL, stderr=logs["record"])
-    sim = subprocess.Popen([*py, "gyro_sim.sim_node", "--ros-args", "--params-file", str(params),
+    sim = subprocess.Popen([*py, "gyro_sim.ros.sim_node", "--ros-args", "--params-file", str(params),
                             "-p", f"revolutions:={revolutions}", "-p", "wait_for_ackers:=2"], cwd=str(REPO),
                            stdout=subprocess.DEVNULL, stderr=logs["sim"])
     n = revolutions * spr
@@ -320,7 +320,7 @@ def stack_in_process(tmp: Path, revolutions: int, spr: int, log) -> Dict:
     bag = tmp / "in_process"
     params = _params_file(tmp, spr)
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.stack", "--params", str(params), "--revolutions",
+    proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.stack", "--params", str(params), "--revolutions",
                              str(revolutions), "-o", str(bag), "--no-plot", "--quiet", "--json"], cwd=str(REPO),
                             stdout=subprocess.PIPE, stderr=open(tmp / "stack.err", "w"), text=True)
     out = proc.stdout.read()
@@ -389,7 +389,7 @@ def run(args) -> List[Dict]:
     row("stack, separate processes: subscription deliveries (6 per sample)", 6 * procs["rate"], "msg/s",
         f"{6 * procs['rate'] / ceiling:.0%} of the bare ceiling: the recorder takes /clock, /gyro/gimbal, "
         "/gyro/spin_axis, /gyro/cone_angle, the monitor /gyro/gimbal and /clock (sim time); in gyro_stack "
-        "they take none (gyro_sim.local)")
+        "they take none (gyro_sim.ros.local)")
     below = 3 * procs["rate"] < drained_lossy
     row("default settings below the loss onset", 1.0 if below else 0.0, "yes=1",
         f"separate processes {3 * procs['rate']:.0f} msg/s vs loss from {drained_lossy:.0f} msg/s for a "

@@ -59,7 +59,7 @@ def _rss_kib(pid: int) -> int:
 
 def run_one(tmp: Path, revolutions: int, spr: int) -> Dict:
     bag = tmp / f"run_{revolutions}"
-    cmd = [sys.executable, "-m", "gyro_sim.stack", "--params", str(_params(tmp, spr)), "--revolutions",
+    cmd = [sys.executable, "-m", "gyro_sim.app.stack", "--params", str(_params(tmp, spr)), "--revolutions",
            str(revolutions), "-o", str(bag), "--no-plot", "--quiet", "--json"]
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=str(REPO), stdout=subprocess.PIPE, stderr=open(tmp / f"{revolutions}.err", "w"),

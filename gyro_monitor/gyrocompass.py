@@ -26,17 +26,19 @@ whenever the configuration lets the compass settle south (``T > T'``, seed
 
 Bad data never raises: non-finite or malformed samples, duplicate stamps
 and stamps going backwards are counted in ``verdict().values``; a stamp
-going backwards is a reset (a new run): the hold and the attractor start again.
+more than ``reset_jump_samples`` sample periods earlier than the last one is
+a reset (a new run: the hold and the attractor start again), a smaller step
+back an out-of-order sample (dropped).
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any, Deque, Dict, Mapping, Optional, Tuple
+from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple
 
-from gyro_sim.errors import ParamsError
 from gyro_sim.model.gyrocompass import compass_params
+from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.theory.gyrocompass import (
     EndState,
     Equilibrium,
@@ -47,19 +49,10 @@ from gyro_sim.theory.gyrocompass import (
     prediction_dict,
 )
 
-from .verdict import OK, WARN, Verdict
+from .params import resolve_options
+from .verdict import OK, WARN, MarkerCycle, Verdict
 
-__all__ = ["GyrocompassEstimator", "DEFAULT_TOLERANCE_DEG", "DEFAULT_HOLD_REVOLUTIONS"]
-
-DEFAULT_TOLERANCE_DEG = 0.05
-DEFAULT_HOLD_REVOLUTIONS = 3
-
-
-def _positive_option(options: Mapping[str, Any], name: str, default: float) -> float:
-    value = options.get(name, default)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ParamsError(f"{name} must be a positive number, got {value!r}")
-    return float(value)
+__all__ = ["GyrocompassEstimator"]
 
 
 class GyrocompassEstimator:
@@ -68,8 +61,8 @@ class GyrocompassEstimator:
     def __init__(self, values: Mapping[str, Any], options: Mapping[str, Any]):
         self.values = dict(values)
         self.params = compass_params(self.values)
-        self.tolerance_deg = _positive_option(options, "tolerance_deg", DEFAULT_TOLERANCE_DEG)
-        self.hold_revolutions = _positive_option(options, "hold_revolutions", DEFAULT_HOLD_REVOLUTIONS)
+        self.set_options(options)
+        self._dt_ns = sample_period_s(self.values) * 1e9
         #: the theory for the configured start (``gyro_predict --json``'s gyrocompass part)
         self.predicted: Dict[str, Any] = prediction_dict(self.values)
         self._eqs = equilibria(self.params)
@@ -79,8 +72,25 @@ class GyrocompassEstimator:
         self.samples = 0
         self.bad_samples = 0
         self.duplicate_stamps = 0
+        self.out_of_order_stamps = 0
         self.resets = 0
         self._new_run()
+
+    def set_options(self, options: Mapping[str, Any]) -> None:
+        """The monitor's parameters (checked: ParamsError names a bad one); they act from the next sample."""
+        merged = dict(getattr(self, "options", {}))
+        merged.update(options)
+        self.options = resolve_options(merged)
+        self.tolerance_deg = float(self.options["tolerance_deg"])
+        self.hold_revolutions = float(self.options["hold_revolutions"])
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """A new configuration of the compass (a second /gyro/config): its run starts afresh,
+        with the equilibria and the prediction of the new parameters."""
+        merged = dict(self.values)
+        merged.update(values)
+        if merged != self.values:
+            self.__init__(merged, self.options)  # type: ignore[misc]
 
     # -- the run's state ----------------------------------------------------
     def _new_run(self) -> None:
@@ -92,13 +102,16 @@ class GyrocompassEstimator:
         self._distance_deg = math.nan
         self._hold_since_ns: Optional[int] = None
         self._window: Deque[Tuple[int, float]] = deque()
+        #: completed revolutions (sidereal days since the run's first sample), and the mean distance over the last
+        self.revolutions = 0
+        self._last_revolution_mean: Optional[float] = None
 
     @property
     def attractor(self) -> Optional[Equilibrium]:
         return None if self._end is None else self._end.equilibrium
 
     # -- Estimator ------------------------------------------------------------
-    def update(self, t_ns: int, positions: Tuple[float, float]) -> None:
+    def update(self, t_ns: int, positions: Tuple[float, float]) -> bool:
         try:
             if isinstance(t_ns, bool):
                 raise TypeError("bool stamp")
@@ -108,16 +121,19 @@ class GyrocompassEstimator:
             alpha, beta = float(positions[0]), float(positions[1])
         except (TypeError, ValueError, IndexError, OverflowError):
             self.bad_samples += 1
-            return
+            return False
         if not (math.isfinite(alpha) and math.isfinite(beta)) or abs(beta) > math.pi / 2:
             self.bad_samples += 1
-            return
+            return False
         if self._last_ns is not None:
             if t == self._last_ns:
                 self.duplicate_stamps += 1
-                return
+                return False
             if t < self._last_ns:
-                # time went backwards: a replay restarted or the sim was reset
+                if self._last_ns - t <= self.options["reset_jump_samples"] * self._dt_ns:
+                    self.out_of_order_stamps += 1
+                    return False
+                # time jumped back: a replay restarted or the sim was reset
                 self.resets += 1
                 self._new_run()
         self.samples += 1
@@ -131,17 +147,22 @@ class GyrocompassEstimator:
             self._distance_deg = math.nan
             self._hold_since_ns = None
             self._window.clear()
-            return
-        d = math.degrees(angular_distance(alpha, beta, att.alpha, att.beta))
-        self._distance_deg = d
-        self._window.append((t, d))
-        while self._window and self._window[0][0] <= t - self._day_ns:
-            self._window.popleft()
-        if d <= self.tolerance_deg:
-            if self._hold_since_ns is None:
-                self._hold_since_ns = t
         else:
-            self._hold_since_ns = None
+            d = math.degrees(angular_distance(alpha, beta, att.alpha, att.beta))
+            self._distance_deg = d
+            self._window.append((t, d))
+            while self._window and self._window[0][0] <= t - self._day_ns:
+                self._window.popleft()
+            if d <= self.tolerance_deg:
+                if self._hold_since_ns is None:
+                    self._hold_since_ns = t
+            else:
+                self._hold_since_ns = None
+        completed = int(self._revolutions())
+        if completed > self.revolutions:
+            self.revolutions = completed
+            self._last_revolution_mean = self._rho_mean_deg()
+        return True
 
     def _track_attractor(self, t: int, alpha: float, beta: float) -> None:
         for e in self._stable:
@@ -240,6 +261,7 @@ class GyrocompassEstimator:
             "samples": self.samples,
             "bad_samples": self.bad_samples,
             "duplicate_stamps": self.duplicate_stamps,
+            "out_of_order_stamps": self.out_of_order_stamps,
             "resets": self.resets,
         }
         return Verdict(state=state, level=level, message=message, converged=self.converged, values=values)
@@ -268,3 +290,14 @@ class GyrocompassEstimator:
 
     def instantaneous_deg(self) -> float:
         return self._distance_deg
+
+    def last_revolution_mean_deg(self) -> Optional[float]:
+        """Mean distance to the attractor over the sidereal day completed last, degrees."""
+        return self._last_revolution_mean
+
+    def spin_axis(self) -> Optional[Tuple[float, float, float]]:
+        """None: the compass's axis is in the local ENU frame, not the Earth frame the markers use."""
+        return None
+
+    def marker_cycles(self) -> List[MarkerCycle]:
+        return []

@@ -2,7 +2,7 @@
 
 Same :class:`~gyro_sim.params.ParamSpec` type as the simulator's table, so
 the node turns each entry into a declared ROS parameter with a descriptor
-(:func:`gyro_sim.sim_node.descriptor`) and the estimator resolves its
+(:func:`gyro_sim.ros.sim_node.descriptor`) and the estimator resolves its
 ``options`` against the same defaults and ranges.
 """
 

@@ -1,18 +1,21 @@
-"""What every estimator reports: the verdict, and the interface the monitor node drives.
+"""What every estimator reports, and the interface both estimators implement.
 
-Pure Python.  The node feeds samples in and publishes :class:`Verdict`;
-``gyro_monitor --bag`` and ``gyro_stack`` print :meth:`Estimator.summary`.
+Pure Python.  :class:`gyro_monitor.session.MonitorSession` drives an
+:class:`Estimator` (the live node and ``gyro_monitor --bag`` alike) and
+hands its :class:`Verdict` to whatever publishes or prints it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, Mapping, Protocol, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Protocol, Sequence, Tuple, Union
 
-__all__ = ["OK", "WARN", "ERROR", "Verdict", "Estimator", "make_estimator"]
+__all__ = ["OK", "WARN", "ERROR", "LEVEL_NAMES", "Value", "Verdict", "MarkerCycle", "Estimator", "format_value"]
 
 # diagnostic_msgs/DiagnosticStatus levels
 OK, WARN, ERROR = 0, 1, 2
+#: The levels by number, as people read them.
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
 
 Value = Union[float, int, str, bool]
 
@@ -31,33 +34,55 @@ class Verdict:
     values: Dict[str, Value] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class MarkerCycle:
+    """A predicted cone for RViz / Foxglove: the circle at cone angle ``rho_deg`` about Earth's axis."""
+
+    rho_deg: float
+    #: ``exact`` (full model) or ``first_order`` (the seed's averaging)
+    kind: str
+    stable: bool
+
+
 class Estimator(Protocol):
     """Fed one sample at a time; never raises on bad data (it counts it)."""
 
-    def update(self, t_ns: int, positions: Tuple[float, float]) -> None:
-        """One sample: sim time in ns and the two joint positions (rad)."""
+    #: completed revolutions of the current run
+    revolutions: int
+
+    def update(self, t_ns: int, positions: Tuple[float, float]) -> bool:
+        """One sample: sim time in ns and the two joint positions (rad).  True if it was
+        taken (False: refused as bad, duplicate or out of order; counted)."""
+
+    def set_options(self, options: Mapping[str, Any]) -> None:
+        """New monitor parameters (a runtime ``ros2 param set``); they act from the next sample."""
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """New simulator parameters of the same model (a second /gyro/config)."""
 
     def verdict(self) -> Verdict:
         """The current verdict."""
 
     def summary(self) -> Dict[str, Any]:
-        """JSON-ready result with the contract's keys: verdict, converged,
-        revolutions, rho_mean_deg, predicted (plus anything else useful)."""
+        """JSON-ready result: verdict, converged, revolutions, rho_mean_deg, predicted, ..."""
 
     def instantaneous_deg(self) -> float:
-        """The last sample's instantaneous cone angle (gyroscope) or distance (compass), degrees."""
+        """The last sample's cone angle (gyroscope) or distance to the attractor (compass), degrees."""
+
+    def last_revolution_mean_deg(self) -> Optional[float]:
+        """Mean of that angle over the last completed revolution (None: none, or it had gaps)."""
+
+    def spin_axis(self) -> Optional[Tuple[float, float, float]]:
+        """The last sample's spin axis in the Earth frame (None where the model has no such frame)."""
+
+    def marker_cycles(self) -> Sequence[MarkerCycle]:
+        """The predicted cones to draw."""
 
 
-def make_estimator(values: Mapping[str, Any], options: Mapping[str, Any]) -> Estimator:
-    """The estimator for ``values['model']``: ``values`` is the simulator's full
-    parameter set (from /gyro/config), ``options`` the monitor's own parameters."""
-    model = values.get("model", "esg")
-    if model == "esg":
-        from .estimator import EsgEstimator
-
-        return EsgEstimator(values, options)
-    if model == "gyrocompass":
-        from .gyrocompass import GyrocompassEstimator
-
-        return GyrocompassEstimator(values, options)
-    raise ValueError(f"unknown model {model!r}")
+def format_value(value: Any) -> str:
+    """A diagnostics value as text: floats with 10 significant digits (angles stay exact to 1e-8 deg)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.10g}"
+    return str(value)

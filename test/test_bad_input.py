@@ -29,7 +29,6 @@ from typing import Any, Dict, List, Optional, Sequence
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-
 from support import REPO, Collector, ProcessGroup, spin_until
 
 from gyro_sim.errors import GyroSimError
@@ -82,17 +81,17 @@ class Live:
 def live(tmp_path_factory):
     import rclpy
     from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from gyro_sim.flow import DATA_QOS
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from gyro_sim.ros.qos import DATA_QOS
 
     rclpy.init()
     node = rclpy.create_node("bad_input_probe")
     group = ProcessGroup(tmp_path_factory.mktemp("live_sim"))
     try:
-        sim = group.python("gyro_sim.sim_node", "--scenario", "moscow_stable", "--ros-args",
+        sim = group.python("gyro_sim.ros.sim_node", "--scenario", "moscow_stable", "--ros-args",
                            "-p", f"real_time_factor:={RTF}", name="sim")
         client = AsyncParameterClient(node, SIM_NODE)
         assert client.wait_for_services(30.0), group.log(sim)
@@ -256,19 +255,19 @@ def small_bag(tmp_path_factory) -> Path:
 def _executables(bag: Path, out: Path):
     """Each executable: (prog, node whose section it reads, a typed key and a wrong value for it, argv(file))."""
     return [
-        ("gyro_sim", "gyro_sim", "m21", "fast", lambda f: ["-m", "gyro_sim.sim_node", "--ros-args", "--params-file", f]),
+        ("gyro_sim", "gyro_sim", "m21", "fast", lambda f: ["-m", "gyro_sim.ros.sim_node", "--ros-args", "--params-file", f]),
         ("gyro_monitor", "gyro_monitor", "tolerance_deg", "wide",
-         lambda f: ["-m", "gyro_monitor.cli", "--ros-args", "--params-file", f]),
+         lambda f: ["-m", "gyro_sim.app.monitor", "--ros-args", "--params-file", f]),
         ("gyro_record", "gyro_record", "use_sim_time", "maybe",
-         lambda f: ["-m", "gyro_sim.recording.record_node", "-o", str(out / "rec"), "--ros-args", "--params-file", f]),
+         lambda f: ["-m", "gyro_sim.ros.record_node", "-o", str(out / "rec"), "--ros-args", "--params-file", f]),
         ("gyro_replay", "gyro_replay", "use_sim_time", "maybe",
-         lambda f: ["-m", "gyro_sim.recording.replay_node", str(bag), "--rate", "0", "--delay", "0",
+         lambda f: ["-m", "gyro_sim.ros.replay_node", str(bag), "--rate", "0", "--delay", "0",
                     "--ros-args", "--params-file", f]),
         ("gyro_stack", "gyro_sim", "m21", "fast",
-         lambda f: ["-m", "gyro_sim.stack", "--no-bag", "--quiet", "--revolutions", "1", "--params", f]),
-        ("gyro_predict", "gyro_sim", "m21", "fast", lambda f: ["-m", "gyro_sim.predict", "--params", f]),
+         lambda f: ["-m", "gyro_sim.app.stack", "--no-bag", "--quiet", "--revolutions", "1", "--params", f]),
+        ("gyro_predict", "gyro_sim", "m21", "fast", lambda f: ["-m", "gyro_sim.app.predict", "--params", f]),
         ("gyro_plot", "gyro_sim", "m21", "fast",
-         lambda f: ["-m", "gyro_sim.plot", "fmu", "--params", f, "-o", str(out / "f.png")]),
+         lambda f: ["-m", "gyro_sim.app.plot", "fmu", "--params", f, "-o", str(out / "f.png")]),
     ]
 
 
@@ -293,7 +292,7 @@ def test_a_missing_value_in_another_nodes_section_is_refused_too(ros_env, tmp_pa
     """rcl parses the whole file for every node: a null anywhere makes it unusable."""
     path = tmp_path / "other.yaml"
     path.write_text("gyro_sim:\n  ros__parameters:\n    m21:\n")
-    proc = _run(["-m", "gyro_monitor.cli", "--ros-args", "--params-file", str(path)], ros_env)
+    proc = _run(["-m", "gyro_sim.app.monitor", "--ros-args", "--params-file", str(path)], ros_env)
     _one_line_exit_2(proc, "gyro_monitor", str(path), "m21")
 
 
@@ -307,8 +306,8 @@ def _write_real_bag(path: Path, revolutions: int, spr: int, chunk_bytes: int = 4
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from gyro_sim.flow import to_time
-    from gyro_sim.sim_node import config_yaml
+    from gyro_sim.ros.sim_node import config_yaml
+    from gyro_sim.stamps import to_time
 
     values = resolve(dict(load_params_file(scenario_file("moscow_stable")), samples_per_revolution=spr))
     stepper = EsgStepper(values)
@@ -339,9 +338,9 @@ def _write_real_bag(path: Path, revolutions: int, spr: int, chunk_bytes: int = 4
 def _readers(out: Path):
     """Every executable that reads a bag: (prog, argv(bag dir))."""
     return {
-        "gyro_monitor": lambda b: ["-m", "gyro_monitor.cli", "--bag", str(b), "--json"],
-        "gyro_replay": lambda b: ["-m", "gyro_sim.recording.replay_node", str(b), "--rate", "0", "--delay", "0"],
-        "gyro_plot": lambda b: ["-m", "gyro_sim.plot", "bag", str(b), "-o", str(out / "rho.png")],
+        "gyro_monitor": lambda b: ["-m", "gyro_sim.app.monitor", "--bag", str(b), "--json"],
+        "gyro_replay": lambda b: ["-m", "gyro_sim.ros.replay_node", str(b), "--rate", "0", "--delay", "0"],
+        "gyro_plot": lambda b: ["-m", "gyro_sim.app.plot", "bag", str(b), "-o", str(out / "rho.png")],
     }
 
 
@@ -359,8 +358,8 @@ class Outcome:
 def _in_process(prog: str, argv: Sequence[str]) -> Outcome:
     """``main(argv)`` of a reader here; any exception but SystemExit is a traceback the user would see."""
     import contextlib
-    import io
     import importlib
+    import io
 
     module = importlib.import_module(argv[1])
     err, out = io.StringIO(), io.StringIO()
@@ -530,5 +529,5 @@ def test_every_kind_of_damage_through_the_real_executable(small_bag, ros_env, tm
 @pytest.mark.parametrize("case", ["empty_dir", "no_storage_file", "empty_storage_file", "not_mcap"])
 def test_recover_refuses_what_it_cannot_recover(small_bag, ros_env, tmp_path, case):
     bag = _storage_damaged(small_bag, tmp_path / "small", case)
-    proc = _run(["-m", "gyro_sim.recording.record_node", "--recover", str(bag)], ros_env)
+    proc = _run(["-m", "gyro_sim.ros.record_node", "--recover", str(bag)], ros_env)
     _check_refused(proc, "gyro_record", bag)

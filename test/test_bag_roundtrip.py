@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from test_bag_support import DT_NS, TOPICS, sample_stream, write_bag
+
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagReader, BagWriter, QosProfile, load_metadata, message_definition, qos_to_yaml
 from gyro_sim.recording.metadata import dump_metadata, parse_metadata

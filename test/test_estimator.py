@@ -14,21 +14,16 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-from gyro_monitor.estimator import (
-    EsgEstimator,
-    cubic_integral,
-    cubic_root,
-    cubic_value,
-    fit_return_map,
-    fit_spiral,
-)
-from gyro_monitor.verdict import ERROR, OK, WARN, make_estimator
-from gyro_sim.model.esg import k_from_rho_sigma
-from gyro_sim.model.stepper import EsgStepper, esg_params, sample_period_s
-from gyro_sim.model.esg import vector_rhs_numpy
-from gyro_sim.params import resolve
 from test_estimator_support import cached_predict, run_estimator, samples, scenario
+
+from gyro_monitor.esg import EsgEstimator
+from gyro_monitor.estimators import make_estimator
+from gyro_monitor.fits import fit_return_map, fit_spiral
+from gyro_monitor.interp import cubic_integral, cubic_root, cubic_value
+from gyro_monitor.verdict import ERROR, OK, WARN
+from gyro_sim.model.esg import k_from_rho_sigma, vector_rhs_numpy
+from gyro_sim.model.stepper import EsgStepper, esg_params, sample_period_s
+from gyro_sim.params import resolve
 
 TWO_PI = 2 * math.pi
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 
 import pytest
-
-from gyro_monitor.estimator import EsgEstimator
 from test_estimator_support import cached_predict, samples, scenario
+
+from gyro_monitor.esg import EsgEstimator
 
 REVS = 30
 SPR = 360

@@ -15,7 +15,8 @@ from typing import Any, Dict, List, Tuple
 
 import pytest
 
-from gyro_monitor.estimator import EsgEstimator, Predictions, predict
+from gyro_monitor.esg import EsgEstimator
+from gyro_monitor.predictions import Predictions, predict
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
 from gyro_sim.params import load_params_file, resolve
 from gyro_sim.resources import scenario_file

@@ -8,7 +8,6 @@ import sys
 import warnings
 
 import pytest
-
 from support import REPO
 
 BAGS = {
@@ -37,7 +36,7 @@ def test_example_bag_opens_with_rosbags_without_warnings(name):
 @pytest.mark.parametrize("name", sorted(BAGS))
 def test_offline_monitor_on_example_bag(name, ros_env):
     verdict, expected, tol, _source = BAGS[name]
-    proc = subprocess.run([sys.executable, "-m", "gyro_monitor.cli", "--bag", str(REPO / "bags" / name), "--json"],
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.monitor", "--bag", str(REPO / "bags" / name), "--json"],
                           env=ros_env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)

@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 import pytest
-
 from support import Collector, keep_all_qos, remove_stale_shm, shm_files, spin_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
@@ -35,9 +34,9 @@ from gyro_sim.params import load_params_file, resolve
 from gyro_sim.recording import BagReader
 from gyro_sim.resources import scenario_file
 
-RECORD = "gyro_sim.recording.record_node"
-MONITOR = "gyro_monitor.cli"
-SIM = "gyro_sim.sim_node"
+RECORD = "gyro_sim.ros.record_node"
+MONITOR = "gyro_sim.app.monitor"
+SIM = "gyro_sim.ros.sim_node"
 #: samples per revolution and revolutions of the fault runs: a few seconds at rate 0
 SPR = 90
 REVS = 50  # long enough (about 5 s) that the random moment falls inside the run
@@ -222,7 +221,7 @@ def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, signa
     # many revolutions and a verdict that never settles: the run is under way when the signal
     # comes (rho0 = 120 deg alone still converged within 29 revolutions, so CI once signalled
     # a stack that was already exiting)
-    stack = procs.python("gyro_sim.stack", "--scenario", "moscow_stable", "--revolutions", "400", "--no-plot",
+    stack = procs.python("gyro_sim.app.stack", "--scenario", "moscow_stable", "--revolutions", "400", "--no-plot",
                          "--quiet", "-o", str(bag), "--set", "rho0_deg=120", "--set", f"samples_per_revolution={SPR}",
                          "--set", "hold_revolutions=1000000", name="stack", env=ros_env)
     mcap = bag / f"{bag.name}_0.mcap"
@@ -335,7 +334,7 @@ def _stale_shm_after_sigkill(procs, ros_env, rclpy_node) -> List[str]:
     """SIGKILL a real simulator while it sends to this process over shared memory; its files stay."""
     from sensor_msgs.msg import JointState
 
-    from gyro_sim.flow import DATA_QOS
+    from gyro_sim.ros.qos import DATA_QOS
 
     before = shm_files()
     got = Collector(rclpy_node, JointState, "/gyro/gimbal", DATA_QOS).messages

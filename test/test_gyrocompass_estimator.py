@@ -13,7 +13,8 @@ import math
 import pytest
 
 from gyro_monitor.gyrocompass import GyrocompassEstimator
-from gyro_monitor.verdict import OK, WARN, make_estimator
+from gyro_monitor.estimators import make_estimator
+from gyro_monitor.verdict import OK, WARN
 from gyro_sim.errors import ParamsError
 from gyro_sim.model.gyrocompass import GyrocompassStepper
 from gyro_sim.model.stepper import make_stepper, sample_period_s
@@ -110,9 +111,10 @@ def test_options_change_tolerance_and_hold():
 
 
 @pytest.mark.parametrize("options,match", [
-    ({"tolerance_deg": 0.0}, r"tolerance_deg must be a positive number, got 0.0"),
-    ({"tolerance_deg": math.nan}, r"tolerance_deg must be a positive number, got nan"),
-    ({"hold_revolutions": "three"}, r"hold_revolutions must be a positive number, got 'three'"),
+    # the monitor's parameter table checks them, with the same words as the node's refusal
+    ({"tolerance_deg": 0.0}, r"^tolerance_deg must be >= 1e-09, got 0.0$"),
+    ({"tolerance_deg": math.nan}, r"^tolerance_deg must be finite, got nan$"),
+    ({"hold_revolutions": "three"}, r"^hold_revolutions must be an integer, got str 'three'$"),
 ])
 def test_bad_options_refused(options, match):
     with pytest.raises(ParamsError, match=match):

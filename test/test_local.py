@@ -1,8 +1,8 @@
-"""gyro_sim.local's serialization: the bytes a DDS subscription takes, byte count for byte count.
+"""gyro_sim.ros.local's serialization: the bytes a DDS subscription takes, byte count for byte count.
 
 The example bags were recorded over DDS (gyro_record's raw subscriptions), so
 their messages are what rmw_fastrtps puts on the wire; each is decoded with
-rclpy, serialized again by :func:`gyro_sim.local.serialize`, and must come back
+rclpy, serialized again by :func:`gyro_sim.ros.internals.serialize`, and must come back
 at the same size, accepted by rosbags' size-checking decoder, and equal.
 """
 
@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from gyro_sim.local import cdr_size, serialize
-from gyro_sim.recording.msgdefs import message_class
+from gyro_sim.ros.cdr import cdr_size
+from gyro_sim.ros.internals import serialize
+from gyro_sim.ros.messages import message_class
 
 BAGS = sorted(p.parent for p in (Path(__file__).resolve().parent.parent / "bags").glob("*/metadata.yaml"))
 PER_TOPIC = 200

@@ -18,11 +18,11 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-
-from gyro_sim.flow import to_time
-from gyro_sim.recording.writer import BagWriter
-from gyro_sim.sim_node import config_yaml
 from test_estimator_support import run_estimator, samples, scenario
+
+from gyro_sim.recording.writer import BagWriter
+from gyro_sim.ros.sim_node import config_yaml
+from gyro_sim.stamps import to_time
 
 REVS = 30
 
@@ -44,7 +44,7 @@ def write_bag(path, values, data, config_after=0, configs=None):
 
 def gyro_monitor(*args, check=True):
     env = dict(os.environ, ROS_DOMAIN_ID="999")
-    proc = subprocess.run([sys.executable, "-m", "gyro_monitor.cli", *map(str, args)], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.monitor", *map(str, args)], capture_output=True,
                           text=True, env=env, timeout=300)
     if check:
         assert proc.returncode == 0, proc.stderr

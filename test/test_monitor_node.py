@@ -16,10 +16,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool, Float64
+from support import Collector, keep_all_qos, spin_until
 from visualization_msgs.msg import Marker, MarkerArray
 
-from gyro_sim.flow import LATCHED_QOS
-from support import Collector, keep_all_qos, spin_until
+from gyro_sim.ros.qos import LATCHED_QOS
 
 #: the probe keeps everything: the monitor publishes as fast as the simulator runs
 ALL = keep_all_qos()
@@ -39,7 +39,9 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     # never get a thousand messages ahead of the probe (it would overwrite them).
     from sensor_msgs.msg import JointState
 
-    from gyro_sim.flow import DATA_QOS, Acker, stamp_ns
+    from gyro_sim.ros.flow import Acker
+    from gyro_sim.ros.qos import DATA_QOS
+    from gyro_sim.stamps import stamp_ns
 
     acker, gimbal_stamps = None, []
 
@@ -63,11 +65,11 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     rosout = Collector(node, Log, "/rosout", QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                                         reliability=ReliabilityPolicy.RELIABLE,
                                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    monitor = procs.python("gyro_monitor.cli", name="monitor", env=ros_env)
+    monitor = procs.python("gyro_sim.app.monitor", name="monitor", env=ros_env)
     spin_until(node, lambda: any(m.name == "gyro_monitor" for m in rosout.messages)
                and cone.sub.get_publisher_count() >= 1, 30, "the monitor's first log line on /rosout")
     acker = Acker(node)
-    sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/moscow_stable.yaml",
+    sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "--params-file", "config/moscow_stable.yaml",
                        "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=2", name="sim", env=ros_env)
     try:
         spin_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
@@ -119,10 +121,10 @@ def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy
     the file's -0.01 would give -1.3284 deg)."""
     node = rclpy_node
     diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
-    sim = procs.python("gyro_sim.sim_node", "--ros-args", "--params-file", "config/polar_focus.yaml",
+    sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "--params-file", "config/polar_focus.yaml",
                        "-p", "revolutions:=3", "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
     spin_until(node, lambda: "waiting for 1 acknowledging" in procs.log(sim), 30, "the simulator to wait")
-    monitor = procs.python("gyro_monitor.cli", "--ros-args", "-p", "mc2:=-0.03", "-p", "tolerance_deg:=0.2",
+    monitor = procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "mc2:=-0.03", "-p", "tolerance_deg:=0.2",
                            name="monitor", env=ros_env)
     spin_until(node, lambda: sim.poll() is not None, 120, "the simulator to finish")
     used = lambda: diag_values(diag.messages[-1])[1].get("samples_used") if diag.messages else None  # noqa: E731

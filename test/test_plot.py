@@ -35,12 +35,12 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from gyro_sim.flow import to_time
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import load_params_file, resolve
 from gyro_sim.recording.writer import BagWriter
 from gyro_sim.resources import scenario_file
-from gyro_sim.sim_node import config_yaml
+from gyro_sim.ros.sim_node import config_yaml
+from gyro_sim.stamps import to_time
 
 REPO = Path(__file__).resolve().parent.parent
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -90,7 +90,7 @@ def gyro_plot(*args: Any, check: bool = True) -> subprocess.CompletedProcess:
     # ROS_DOMAIN_ID=999 is refused by every DDS participant: drawing a bag must not start DDS
     env = dict(os.environ, ROS_DOMAIN_ID="999", MPLBACKEND="")
     env.pop("MPLBACKEND")
-    proc = subprocess.run([sys.executable, "-m", "gyro_sim.plot", *map(str, args)], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.plot", *map(str, args)], capture_output=True,
                           text=True, cwd=REPO, env=env, timeout=300)
     if check:
         assert proc.returncode == 0, proc.stderr
@@ -133,9 +133,9 @@ def _closed_form_f(mu, latitude_deg, m21, m22, mc1=0.0):
 
 
 def test_fmu_subprocess_and_the_cycles_it_draws(tmp_path):
-    from gyro_sim.plot import plot_fmu
-    from gyro_sim.theory import exact, first_order
+    from gyro_sim.app.plot import plot_fmu
     from gyro_sim.model.stepper import esg_params
+    from gyro_sim.theory import exact, first_order
 
     out = tmp_path / "fmu.png"
     proc = gyro_plot("fmu", "--scenario", "moscow_stable", "-o", out)
@@ -165,7 +165,7 @@ def test_fmu_subprocess_and_the_cycles_it_draws(tmp_path):
 
 
 def test_fmu_equatorial_marks_both_cycles_of_each_kind():
-    from gyro_sim.plot import plot_fmu
+    from gyro_sim.app.plot import plot_fmu
 
     fig = plot_fmu(scenario("equatorial_fig2_4"))
     # MODEL.md section 2, Fig. 2 curve 4: unstable mu ~ 0.180, stable mu ~ 0.801
@@ -181,7 +181,7 @@ def test_fmu_equatorial_marks_both_cycles_of_each_kind():
 
 # -- the seed's figures --------------------------------------------------------------
 def test_fig1_reproduces_the_seed(tmp_path):
-    from gyro_sim.plot import plot_seed_figure
+    from gyro_sim.app.plot import plot_seed_figure
 
     out = tmp_path / "fig1.png"
     gyro_plot("fig1", "-o", out)
@@ -199,7 +199,7 @@ def test_fig1_reproduces_the_seed(tmp_path):
 
 
 def test_fig2_reproduces_the_seed(tmp_path):
-    from gyro_sim.plot import plot_seed_figure
+    from gyro_sim.app.plot import plot_seed_figure
 
     out = tmp_path / "fig2.png"
     gyro_plot("fig2", "-o", out)
@@ -220,7 +220,7 @@ def test_fig2_reproduces_the_seed(tmp_path):
 # -- bags ---------------------------------------------------------------------------
 def _bag_figure(tmp_path: Path, bag: Path):
     """``gyro_plot bag`` writes a sound PNG; the same figure, drawn here, to look into."""
-    from gyro_sim.plot import plot_bag
+    from gyro_sim.app.plot import plot_bag
 
     out = tmp_path / f"{bag.name}.png"
     gyro_plot("bag", bag, "-o", out)
@@ -229,7 +229,7 @@ def _bag_figure(tmp_path: Path, bag: Path):
 
 
 def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
-    from gyro_monitor.cli import analyse_bag
+    from gyro_sim.app.monitor import analyse_bag
 
     fig = _bag_figure(tmp_path, esg_bag)
     summary = analyse_bag(esg_bag)
@@ -293,7 +293,7 @@ def test_bag_figure_of_the_gyrocompass(tmp_path, compass_bag):
 
 # -- the phase portrait ------------------------------------------------------------------
 def test_phase_portrait_at_the_equator(tmp_path, compass_bag):
-    from gyro_sim.plot import plot_phase
+    from gyro_sim.app.plot import plot_phase
 
     out = tmp_path / "phase.png"
     gyro_plot("phase", "--scenario", "gyrocompass_equator_17h", "--bag", compass_bag, "-o", out)
@@ -330,7 +330,7 @@ def test_phase_portrait_at_the_equator(tmp_path, compass_bag):
 def test_traced_separatrices_are_the_seeds_great_circles_at_the_equator():
     """The backward-integrated stable manifolds used off the equator, checked where seed 002 has them in closed form."""
     from gyro_sim.model.gyrocompass import compass_params
-    from gyro_sim.plot import saddle_separatrices
+    from gyro_sim.theory.compass_phase import saddle_separatrices
     from gyro_sim.theory.gyrocompass import separatrix_alpha
 
     p = compass_params(scenario("gyrocompass_equator_17h"))
@@ -344,7 +344,7 @@ def test_traced_separatrices_are_the_seeds_great_circles_at_the_equator():
 
 
 def test_phase_portrait_off_the_equator_zooms_on_a_short_period_compass(tmp_path):
-    from gyro_sim.plot import plot_phase
+    from gyro_sim.app.plot import plot_phase
 
     out = tmp_path / "phase.png"
     gyro_plot("phase", "--scenario", "gyrocompass_normal", "-o", out)
@@ -361,7 +361,7 @@ def test_phase_portrait_off_the_equator_zooms_on_a_short_period_compass(tmp_path
 
 # -- the README's figures -----------------------------------------------------------------
 def test_docs_command_writes_the_readme_figures(tmp_path, esg_bag):
-    from gyro_sim.plot import DOCS_FIGURES
+    from gyro_sim.app.plot import DOCS_FIGURES
 
     proc = gyro_plot("docs", "-d", tmp_path / "figures", "--bag", esg_bag)
     written = [Path(line) for line in proc.stdout.split()]

@@ -21,9 +21,9 @@ REPO = Path(__file__).resolve().parent.parent
 
 def _run(*args: str, pre: str = "") -> subprocess.CompletedProcess:
     if pre:  # run main() in a prepared interpreter
-        cmd = [sys.executable, "-c", f"{pre}\nfrom gyro_sim.predict import main\nmain({list(args)!r})"]
+        cmd = [sys.executable, "-c", f"{pre}\nfrom gyro_sim.app.predict import main\nmain({list(args)!r})"]
     else:
-        cmd = [sys.executable, "-m", "gyro_sim.predict", *args]
+        cmd = [sys.executable, "-m", "gyro_sim.app.predict", *args]
     return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
 
 

@@ -7,10 +7,8 @@ import re
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-
 from support import REPO, spin_until
 
 README = (REPO / "README.md").read_text(encoding="utf-8")
@@ -29,7 +27,7 @@ def test_first_two_lines_are_the_main_job_and_the_test_suite():
 
 
 def test_generated_tables_are_up_to_date():
-    proc = subprocess.run([sys.executable, "-m", "gyro_sim.docs", "--check", "README.md"], cwd=REPO,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.docs", "--check", "README.md"], cwd=REPO,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
 
@@ -82,11 +80,13 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
     """Every topic in the README's table exists with that type, publisher and QoS on a running system."""
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-    from gyro_sim.docs import TOPICS
+    from gyro_sim.topics import TOPICS
 
-    procs.python("gyro_monitor.cli", name="monitor")
-    procs.python("gyro_sim.recording.record_node", "-o", str(tmp_path / "bag"), name="record")
-    procs.python("gyro_sim.sim_node", "--scenario", "moscow_stable", "--ros-args", "-p", "real_time_factor:=3e4",
+    table = [(t.name, t.type, ", ".join(t.publishers), t.qos_text) for t in TOPICS if not t.optional]
+
+    procs.python("gyro_sim.app.monitor", name="monitor")
+    procs.python("gyro_sim.ros.record_node", "-o", str(tmp_path / "bag"), name="record")
+    procs.python("gyro_sim.ros.sim_node", "--scenario", "moscow_stable", "--ros-args", "-p", "real_time_factor:=3e4",
                  "-p", "wait_for_ackers:=2", name="sim")
 
     def graph():
@@ -94,11 +94,11 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
 
     def complete():
         return all({i.node_name for i in rclpy_node.get_publishers_info_by_topic(t)} >= {
-            p.strip() for p in publishers.split(",")} for t, _ty, publishers, *_ in TOPICS)
+            p.strip() for p in publishers.split(",")} for t, _ty, publishers, _qos in table)
 
     spin_until(rclpy_node, complete, 60, "every topic of the table with its publishers")
     types = graph()
-    for topic, type_name, publishers, qos, _content in TOPICS:
+    for topic, type_name, publishers, qos in table:
         assert types[topic] == [type_name], topic
         infos = rclpy_node.get_publishers_info_by_topic(topic)
         names = {i.node_name for i in infos}
@@ -117,8 +117,8 @@ def test_parameter_tables_match_what_the_nodes_declare(rclpy_node, procs):
     from gyro_monitor.params import MONITOR_PARAMS
     from gyro_sim.params import SIM_PARAMS
 
-    procs.python("gyro_sim.sim_node", "--ros-args", "-p", "real_time_factor:=1.0", name="sim")
-    procs.python("gyro_monitor.cli", name="monitor")
+    procs.python("gyro_sim.ros.sim_node", "--ros-args", "-p", "real_time_factor:=1.0", name="sim")
+    procs.python("gyro_sim.app.monitor", name="monitor")
     for node, specs in (("gyro_sim", SIM_PARAMS), ("gyro_monitor", MONITOR_PARAMS)):
         client = rclpy_node.create_client(ListParameters, f"/{node}/list_parameters")
         assert client.wait_for_service(30.0), node

@@ -2,7 +2,7 @@
 
 The test process publishes (JointState, Clock, Vector3Stamped, a latched
 String) the way the simulator does, paced by the recorder's own acks
-through gyro_sim.flow.AckTracker; or the real simulator runs.  Every
+through gyro_sim.ros.flow.AckTracker; or the real simulator runs.  Every
 message published must be in the bag, bytes decoding to the values sent.
 """
 
@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 
 import pytest
-
 from support import spin_until
-from gyro_sim.recording import BagReader
 from test_bag_support import TYPESTORE
 
-RECORD = "gyro_sim.recording.record_node"
+from gyro_sim.recording import BagReader
+
+RECORD = "gyro_sim.ros.record_node"
 DT_NS = 10_000_000
 
 
@@ -30,7 +30,7 @@ def _publishers(node):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from gyro_sim.flow import DATA_QOS, LATCHED_QOS
+    from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
 
     return {
         "/clock": node.create_publisher(Clock, "/clock", DATA_QOS),
@@ -42,13 +42,12 @@ def _publishers(node):
 
 def _publish_samples(node, pubs, tracker, first: int, last: int, window: int = 50) -> None:
     """Samples first..last on the three per-sample topics, never more than ``window`` ahead of the acks."""
+    import rclpy
     from geometry_msgs.msg import Vector3Stamped
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from gyro_sim.flow import to_time
-
-    import rclpy
+    from gyro_sim.stamps import to_time
 
     for i in range(first, last + 1):
         deadline = time.monotonic() + 20
@@ -121,7 +120,7 @@ def test_help_and_refusals(tmp_path, ros_env):
 def test_every_published_message_is_in_the_bag(tmp_path, ros_env, procs, rclpy_node, stop):
     from std_msgs.msg import String
 
-    from gyro_sim.flow import AckTracker
+    from gyro_sim.ros.flow import AckTracker
 
     bag = tmp_path / "rec"
     pubs = _publishers(rclpy_node)
@@ -147,7 +146,7 @@ def test_every_published_message_is_in_the_bag(tmp_path, ros_env, procs, rclpy_n
 
 
 def test_sigkill_then_recover_keeps_the_closed_chunks(tmp_path, ros_env, procs, rclpy_node):
-    from gyro_sim.flow import AckTracker
+    from gyro_sim.ros.flow import AckTracker
 
     bag = tmp_path / "killed"
     pubs = _publishers(rclpy_node)
@@ -176,11 +175,9 @@ def test_sigkill_then_recover_keeps_the_closed_chunks(tmp_path, ros_env, procs, 
 
 def test_real_simulator_is_recorded_losslessly(tmp_path, ros_env, procs, rclpy_node):
     """gyro_sim at real_time_factor 0 runs as fast as the recorder acknowledges; nothing is lost."""
-    if not Path(__file__).resolve().parent.parent.joinpath("gyro_sim", "sim_node.py").is_file():
-        pytest.fail("gyro_sim/sim_node.py is missing")
     bag = tmp_path / "sim"
     proc = _start_recorder(procs, ros_env, bag, rclpy_node)
-    sim = procs.python("gyro_sim.sim_node", "--ros-args", "-p", "revolutions:=2", "-p", "samples_per_revolution:=360",
+    sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "-p", "revolutions:=2", "-p", "samples_per_revolution:=360",
                        "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
     assert procs.wait(sim, 120) == 0, procs.log(sim)
     time.sleep(0.5)

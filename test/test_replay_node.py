@@ -2,7 +2,7 @@
 
 Bags are written with the library from messages serialized by rosbags
 (test_bag_support).  The subscriber acknowledges like the monitor
-(gyro_sim.flow.Acker) and is made slow on purpose, so at --rate 0 only
+(gyro_sim.ros.flow.Acker) and is made slow on purpose, so at --rate 0 only
 the ack window keeps it from losing messages.
 """
 
@@ -12,12 +12,10 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 from support import spin_until
 from test_bag_support import DT_NS, sample_stream, write_bag
 
-REPLAY = "gyro_sim.recording.replay_node"
+REPLAY = "gyro_sim.ros.replay_node"
 
 
 class _Subscriber:
@@ -28,7 +26,9 @@ class _Subscriber:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
-        from gyro_sim.flow import DATA_QOS, LATCHED_QOS, Acker, stamp_ns
+        from gyro_sim.ros.flow import Acker
+        from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
+        from gyro_sim.stamps import stamp_ns
 
         self.clock, self.gimbal, self.config, self.arrival = [], [], [], []
         self._acker = Acker(node) if ack else None
@@ -71,7 +71,7 @@ def test_recorded_timing_scaled_by_rate_and_latched_config(tmp_path, ros_env, pr
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
     from std_msgs.msg import String
 
-    from gyro_sim.flow import LATCHED_QOS
+    from gyro_sim.ros.qos import LATCHED_QOS
 
     # sample_stream logs one sample per 1 ms: 400 samples span 0.4 s; at --rate 0.5 that is 0.8 s.
     bag = tmp_path / "bag"

@@ -8,13 +8,14 @@ import time
 
 import pytest
 import yaml
-
 from support import Collector, spin_until
 
-from gyro_sim.flow import DATA_QOS, LATCHED_QOS, Acker, stamp_ns
 from gyro_sim.model.stepper import EsgStepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
 from gyro_sim.resources import scenario_file
+from gyro_sim.ros.flow import Acker
+from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
+from gyro_sim.stamps import stamp_ns
 
 
 def _scenario(name: str, **overrides):
@@ -52,7 +53,7 @@ class Watcher:
 def test_every_sample_arrives_with_increasing_stamps_and_the_models_angles(rclpy_node, procs):
     watcher = Watcher(rclpy_node)
     revolutions = 3
-    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", f"revolutions:={revolutions}",
+    sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", f"revolutions:={revolutions}",
                                                         "-p", "wait_for_ackers:=1"))
     values = _scenario("moscow_stable", revolutions=revolutions, wait_for_ackers=1)
     n = revolutions * values["samples_per_revolution"]
@@ -86,7 +87,7 @@ def test_every_sample_arrives_with_increasing_stamps_and_the_models_angles(rclpy
 def test_a_late_configuration_subscriber_still_gets_it(rclpy_node, procs):
     from std_msgs.msg import String
 
-    sim = procs.python("gyro_sim.sim_node", *_sim_args("equatorial_fig2_4", "-p", "real_time_factor:=1.0"))
+    sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("equatorial_fig2_4", "-p", "real_time_factor:=1.0"))
     spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/config") > 0, 20, "the simulator")
     time.sleep(0.5)
     late = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
@@ -132,7 +133,7 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
 
-    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=2e5"))
+    sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=2e5"))
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
     gimbal = Collector(rclpy_node, JointState, "/gyro/gimbal", DATA_QOS)
@@ -162,7 +163,7 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
     (["--ros-args", "-p", "base:=tilted"], "base must be one of polar, equatorial, custom"),
 ])
 def test_bad_start_up_input_is_one_line_and_exit_2(ros_env, args, message):
-    proc = subprocess.run([sys.executable, "-m", "gyro_sim.sim_node", *args], env=ros_env, capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.ros.sim_node", *args], env=ros_env, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -180,7 +181,7 @@ def test_bad_start_up_input_is_one_line_and_exit_2(ros_env, args, message):
 def test_bad_params_file_is_one_line_and_exit_2(ros_env, tmp_path, content, message):
     path = tmp_path / "bad.yaml"
     path.write_text(content)
-    proc = subprocess.run([sys.executable, "-m", "gyro_sim.sim_node", "--ros-args", "--params-file", str(path)],
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.ros.sim_node", "--ros-args", "--params-file", str(path)],
                           env=ros_env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -193,7 +194,7 @@ def test_real_time_factor_paces_against_the_wall_clock(rclpy_node, procs):
     dt = sample_period_s(values)
     rtf = dt / 0.01  # 100 samples per wall second
     watcher = Watcher(rclpy_node)
-    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", f"real_time_factor:={rtf}",
+    sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", f"real_time_factor:={rtf}",
                                                         "-p", "revolutions:=1", "-p", "wait_for_ackers:=1"))
     spin_until(rclpy_node, lambda: watcher.gimbal, 30, "the first sample")
     t0 = time.monotonic()
@@ -208,7 +209,7 @@ def test_real_time_factor_paces_against_the_wall_clock(rclpy_node, procs):
 def test_every_parameter_has_a_descriptor_matching_the_table(rclpy_node, procs):
     from rcl_interfaces.srv import DescribeParameters
 
-    procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=1.0"))
+    procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=1.0"))
     client = rclpy_node.create_client(DescribeParameters, f"/{SIM_NODE}/describe_parameters")
     assert client.wait_for_service(20.0)
     future = client.call_async(DescribeParameters.Request(names=[s.name for s in SIM_PARAMS]))
@@ -235,7 +236,7 @@ def test_a_torque_change_takes_effect_at_the_next_step(rclpy_node, procs):
     values = _scenario("moscow_stable", revolutions=2, wait_for_ackers=1)
     rtf = sample_period_s(values) / 0.004  # 250 samples per wall second
     watcher = Watcher(rclpy_node)
-    sim = procs.python("gyro_sim.sim_node", *_sim_args("moscow_stable", "-p", "revolutions:=2",
+    sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", "revolutions:=2",
                                                         "-p", "wait_for_ackers:=1", "-p", f"real_time_factor:={rtf}"))
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
@@ -264,7 +265,7 @@ def test_integers_given_for_doubles_are_stored_as_doubles(rclpy_node, procs):
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter_client import AsyncParameterClient
 
-    procs.python("gyro_sim.sim_node", "--ros-args", "-p", "latitude_deg:=55", "-p", "real_time_factor:=1",
+    procs.python("gyro_sim.ros.sim_node", "--ros-args", "-p", "latitude_deg:=55", "-p", "real_time_factor:=1",
                  name="sim")
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)

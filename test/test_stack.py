@@ -9,15 +9,14 @@ import warnings
 from pathlib import Path
 
 import pytest
-
 from support import keep_all_qos, spin_until
 
-from gyro_sim.flow import DATA_QOS, LATCHED_QOS
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
+from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
 
 
 def _stack(ros_env, *args, timeout=180):
-    proc = subprocess.run([sys.executable, "-m", "gyro_sim.stack", "--quiet", *args], env=ros_env,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--quiet", *args], env=ros_env,
                           capture_output=True, text=True, timeout=timeout)
     return proc
 
@@ -83,7 +82,7 @@ def test_the_bag_reads_back_with_rosbags_and_mcap_ros2(moscow_run):
 
 def test_offline_analysis_of_the_bag_gives_the_live_verdict(moscow_run, ros_env):
     bag, result = moscow_run
-    proc = subprocess.run([sys.executable, "-m", "gyro_monitor.cli", "--bag", str(bag), "--json"], env=ros_env,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.monitor", "--bag", str(bag), "--json"], env=ros_env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     offline = json.loads(proc.stdout)
@@ -105,9 +104,9 @@ def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_nod
     rclpy_node.create_subscription(Float64, "/gyro/cone_angle_mean", lambda m: means.append(m.data), DATA_QOS)
     rclpy_node.create_subscription(Bool, "/gyro/converged", lambda m: converged.append(m.data), LATCHED_QOS)
     rclpy_node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
-    monitor = procs.python("gyro_monitor.cli", name="monitor")
+    monitor = procs.python("gyro_sim.app.monitor", name="monitor")
     spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/ack") >= 1, 20, "the monitor")
-    replay = procs.python("gyro_sim.recording.replay_node", str(bag), "--rate", "0", "--wait-for-ackers", "1",
+    replay = procs.python("gyro_sim.ros.replay_node", str(bag), "--rate", "0", "--wait-for-ackers", "1",
                           "--topics", "/clock", "/gyro/gimbal", "/gyro/config", name="replay")
     spin_until(rclpy_node, lambda: replay.poll() is not None, 120, "the replay to finish")
     assert replay.returncode == 0, procs.log(replay)
@@ -130,7 +129,7 @@ def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_nod
 
 
 def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rclpy_node, procs, tmp_path):
-    """The stack's nodes hand each other their messages directly (gyro_sim.local), and every
+    """The stack's nodes hand each other their messages directly (gyro_sim.ros.local), and every
     topic still goes out over DDS.  A subscriber in another process (this one) that
     acknowledges, as a second recorder would, holds the stack back and misses nothing:
     what it gets is what the bag holds."""
@@ -138,7 +137,8 @@ def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rc
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, String
 
-    from gyro_sim.flow import Acker, stamp_ns
+    from gyro_sim.ros.flow import Acker
+    from gyro_sim.stamps import stamp_ns
 
     node = rclpy_node
     keep_all = keep_all_qos()
@@ -152,7 +152,7 @@ def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rc
     node.create_subscription(Float64, "/gyro/cone_angle", lambda m: cones.append(m.data), keep_all)
     node.create_subscription(String, "/gyro/config", configs.append, LATCHED_QOS)
     bag = tmp_path / "bag"
-    stack = procs.python("gyro_sim.stack", "--scenario", "moscow_stable", "--revolutions", "4", "--json",
+    stack = procs.python("gyro_sim.app.stack", "--scenario", "moscow_stable", "--revolutions", "4", "--json",
                          "--quiet", "--no-plot", "-o", str(bag), "--set", "wait_for_ackers=1", name="stack")
     spin_until(node, lambda: stack.poll() is not None, 120, "gyro_stack to finish")
     assert stack.returncode == 0, procs.log(stack)

@@ -1,4 +1,4 @@
-"""The teardown watchdog (gyro_sim.spinning.teardown): a node whose destruction hangs, as Fast DDS's
+"""The teardown watchdog (gyro_sim.ros.spinning.teardown): a node whose destruction hangs, as Fast DDS's
 participant teardown once did in a CI rehearsal, cannot keep the process alive."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 HANGING = """
 import time
-import gyro_sim.spinning as spinning
+import gyro_sim.ros.spinning as spinning
 spinning.TEARDOWN_TIMEOUT_S = 1.0
 
 class HangingNode:  # stands in for a node whose DDS participant never finishes going
@@ -33,7 +33,7 @@ def test_a_hanging_teardown_exits_1_and_says_where_it_hung():
 
 
 def test_a_teardown_that_finishes_leaves_no_watchdog_behind():
-    code = ("import time, gyro_sim.spinning as s\n"
+    code = ("import time, gyro_sim.ros.spinning as s\n"
             "s.TEARDOWN_TIMEOUT_S = 0.5\n"
             "s.teardown([])\n"
             "time.sleep(2)\n"

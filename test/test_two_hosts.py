@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Dict, List
 
 import pytest
-
 from support import ProcessGroup
 
 SPR = 90
@@ -102,10 +101,10 @@ def _run_stack(group: ProcessGroup, bag: Path, env: Dict[str, str], sim_prefix=(
     """Monitor and recorder, then the simulator (it waits for both); the run ends by itself.
     Returns (the monitor's final verdict line, the recorder's count lines, the simulator's log)."""
     py = [sys.executable, "-m"]
-    monitor = group.start([*other_prefix, *py, "gyro_monitor.cli"], f"monitor_{bag.name}", env=env)
-    recorder = group.start([*other_prefix, *py, "gyro_sim.recording.record_node", "-o", str(bag)],
+    monitor = group.start([*other_prefix, *py, "gyro_sim.app.monitor"], f"monitor_{bag.name}", env=env)
+    recorder = group.start([*other_prefix, *py, "gyro_sim.ros.record_node", "-o", str(bag)],
                            f"record_{bag.name}", env=env)
-    sim = group.start([*sim_prefix, *py, "gyro_sim.sim_node", *SIM_ARGS], f"sim_{bag.name}", env=env)
+    sim = group.start([*sim_prefix, *py, "gyro_sim.ros.sim_node", *SIM_ARGS], f"sim_{bag.name}", env=env)
     assert group.wait(sim, 120) == 0, group.log(sim)[-3000:]
     for proc in (monitor, recorder):
         proc.send_signal(signal.SIGINT)
@@ -117,7 +116,7 @@ def _run_stack(group: ProcessGroup, bag: Path, env: Dict[str, str], sim_prefix=(
 
 
 def _offline(bag: Path, env) -> Dict:
-    proc = subprocess.run([sys.executable, "-m", "gyro_monitor.cli", "--bag", str(bag), "--json"], env=env,
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.monitor", "--bag", str(bag), "--json"], env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)

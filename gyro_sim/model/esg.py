@@ -26,6 +26,7 @@ Vec3 = Tuple[float, float, float]
 Mat3 = Tuple[Vec3, Vec3, Vec3]
 
 __all__ = [
+    "TORQUE_NAMES",
     "EsgParams",
     "EsgRhs",
     "BASES",
@@ -41,6 +42,8 @@ __all__ = [
 ]
 
 BASES = ("polar", "equatorial", "custom")
+#: The drift torques (seed 000, eq. 4.2) and the body torques (eq. 7.2), in the order the seed writes them.
+TORQUE_NAMES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
 
 _IDENTITY: Mat3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 # Seed 000, section 7, scheme 2: s31 = -s22 = 1, u_zeta = (1, 0, 0).
@@ -117,7 +120,7 @@ class EsgParams:
     mc2: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("latitude_deg", "m11", "m12", "m21", "m22", "mc1", "mc2"):
+        for name in ("latitude_deg", *TORQUE_NAMES):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}")

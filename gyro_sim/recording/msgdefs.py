@@ -20,7 +20,6 @@ the recorder take the publish time from the CDR bytes.
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
 import struct
@@ -34,8 +33,6 @@ from ..resources import package_share
 __all__ = [
     "SEPARATOR",
     "split_type",
-    "message_class",
-    "type_name_of",
     "msg_file",
     "message_definition",
     "type_hash",
@@ -65,18 +62,6 @@ def split_type(type_name: str) -> Tuple[str, str]:
     if not m:
         raise BagError(f"message type {type_name!r} is not of the form pkg/msg/Type")
     return m.group(1), m.group(2)
-
-
-def message_class(type_name: str) -> type:
-    """The installed Python class of ``type_name`` (``pkg/msg/Type``); ImportError,
-    AttributeError or ValueError when it is not installed or not a type name."""
-    pkg, _, name = type_name.rpartition("/")
-    return getattr(importlib.import_module(pkg.replace("/", ".")), name)
-
-
-def type_name_of(cls: type) -> str:
-    """``pkg/msg/Type`` of a generated message class: the inverse of :func:`message_class`."""
-    return f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
 
 
 def msg_file(type_name: str) -> Path:

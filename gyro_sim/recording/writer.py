@@ -40,7 +40,16 @@ from mcap.records import Channel, ChunkIndex, Header, Metadata, MetadataIndex, S
 from .. import __version__ as _gyro_version
 from ..errors import BagError
 from . import mcapio
-from .metadata import BagInfo, FileInfo, QosProfile, TopicInfo, dump_serialized_metadata, qos_from_yaml, qos_to_yaml, write_metadata
+from .metadata import (
+    BagInfo,
+    FileInfo,
+    QosProfile,
+    TopicInfo,
+    dump_serialized_metadata,
+    qos_from_yaml,
+    qos_to_yaml,
+    write_metadata,
+)
 from .msgdefs import message_definition, type_hash
 
 __all__ = ["BagWriter", "DEFAULT_CHUNK_BYTES", "DEFAULT_CHUNK_AGE_S", "mcap_name", "closing_bytes"]

@@ -33,8 +33,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from gyro_sim.model.esg import EsgParams, EsgRhs, mat_t_vec, mat_vec
 
-from . import SECTION_SIGMA, ExactCycle
-from . import first_order
+from . import SECTION_SIGMA, ExactCycle, first_order
 
 __all__ = [
     "return_map",

@@ -24,7 +24,7 @@ from typing import List, Optional, Union, overload
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from gyro_sim.model.esg import EsgParams, EsgRhs, U_XI, k_from_rho_sigma, mat_vec
+from gyro_sim.model.esg import U_XI, EsgParams, EsgRhs, k_from_rho_sigma, mat_vec
 
 from . import FirstOrderCycle
 

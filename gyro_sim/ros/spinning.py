@@ -56,15 +56,12 @@ def shutdown_rclpy() -> None:
     moments of a run would then kill the process.  Re-setting the handlers
     Python still records re-installs them.
     """
-    import signal
-
     import rclpy
 
+    from gyro_sim.ros.internals import reinstall_signal_handlers
+
     rclpy.try_shutdown()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        handler = signal.getsignal(signum)
-        if handler is not None:
-            signal.signal(signum, handler)
+    reinstall_signal_handlers()
 
 
 def teardown(nodes: Iterable) -> None:

@@ -21,85 +21,20 @@ A listener that subscribes late gets the last message of each latched
 Delivery is synchronous, so nothing can be lost or fall behind between the
 nodes on the bus and no flow control is needed among them; subscribers in
 other processes are flow-controlled by ``/gyro/ack`` as before
-(:mod:`gyro_sim.flow`).
+(:mod:`gyro_sim.ros.flow`).
 """
 
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
-__all__ = ["LocalBus", "LocalPublisher", "publisher_factory", "serialize", "cdr_size"]
+from gyro_sim.ros.internals import serialize
+
+__all__ = ["LocalBus", "LocalPublisher", "publisher_factory"]
 
 MessageCallback = Callable[[Any], None]
 SerializedCallback = Callable[[str, bytes], None]
-
-
-#: XCDR1 primitive sizes (= their alignment), by rosidl type name
-_PRIMITIVE_SIZES = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "int16": 2, "uint16": 2,
-                    "int32": 4, "uint32": 4, "float": 4, "int64": 8, "uint64": 8, "double": 8}
-
-
-def serialize(msg: Any) -> bytes:
-    """``msg`` as the CDR bytes a DDS subscription would take.
-
-    ``rclpy.serialization.serialize_message`` returns rmw_fastrtps' size
-    *estimate* of the buffer, which can exceed what it serialized (a
-    JointState by 4 bytes, a Bool by 3): readers that check the size, like
-    rosbags, refuse such a message.  The serialization itself is the front
-    :func:`cdr_size` bytes.
-    """
-    from rclpy.serialization import serialize_message
-
-    return serialize_message(msg)[:cdr_size(msg)]
-
-
-def cdr_size(msg: Any) -> int:
-    """Bytes of ``msg`` in CDR (XCDR1, little endian), with its 4-byte encapsulation header."""
-    return 4 + _message_end(msg, 0)
-
-
-def _align(pos: int, n: int) -> int:
-    return pos + (-pos % n)
-
-
-@functools.lru_cache(maxsize=None)
-def _fields(cls: type) -> Tuple[Tuple[str, str], ...]:
-    return tuple(cls.get_fields_and_field_types().items())
-
-
-def _message_end(msg: Any, pos: int) -> int:
-    for name, typ in _fields(type(msg)):
-        pos = _field_end(typ, getattr(msg, name), pos)
-    return pos
-
-
-def _field_end(typ: str, value: Any, pos: int) -> int:
-    if typ.startswith("sequence<"):  # sequence<T> or sequence<T, N>: a uint32 count, then the elements
-        return _elements_end(typ[len("sequence<"):-1].split(",")[0], value, _align(pos, 4) + 4)
-    if typ.endswith("]"):  # T[N]: the elements only
-        return _elements_end(typ[:typ.index("[")], value, pos)
-    return _element_end(typ, value, pos)
-
-
-def _elements_end(typ: str, values: Sequence[Any], pos: int) -> int:
-    size = _PRIMITIVE_SIZES.get(typ)
-    if size is not None:  # Fast CDR aligns a primitive array only when it has elements
-        return _align(pos, size) + size * len(values) if len(values) else pos
-    for value in values:
-        pos = _element_end(typ, value, pos)
-    return pos
-
-
-def _element_end(typ: str, value: Any, pos: int) -> int:
-    size = _PRIMITIVE_SIZES.get(typ)
-    if size is not None:
-        return _align(pos, size) + size
-    if typ == "string" or typ.startswith("string<"):  # uint32 length with the NUL, bytes, NUL
-        return _align(pos, 4) + 4 + len(value.encode()) + 1
-    if "/" in typ:
-        return _message_end(value, pos)
-    raise ValueError(f"no CDR size for field type {typ!r}")
 
 
 class LocalPublisher:

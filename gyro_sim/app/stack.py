@@ -1,11 +1,11 @@
 """``gyro_stack``: the main job — simulator, monitor and recorder in one process.
 
 The three nodes run in one executor (ros2/examples' composed pattern).
-They hand each other their messages directly (:mod:`gyro_sim.local`, what
+They hand each other their messages directly (:mod:`gyro_sim.ros.local`, what
 rclcpp's intra-process communication does), and every topic still goes out
 over DDS, where other processes' subscribers see it as they would see the
 separate executables' (and an acknowledging one, say a second recorder,
-is waited for as ``gyro_sim.flow`` says).  The run ends when the verdict
+is waited for as ``gyro_sim.ros.flow`` says).  The run ends when the verdict
 settles (CONVERGED held, or DIVERGING / NO_CYCLE / GIMBAL_LOCK held for
 ``hold_revolutions`` revolutions) or after ``--revolutions``; then the
 bag is closed, a figure is drawn, and a table (or JSON) is printed.
@@ -21,10 +21,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO
 
-from .cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
-from .errors import GyroSimError, ParamsError
-from .params import SIM_NODE, load_params_file, resolve
-from .spinning import spin_until_done, teardown
+from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
+from gyro_sim.errors import GyroSimError, ParamsError
+from gyro_sim.params import SIM_NODE, load_params_file, resolve
+from gyro_sim.ros.spinning import spin_until_done, teardown
 
 __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
@@ -96,7 +96,7 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from .recording.writer import BagWriter
+    from gyro_sim.recording.writer import BagWriter
 
     writer = BagWriter(bag) if bag is not None else None  # refuses an existing directory before DDS starts
     sim_values = dict(values, revolutions=max_revolutions)
@@ -109,10 +109,10 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
                progress: Optional[Progress], stop: List[int]) -> StackResult:
     from rclpy.parameter import Parameter
 
-    from gyro_monitor.node import TOPIC_CONE_ANGLE_MEAN, GyroMonitorNode
-
-    from .local import LocalBus
-    from .sim_node import GyroSimNode
+    from gyro_sim.ros.local import LocalBus
+    from gyro_sim.ros.monitor_node import GyroMonitorNode
+    from gyro_sim.topics import CONE_ANGLE_MEAN, GIMBAL
+    from gyro_sim.ros.sim_node import GyroSimNode
 
     nodes: List[Any] = []
     bus = LocalBus()
@@ -127,7 +127,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         nodes.append(monitor)
         recorder = None
         if writer is not None:
-            from .recording.record_node import Recorder
+            from gyro_sim.ros.record_node import Recorder
 
             recorder = Recorder(writer, bus=bus)
             nodes.append(recorder)
@@ -138,7 +138,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             """The end of the run once the verdict settles; progress."""
             est = monitor.estimator
             verdict = est.verdict()
-            revs = int(getattr(est, "revolutions", 0) or est.summary().get("revolutions") or 0)
+            revs = est.revolutions
             if progress is not None:
                 rho = verdict.values.get("rho_mean_deg")
                 progress.update(revs, rho if isinstance(rho, float) else None, verdict.state)
@@ -151,7 +151,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
 
         # Each revolution's mean comes in the same call as its last sample: the run ends on the
         # sample that settles the verdict, the same one every time.
-        bus.subscribe(monitor, TOPIC_CONE_ANGLE_MEAN, lambda _mean: look())
+        bus.subscribe(monitor, CONE_ANGLE_MEAN.name, lambda _mean: look())
 
         def each() -> None:
             """Between callbacks, at most every VERDICT_PERIOD_S (a verdict is not free; samples
@@ -200,7 +200,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         finally:
             teardown(nodes)
     if writer is not None:
-        result["samples_recorded"] = int(writer.counts.get("/gyro/gimbal", 0))
+        result["samples_recorded"] = int(writer.counts.get(GIMBAL.name, 0))
         result["bag"] = str(bag)
         result["messages_recorded"] = dict(writer.counts)
     return result
@@ -262,8 +262,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
 
 
 def _main_body(args, ros: Sequence[str]) -> int:
-    from gyro_monitor.cli import parse_settings
     from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
+    from gyro_sim.app.monitor import parse_settings
 
     path = params_path(args)
     overrides = load_params_file(path, SIM_NODE) if path else {}
@@ -285,7 +285,7 @@ def _main_body(args, ros: Sequence[str]) -> int:
     progress = Progress(sys.stderr, max_revs, enabled=not args.quiet)
     result = run_stack(values, monitor_options, bag, max_revs, progress, ros)
     if bag is not None and not args.no_plot:
-        from .plot import plot_bag
+        from gyro_sim.app.plot import plot_bag
 
         figure = bag.parent / f"{bag.name}.png"
         plot_bag(bag, figure, summary=result)

@@ -2,7 +2,7 @@
 
 A thin adapter: parameters come from :data:`gyro_sim.params.SIM_PARAMS`,
 the physics from :mod:`gyro_sim.model`, and pacing from
-:mod:`gyro_sim.flow`.  It is the only ``/clock`` publisher; sample ``i``
+:mod:`gyro_sim.ros.flow`.  It is the only ``/clock`` publisher; sample ``i``
 is stamped ``i * dt`` (never zero), with ``dt`` = one revolution (2 pi of
 tau, a sidereal day) / ``samples_per_revolution``.
 """
@@ -15,34 +15,34 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import rclpy
 import yaml
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
-from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from geometry_msgs.msg import Vector3Stamped
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from .cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
-from .errors import GyroSimError, ParamsError
-from .flow import DATA_QOS, LATCHED_QOS, AckTracker, to_time
-from .local import LocalBus, publisher_factory
-from .model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
-from .params import SIM_NODE, SIM_PARAMS, ParamSpec
-from .spinning import spin_until_done, teardown
+from gyro_sim import topics
+from gyro_sim.cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
+from gyro_sim.errors import GyroSimError, ParamsError
+from gyro_sim.model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
+from gyro_sim.params import SIM_NODE, SIM_PARAMS
+from gyro_sim.ros import internals
+from gyro_sim.ros.flow import AckTracker
+from gyro_sim.ros.local import LocalBus, publisher_factory
+from gyro_sim.ros.parameters import as_declared_types, check_parameters, coerced, descriptor
+from gyro_sim.ros.qos import profile
+from gyro_sim.ros.spinning import spin_until_done, teardown
+from gyro_sim.stamps import to_time
 
-__all__ = ["GyroSimNode", "main", "descriptor", "config_yaml", "TOPIC_CLOCK", "TOPIC_GIMBAL", "TOPIC_SPIN_AXIS",
-           "TOPIC_CONFIG"]
+__all__ = ["GyroSimNode", "main", "config_yaml"]
 
-TOPIC_CLOCK = "/clock"
-TOPIC_GIMBAL = "/gyro/gimbal"
-TOPIC_SPIN_AXIS = "/gyro/spin_axis"
-TOPIC_CONFIG = "/gyro/config"
 
 #: Samples published per timer callback at most, so that acknowledgements
 #: (and, in one process, the subscribers) get the executor between batches.
@@ -51,26 +51,6 @@ BATCH = 50
 FAST_PERIOD_S = 0.001
 #: How long the last samples may take to reach every matched reader at exit, s.
 DRAIN_TIMEOUT_S = 2.0
-
-
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """A ROS parameter descriptor (description, ranges, read-only) for one spec."""
-    # Types are checked by the spec (dynamic_typing), so that a refusal names the
-    # parameter and the value, and an integer is accepted where a double is due.
-    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only, dynamic_typing=True)
-    when = ("read-only: set it at start-up (-p NAME:=VALUE or a params file)" if spec.read_only
-            else "may change at runtime: takes effect at the next integration step")
-    if spec.choices:
-        d.additional_constraints = "one of: " + ", ".join(spec.choices) + "; " + when
-    elif spec.kind == "double[]" and spec.range_text():
-        d.additional_constraints = f"{spec.length} values in {spec.range_text()}; {when}"
-    else:
-        d.additional_constraints = when
-    if spec.kind == "double" and spec.min is not None and spec.max is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max), step=0.0)]
-    elif spec.kind == "integer" and spec.min is not None and spec.max is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
-    return d
 
 
 def config_yaml(values: Dict[str, Any]) -> str:
@@ -82,18 +62,17 @@ class GyroSimNode(Node):
     """Integrates the configured model and publishes /clock, /gyro/gimbal, /gyro/spin_axis, /gyro/config."""
 
     def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
-        """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.local`)."""
+        """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.ros.local`)."""
         super().__init__(SIM_NODE, **kwargs)
         self._specs = {s.name: s for s in SIM_PARAMS}
         self._starting = True
-        self.add_pre_set_parameters_callback(self._as_declared_type)
+        self.add_pre_set_parameters_callback(lambda params: as_declared_types(params, self._specs))
         self.add_on_set_parameters_callback(self._validate)
         # Start-up values (-p, params files) do not pass the pre-set callback;
         # rclpy keeps them in this dict until they are declared.
-        overrides = getattr(self, "_parameter_overrides", None)
-        if isinstance(overrides, dict):
-            for p in self._as_declared_type(list(overrides.values())):
-                overrides[p.name] = p
+        overrides = internals.parameter_overrides(self)
+        for p in as_declared_types(list(overrides.values()), self._specs):
+            overrides[p.name] = p
         self.add_post_set_parameters_callback(self._apply)
         for spec in SIM_PARAMS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
@@ -116,10 +95,10 @@ class GyroSimNode(Node):
         self.finished = Future()
 
         publisher = publisher_factory(self, bus)
-        self._pub_clock = publisher(ClockMsg, TOPIC_CLOCK, DATA_QOS)
-        self._pub_gimbal = publisher(JointState, TOPIC_GIMBAL, DATA_QOS)
-        self._pub_axis = publisher(Vector3Stamped, TOPIC_SPIN_AXIS, DATA_QOS)
-        self._pub_config = publisher(String, TOPIC_CONFIG, LATCHED_QOS)
+        self._pub_clock = publisher(ClockMsg, topics.CLOCK.name, profile(topics.CLOCK))
+        self._pub_gimbal = publisher(JointState, topics.GIMBAL.name, profile(topics.GIMBAL))
+        self._pub_axis = publisher(Vector3Stamped, topics.SPIN_AXIS.name, profile(topics.SPIN_AXIS))
+        self._pub_config = publisher(String, topics.CONFIG.name, profile(topics.CONFIG))
         self._acks = AckTracker(self)
 
         self._msg_clock = ClockMsg()
@@ -143,34 +122,11 @@ class GyroSimNode(Node):
                ", as fast as acknowledging subscribers keep up"))
 
     # -- parameters -------------------------------------------------------
-    def _as_declared_type(self, params: List[Parameter]) -> List[Parameter]:
-        """An integer given for a double parameter (``m21:=1``) is stored as a double,
-        so that tools see the type the table declares."""
-        out = []
-        for p in params:
-            spec = self._specs.get(p.name)
-            if spec is not None and spec.kind == "double" and p.type_ == Parameter.Type.INTEGER:
-                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            out.append(p)
-        return out
-
     def _validate(self, params: List[Parameter]) -> SetParametersResult:
-        result = SetParametersResult(successful=True)
-        for p in params:
-            spec = self._specs.get(p.name)
-            if spec is None:
-                # use_sim_time and rclpy's own parameters are not ours to police
-                continue
-            if not self._starting and spec.read_only:
-                result.successful, result.reason = False, f"{p.name} is read-only while the simulator runs"
-                return result
-            reason = spec.check(p.value)
-            if reason:
-                result.successful, result.reason = False, reason
-                return result
-        if not self._starting:
+        result = check_parameters(params, self._specs, running=not self._starting, role="simulator")
+        if result.successful and not self._starting:
             trial = dict(self.values)
-            trial.update({p.name: self._specs[p.name].coerce(p.value) for p in params if p.name in self._specs})
+            trial.update(coerced(params, self._specs))
             try:
                 make_stepper(trial)  # cross-parameter consistency, e.g. a physical gyrocompass
             except (ValueError, GyroSimError) as exc:
@@ -180,7 +136,7 @@ class GyroSimNode(Node):
     def _apply(self, params: List[Parameter]) -> None:
         if self._starting:
             return
-        changed = {p.name: self._specs[p.name].coerce(p.value) for p in params if p.name in RUNTIME_PARAMS}
+        changed = {k: v for k, v in coerced(params, self._specs).items() if k in RUNTIME_PARAMS}
         if not changed:
             return
         self.values.update(changed)
@@ -228,7 +184,7 @@ class GyroSimNode(Node):
         try:
             for _ in range(max(0, n)):
                 if self.limit is not None and self.published >= self.limit:
-                    break  # a subscriber in this process stopped the run (gyro_sim.local)
+                    break  # a subscriber in this process stopped the run (gyro_sim.ros.local)
                 self._step_and_publish()
         except GyroSimError as exc:  # the model cannot go on (e.g. a gyrocompass axis at the vertical)
             self.error = f"stopped at sample {self.published}: {exc}"
@@ -295,7 +251,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--scenario", metavar="NAME", help="shorthand for --ros-args --params-file config/NAME.yaml")
     args = parser.parse_args(own)
     if args.scenario:
-        from .resources import scenario_file
+        from gyro_sim.resources import scenario_file
 
         try:
             path = scenario_file(args.scenario)

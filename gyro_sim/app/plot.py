@@ -14,9 +14,9 @@ The README's figures (``docs/figures/fig1.png``, ``fig2.png``,
 ``moscow_stable_rho.png``, ``gyrocompass_phase.png``) are regenerated from
 the repository root by one command::
 
-    gyro_plot docs          # = python -m gyro_sim.plot docs -d docs/figures --bag bags/moscow_stable
+    gyro_plot docs          # = python -m gyro_sim.app.plot docs -d docs/figures --bag bags/moscow_stable
 
-(``python -m gyro_sim.plot ...`` runs the checkout's code; the ``gyro_plot``
+(``python -m gyro_sim.app.plot ...`` runs the checkout's code; the ``gyro_plot``
 console script runs the installed package.)
 
 What is drawn:
@@ -27,7 +27,7 @@ What is drawn:
   6.4), open if not; the full model's closed orbits (fixed points of the
   return map on sigma = 0, :mod:`gyro_sim.theory.exact`) as ticks at their
   section mu, filled/open the same way.
-* A bag: the offline monitor (:func:`gyro_monitor.cli.analyse_bag`) over the
+* A bag: the offline monitor (:func:`gyro_sim.app.monitor.analyse_bag`) over the
   recording.  Gyroscope: the instantaneous cone angle rho(t), the estimator's
   per-revolution means (cut at the section, not at fixed 2 pi windows), the
   first-order, exact and data-only predictions and the verdict.
@@ -53,7 +53,7 @@ import math
 import sys
 import textwrap
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -62,13 +62,15 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import offset_copy
 from PIL import Image
 
-from .cli import ArgumentParser, add_scenario_args, run, scenario_values
-from .errors import GyroSimError, ModelError, ParamsError
-from .model.gyrocompass import CompassParams, CompassRhs, compass_params, integrate
-from .model.stepper import esg_params
-from .params import resolve
-from .theory import ExactCycle, FirstOrderCycle, exact, first_order
-from .theory.gyrocompass import (
+from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
+from gyro_sim.errors import GyroSimError, ParamsError
+from gyro_sim.model.esg import TORQUE_NAMES
+from gyro_sim.model.gyrocompass import CompassParams, CompassRhs, compass_params
+from gyro_sim.model.stepper import esg_params
+from gyro_sim.params import resolve
+from gyro_sim.theory import ExactCycle, FirstOrderCycle, exact, first_order
+from gyro_sim.theory.compass_phase import saddle_separatrices, time_scales, trajectory
+from gyro_sim.theory.gyrocompass import (
     Equilibrium,
     angular_distance,
     critical_period_s,
@@ -85,7 +87,6 @@ __all__ = [
     "plot_bag",
     "plot_phase",
     "write_docs_figures",
-    "saddle_separatrices",
     "SEED_FIGURES",
     "DOCS_FIGURES",
     "DPI",
@@ -125,7 +126,6 @@ DOCS_PHASE_SCENARIO = "gyrocompass_equator_17h"
 #: overlaid on the docs' phase portrait when present (the same scenario, recorded)
 DOCS_PHASE_BAG = Path("bags/gyrocompass_equator_17h")
 
-_TORQUES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
 _LEVEL_COLOURS = {0: "#1a7f37", 1: "#b35900", 2: "#c62828"}
 _LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR"}
 _EXACT_COLOUR = "#c62828"
@@ -181,7 +181,7 @@ def _esg_description(values: Mapping[str, Any]) -> str:
     if values["base"] == "custom":
         parts[0] += " (rpy " + ", ".join(_num(v) for v in values["base_rpy_deg"]) + "°)"
     parts.append(f"φ = {_num(values['latitude_deg'])}°")
-    torques = [f"{n} = {_num(values[n])}" for n in _TORQUES if values[n] != 0.0]
+    torques = [f"{n} = {_num(values[n])}" for n in TORQUE_NAMES if values[n] != 0.0]
     parts.append(", ".join(torques) if torques else "no torques")
     return ", ".join(parts)
 
@@ -410,7 +410,7 @@ class _Trace:
 
 
 def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], _Trace]:
-    from gyro_monitor.cli import analyse_bag  # the offline monitor: one bag analysis for every front end
+    from gyro_sim.app.monitor import analyse_bag  # the offline monitor: one bag analysis for every front end
 
     trace = _Trace()
     summary = analyse_bag(Path(bag_dir), observe=trace)
@@ -539,7 +539,7 @@ def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None,
              summary: Optional[Mapping[str, Any]] = None) -> Figure:
     """The figure of a recorded run; written to ``out`` (PNG) if given.
 
-    The bag is analysed by the offline monitor (:func:`gyro_monitor.cli.analyse_bag`),
+    The bag is analysed by the offline monitor (:func:`gyro_sim.app.monitor.analyse_bag`),
     which also yields every sample.  ``summary``, if given (``gyro_stack``'s
     live result), is the verdict shown in the title; otherwise the offline one.
     Gyroscope: rho(t), per-revolution means, predictions; gyrocompass:
@@ -560,62 +560,12 @@ def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None,
 
 
 # -- the gyrocompass phase portrait ------------------------------------------------
-class _Backward(CompassRhs):
-    """Equations (3) with time reversed: traces a saddle's stable manifold away from it."""
-
-    def rates(self, alpha: float, beta: float) -> Tuple[float, float]:
-        da, db = super().rates(alpha, beta)
-        return -da, -db
-
-
-#: Phase trajectories stop this close to the vertical (equations (3) are singular there).
-_BETA_LIMIT = math.radians(88.0)
-
-
-#: A drawn trajectory advances at most this far (rad, in alpha or beta) between points ...
-_DRAW_STEP = math.radians(3.0)
-#: ... and has at most this many points (a ring spinning round for hours).
-_MAX_POINTS = 3000
-
-
-def _trajectory(rhs: CompassRhs, alpha: float, beta: float, dt_s: float, t_max_s: float,
-                stop: Callable[[float, float], bool]) -> np.ndarray:
-    """``(alpha, beta)`` at most ``dt_s`` apart until ``t_max_s``, ``stop``, or the vertical.
-
-    Points are closer in time where the state moves fast (near the vertical
-    alpha' ~ (k / Gamma) tan(beta) is large), so that the line is smooth.
-    """
-    pts = [(alpha, beta)]
-    t = 0.0
-    while t < t_max_s and len(pts) < _MAX_POINTS:
-        da, db = rhs.rates(alpha, beta)
-        h = min(dt_s, t_max_s - t, _DRAW_STEP / max(abs(da), abs(db), 1e-300))
-        try:
-            alpha, beta, _ = integrate(rhs, alpha, beta, h)
-        except ModelError:
-            break
-        t += h
-        pts.append((alpha, beta))
-        if abs(beta) > _BETA_LIMIT or stop(alpha, beta):
-            break
-    return np.array(pts)
-
-
 def _wrapped_deg(path: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Degrees with alpha wrapped to (-180, 180]; NaN breaks the line where it wraps."""
     a = np.degrees(np.array([wrap_angle(x) for x in path[:, 0]]))
     b = np.degrees(path[:, 1])
     jumps = np.flatnonzero(np.abs(np.diff(a)) > 180.0)
     return np.insert(a, jumps + 1, np.nan), np.insert(b, jumps + 1, np.nan)
-
-
-def _time_scales(p: CompassParams, eqs: Sequence[Equilibrium]) -> Tuple[float, float]:
-    """(output step, integration time) for the field: 1/40 of the fastest period, 6 e-folds of the slowest decay."""
-    fastest = max([p.earth_rate] + [abs(ev) for e in eqs for ev in e.eigenvalues])
-    dt = 2.0 * math.pi / fastest / 40.0
-    stable = [e.decay_rate for e in eqs if e.stable]
-    horizon = 6.0 / min(stable) if stable else 3.0 * 2.0 * math.pi / p.earth_rate
-    return dt, min(horizon, 20.0 * 2.0 * math.pi / p.earth_rate)
 
 
 #: Field starts: every 30 deg of azimuth on the horizon, then rows above and below it.
@@ -684,38 +634,6 @@ def _draw_separatrices(ax: Axes, p: CompassParams, eqs: Sequence[Equilibrium], d
         line.set_gid("separatrix")
 
 
-def saddle_separatrices(p: CompassParams, eqs: Optional[Sequence[Equilibrium]] = None,
-                        dt_s: Optional[float] = None) -> List[np.ndarray]:
-    """The stable manifolds of the saddles of (3): ``(alpha, beta)`` arrays, rad, from each saddle out.
-
-    Each branch starts 1e-4 rad from the saddle along the eigenvector of
-    the linearisation (11) with the negative eigenvalue and is integrated
-    backwards in time for 25 e-folding times of that eigenvalue, or until it
-    reaches the vertical or another non-stable equilibrium.  These curves
-    bound the basins of the stable equilibria (at the equator they are the
-    seed's great circles, :func:`separatrix_alpha`).
-    """
-    eqs = equilibria(p) if eqs is None else eqs
-    if dt_s is None:
-        dt_s = _time_scales(p, eqs)[0]
-    back = _Backward(p)
-    out = []
-    for e in eqs:
-        if e.kind != "saddle":
-            continue
-        w, v = np.linalg.eig(np.array(CompassRhs(p).jacobian(e.alpha, e.beta)))
-        j = int(np.argmin(np.real(w)))
-        vec = np.real(v[:, j])
-        t_max = 25.0 / abs(float(np.real(w[j])))
-        others = [q for q in eqs if q is not e and q.kind != "stable"]
-        for sign in (1.0, -1.0):
-            start = (e.alpha + sign * 1e-4 * vec[0], e.beta + sign * 1e-4 * vec[1])
-            path = _trajectory(back, *start, dt_s, t_max,
-                               lambda a, b: any(angular_distance(a, b, q.alpha, q.beta) < 0.01 for q in others))
-            out.append(np.vstack([[e.alpha, e.beta], path]))
-    return out
-
-
 def _arrow(ax: Axes, xs: np.ndarray, ys: np.ndarray, colour: str) -> None:
     """An arrowhead a short way along a trajectory: the direction of time."""
     n = len(xs)
@@ -747,7 +665,7 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
         recorded = np.asarray(trace.positions, dtype=float)
     eqs = equilibria(p)
     rhs = CompassRhs(p)
-    dt, t_max = _time_scales(p, eqs)
+    dt, t_max = time_scales(p, eqs)
     stable = [e for e in eqs if e.stable]
 
     def captured(a: float, b: float) -> bool:
@@ -755,9 +673,9 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
 
     fig = _figure(9.0, 6.0)
     ax = fig.add_subplot()
-    horizon = [_trajectory(rhs, a, 0.0, dt, t_max, captured) for a in _FIELD_ALPHAS]
+    horizon = [trajectory(rhs, a, 0.0, dt, t_max, captured) for a in _FIELD_ALPHAS]
     beta_lim = _beta_extent_deg(horizon)
-    rows = [_trajectory(rhs, a, math.radians(f * beta_lim), dt, t_max, captured)
+    rows = [trajectory(rhs, a, math.radians(f * beta_lim), dt, t_max, captured)
             for f in _FIELD_ROWS for a in _FIELD_ALPHAS]
     for i, path in enumerate(horizon + rows):
         xs, ys = _wrapped_deg(path)
@@ -767,7 +685,7 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
         ax.plot(xs[:1], ys[:1], ".", color=_FIELD_COLOUR, ms=3, zorder=3)
         _arrow(ax, xs, ys, _FIELD_COLOUR)
     a0, b0 = math.radians(values["alpha0_deg"]), math.radians(values["beta0_deg"])
-    xs, ys = _wrapped_deg(_trajectory(rhs, a0, b0, dt, t_max, captured))
+    xs, ys = _wrapped_deg(trajectory(rhs, a0, b0, dt, t_max, captured))
     (line,) = ax.plot(xs, ys, color="C1", lw=2.2, zorder=7,
                       label=f"configured start ({_num(values['alpha0_deg'])}°, {_num(values['beta0_deg'])}°)")
     line.set_gid("start_trajectory")
@@ -796,8 +714,8 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
 # -- the README's figures ----------------------------------------------------------
 def write_docs_figures(directory: _PathLike = Path("docs/figures"), bag_dir: _PathLike = DOCS_BAG) -> List[Path]:
     """Every figure of :data:`DOCS_FIGURES` into ``directory``; returns the paths written."""
-    from .resources import scenario_file
-    from .params import load_params_file
+    from gyro_sim.params import load_params_file
+    from gyro_sim.resources import scenario_file
 
     directory = Path(directory)
     if not Path(bag_dir).exists():

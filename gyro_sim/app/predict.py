@@ -20,13 +20,12 @@ import math
 import sys
 from typing import Any, Dict, List, Mapping, Optional, Sequence
 
-from .cli import ArgumentParser, add_scenario_args, run, scenario_values
-from .errors import GyroSimError, ModelError
-from .model.esg import EsgParams
-from .model.stepper import esg_params
-from .params import resolve
-from .theory import ExactCycle, FirstOrderCycle, PolarFocus
-from .theory import exact, first_order, polar
+from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
+from gyro_sim.errors import GyroSimError, ModelError
+from gyro_sim.model.esg import TORQUE_NAMES, EsgParams
+from gyro_sim.model.stepper import esg_params
+from gyro_sim.params import resolve
+from gyro_sim.theory import ExactCycle, FirstOrderCycle, PolarFocus, exact, first_order, polar
 
 __all__ = ["main", "prediction_dict", "esg_prediction_dict", "format_esg", "DEFAULT_SCENARIO"]
 
@@ -114,7 +113,7 @@ def format_esg(params: EsgParams, earth_rate: float) -> str:
     """Seed 000's predictions as a table for people; ``earth_rate`` (rad/s) converts periods to hours."""
     fo = first_order.cycles(params)
     ex = exact.cycles(params)
-    torques = " ".join(f"{n}={getattr(params, n):g}" for n in ("m11", "m12", "m21", "m22", "mc1", "mc2"))
+    torques = " ".join(f"{n}={getattr(params, n):g}" for n in TORQUE_NAMES)
     base = params.base + (f" (rpy {', '.join(f'{a:g}' for a in params.base_rpy_deg)} deg)"
                           if params.base == "custom" else "")
     lines: List[str] = [

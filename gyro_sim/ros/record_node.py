@@ -11,7 +11,7 @@ topics that appear later are recorded too.  Log time = receive time,
 publish time = the message's leading header stamp / Time (sim time) or,
 for unstamped types, the publisher's send time.
 
-Lossless flow control (:mod:`gyro_sim.flow`): the recorder acknowledges on
+Lossless flow control (:mod:`gyro_sim.ros.flow`): the recorder acknowledges on
 /gyro/ack the least, over the simulator's per-sample topics it records and
 that have a publisher, of the last stamp written, so the simulator never
 outruns it.  SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and
@@ -19,7 +19,7 @@ exit 0; per-topic counts go to stdout and to /diagnostics (status
 ``gyro_record``).
 
 In ``gyro_stack`` the recorder writes the topics of its own process's nodes
-as they publish them (:mod:`gyro_sim.local`) and needs no acknowledgements;
+as they publish them (:mod:`gyro_sim.ros.local`) and needs no acknowledgements;
 other processes' publishers on those topics are then not recorded.
 """
 
@@ -30,34 +30,25 @@ import time
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Set
 
-from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
-from ..spinning import teardown
-from ..errors import BagError
-from .metadata import QosProfile
-from .msgdefs import has_leading_stamp, leading_stamp_ns, message_class, type_name_of
-from .recover import recover
-from .writer import BagWriter
+from gyro_sim import topics as table
+from gyro_sim.cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
+from gyro_sim.errors import BagError
+from gyro_sim.recording.metadata import QosProfile
+from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
+from gyro_sim.recording.recover import recover
+from gyro_sim.recording.writer import BagWriter
+from gyro_sim.ros.messages import message_class, type_name_of
+from gyro_sim.ros.spinning import teardown
 
 __all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]
 
 PROG = "gyro_record"
-DEFAULT_TOPICS = ("/clock", "/diagnostics")
+DEFAULT_TOPICS = (table.CLOCK.name, table.DIAGNOSTICS.name)
 GYRO_PREFIX = "/gyro/"
 #: Flow-control chatter, not data: never recorded by default.
-EXCLUDED_BY_DEFAULT = frozenset({"/gyro/ack"})
-#: The simulator's per-sample topics (CONTRACT.md): what the recorder acknowledges.
-PER_SAMPLE_TOPICS = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
-#: Per-sample (volatile) topics whose types the contract fixes: subscribed before
-#: their publisher exists, so a simulator or monitor started after the recorder
-#: loses no early message.  (Latched topics wait for their publisher: a
-#: transient-local reader would not match a volatile writer.)
-CONTRACT_TYPES = {
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/gyro/gimbal": "sensor_msgs/msg/JointState",
-    "/gyro/spin_axis": "geometry_msgs/msg/Vector3Stamped",
-    "/gyro/cone_angle": "std_msgs/msg/Float64",
-    "/gyro/cone_angle_mean": "std_msgs/msg/Float64",
-}
+EXCLUDED_BY_DEFAULT = frozenset({table.ACK.name})
+#: The simulator's per-sample topics: what the recorder acknowledges over.
+PER_SAMPLE_TOPICS = table.PER_SAMPLE
 GRAPH_PERIOD_S = 0.25
 FLUSH_PERIOD_S = 0.1  # below the writer's 1 s chunk age, so no chunk stays open much longer
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -114,14 +105,16 @@ def _make_node_class():
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from ..flow import DATA_DEPTH, DATA_QOS, LATCHED_QOS, Acker, subscribe_draining
-    from ..local import publisher_factory
+    from gyro_sim.ros.flow import Acker, subscribe_draining
+    from gyro_sim.ros.local import publisher_factory
+    from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS, profile
+    from gyro_sim.topics import DATA_DEPTH
 
     class Recorder(Node):
         """Subscribes (raw) to the selected topics and writes every message it takes to the bag."""
 
         def __init__(self, writer: BagWriter, topics: Optional[Sequence[str]] = None, bus=None) -> None:
-            """``bus`` (a :class:`gyro_sim.local.LocalBus`): the topics it carries are written
+            """``bus`` (a :class:`gyro_sim.ros.local.LocalBus`): the topics it carries are written
             from it, as they are published in this process, instead of over DDS."""
             super().__init__("gyro_record")
             self.writer = writer
@@ -138,11 +131,11 @@ def _make_node_class():
             self._skipped: Set[str] = set()
             self._received = 0
             steady = Clock(clock_type=ClockType.STEADY_TIME)
-            for name, type_name in CONTRACT_TYPES.items():
+            for name, type_name in table.PRESUBSCRIBED.items():
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
             self._acker = Acker(self) if bus is None else None
-            self._diag = publisher_factory(self, bus)(DiagnosticArray, "/diagnostics", 10)
+            self._diag = publisher_factory(self, bus)(DiagnosticArray, table.DIAGNOSTICS.name, profile(table.DIAGNOSTICS))
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
             self.create_timer(FLUSH_PERIOD_S, self._flush, clock=steady)

@@ -10,7 +10,7 @@ re-serialisation), at the recorded receive timing scaled by ``--rate``
 ``/clock`` is republished, so a monitor on sim time follows the bag; a bag
 without /clock gets one synthesised from the messages' header stamps.
 
-Lossless for acknowledging subscribers (:mod:`gyro_sim.flow`), at any
+Lossless for acknowledging subscribers (:mod:`gyro_sim.ros.flow`), at any
 rate: like the simulator, the player tracks every node publishing on
 /gyro/ack and never runs more than ``ACK_WINDOW`` samples ahead of the
 slowest.  The bag is opened and checked completely before DDS starts: a
@@ -26,13 +26,15 @@ from collections import deque
 from pathlib import Path
 from typing import Deque, Dict, List, Optional, Sequence
 
-from ..cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
-from ..spinning import teardown
-from ..errors import BagError
-from .metadata import TopicInfo
-from .msgdefs import has_leading_stamp, leading_stamp_ns, message_class
-from .reader import BagReader
-from .record_node import PER_SAMPLE_TOPICS
+from gyro_sim.cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
+from gyro_sim.errors import BagError
+from gyro_sim.recording.metadata import TopicInfo
+from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
+from gyro_sim.recording.reader import BagReader
+from gyro_sim.ros.messages import message_class
+from gyro_sim.ros.spinning import teardown
+from gyro_sim.topics import CLOCK
+from gyro_sim.topics import PER_SAMPLE as PER_SAMPLE_TOPICS
 
 __all__ = ["main", "parse_args", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
 
@@ -91,7 +93,7 @@ def _qos(topic: TopicInfo):
     """The profile to offer: what the recording's publishers offered (rosbag2's adapt_offer_to_recorded_offers)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from ..flow import DATA_DEPTH
+    from gyro_sim.topics import DATA_DEPTH
 
     offers = topic.offered_qos_profiles
     reliable = not offers or all(p.reliability != "best_effort" for p in offers)
@@ -111,7 +113,8 @@ class _Player:
     def __init__(self, node, reader: BagReader, args, stop: List[int]) -> None:
         from rosgraph_msgs.msg import Clock
 
-        from ..flow import DATA_QOS, AckTracker
+        from gyro_sim.ros.flow import AckTracker
+        from gyro_sim.ros.qos import DATA_QOS
 
         self.node, self.reader, self.args, self.stop = node, reader, args, stop
         self.selected = list(args.topics) if args.topics else list(reader.topics)
@@ -125,8 +128,8 @@ class _Player:
             self.pubs[name] = node.create_publisher(cls, name, _qos(info))
         # Without a recorded /clock, sim time comes from the messages' stamps.
         self.clock_pub = None
-        if "/clock" not in reader.topics:
-            self.clock_pub = node.create_publisher(Clock, "/clock", DATA_QOS)
+        if CLOCK.name not in reader.topics:
+            self.clock_pub = node.create_publisher(Clock, CLOCK.name, DATA_QOS)
             self._clock_msg = Clock()
         self.stamped = {name: has_leading_stamp(reader.topics[name].type) for name in self.selected}
         self.tracker = AckTracker(node)

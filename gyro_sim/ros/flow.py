@@ -6,7 +6,7 @@ taken them, and a keep-last cache overwrites what was not taken in time.
 So the subscribers that must see every sample (the monitor and the
 recorder) say what they have *processed*, and the simulator never runs
 more than ``ack_window`` samples ahead of the slowest of them.  Because the
-window is smaller than the topics' queue depth (:data:`DATA_DEPTH`), no
+window is smaller than the topics' queue depth (:data:`gyro_sim.topics.DATA_DEPTH`), no
 sample can be overwritten in any acknowledging subscriber's queue.
 
 Protocol, topic ``/gyro/ack`` (std_msgs/Header, reliable, volatile):
@@ -27,53 +27,21 @@ import time
 from typing import Any, Callable, Dict, Optional
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from std_msgs.msg import Header
 
-__all__ = ["ACK_TOPIC", "ACK_QOS", "DATA_QOS", "DATA_DEPTH", "LATCHED_QOS", "Acker", "AckTracker", "stamp_ns", "to_time",
-           "subscribe_draining", "DRAIN_LIMIT"]
+from gyro_sim.ros import internals
+from gyro_sim.ros.qos import ACK_QOS
+from gyro_sim.stamps import stamp_ns, to_time
+from gyro_sim.topics import ACK
 
-ACK_TOPIC = "/gyro/ack"
+__all__ = ["ACK_TOPIC", "Acker", "AckTracker", "stamp_ns", "to_time", "subscribe_draining", "DRAIN_LIMIT"]
+
+ACK_TOPIC = ACK.name
 
 #: What the graph reports for a publisher whose participant's node names are not
 #: discovered yet (rmw's placeholder); its acks would carry the real name.
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
-
-#: Queue depth of every per-sample topic; larger than the largest ack_window.
-DATA_DEPTH = 1000
-
-#: Per-sample topics (/clock, /gyro/gimbal, /gyro/spin_axis, monitor outputs).
-DATA_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=DATA_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-#: Configuration and verdict topics: a late subscriber still gets the last one.
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-ACK_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-
-
-def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time as integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def to_time(t_ns: int, msg) -> None:
-    """Fill a builtin_interfaces/Time ``msg`` from nanoseconds."""
-    msg.sec, msg.nanosec = divmod(int(t_ns), 1_000_000_000)
 
 
 #: Messages one callback may take from its subscription's queue at most (see :func:`subscribe_draining`).
@@ -95,8 +63,7 @@ def subscribe_draining(node: Node, msg_type: Any, topic: str, callback: Callable
     def on_message(msg: Any, info: Any) -> None:
         callback(msg, info)
         for _ in range(DRAIN_LIMIT):
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            taken = internals.take_message(sub)
             if taken is None:
                 return
             callback(*taken)

@@ -1,6 +1,6 @@
 """``gyro_monitor``: the monitor node, or the same estimator over a recorded bag.
 
-* ``gyro_monitor [--ros-args ...]`` runs node ``gyro_monitor`` (see :mod:`gyro_monitor.node`).
+* ``gyro_monitor [--ros-args ...]`` runs node ``gyro_monitor`` (see :mod:`gyro_sim.ros.monitor_node`).
 * ``gyro_monitor --bag DIR [--json]`` reads the bag with the project's reader
   (no DDS, no ``rclpy.init``: only rclpy's CDR deserialiser), configures the
   estimator from the bag's ``/gyro/config`` and feeds it every ``/gyro/gimbal``
@@ -20,19 +20,19 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
+from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
+from gyro_monitor.session import MonitorSession
+from gyro_monitor.verdict import LEVEL_NAMES, format_value
 from gyro_sim.cli import ArgumentParser, check_params_files, fail, json_safe, ros_args_split, run
 from gyro_sim.errors import BagError, GyroSimError, ParamsError
 from gyro_sim.model.stepper import sample_period_s
-from gyro_sim.params import SIM_PARAMS, resolve
-
-from .params import MONITOR_NODE, MONITOR_PARAMS, resolve_options
-from .verdict import make_estimator
+from gyro_sim.params import SIM_PARAMS
+from gyro_sim.stamps import stamp_ns
+from gyro_sim.topics import CONFIG, GIMBAL
 
 __all__ = ["main", "analyse_bag", "format_summary", "parse_settings"]
 
 PROG = "gyro_monitor"
-TOPIC_GIMBAL = "/gyro/gimbal"
-TOPIC_CONFIG = "/gyro/config"
 _MONITOR = {s.name: s for s in MONITOR_PARAMS}
 _SIM = {s.name: s for s in SIM_PARAMS}
 
@@ -66,16 +66,19 @@ def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]
 def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides: Optional[Dict[str, Any]] = None,
                 salvage: bool = False,
                 observe: Optional[Callable[[int, Tuple[float, ...], Any], None]] = None) -> Dict[str, Any]:
-    """The estimator's summary over a bag, plus ``samples_published``, ``samples_recorded``, ``bag``.
+    """The monitor session's summary over a bag, plus ``samples_published``, ``samples_recorded``, ``bag``.
 
-    ``observe(t_ns, positions, estimator)``, if given, is called after every
-    sample the estimator took (``gyro_plot`` draws the run from it).
+    The bag's ``/gyro/config`` and ``/gyro/gimbal`` messages go, in recorded
+    order, into the same :class:`~gyro_monitor.session.MonitorSession` the
+    live node runs: a second ``/gyro/config`` (torques changed mid-run)
+    reaches the estimator where it was recorded.  ``observe(t_ns, positions,
+    estimator)``, if given, is called after every sample the estimator took
+    (``gyro_plot`` draws the run from it).
 
     ``samples_published`` is the simulator's index of the last recorded
     sample (sample ``i`` is stamped ``i * dt``): the number it had published
     by then, so ``samples_published - samples_recorded`` is what the
-    recording lost.  A second ``/gyro/config`` (torques changed mid-run)
-    reaches the estimator where it was recorded.
+    recording lost.
     """
     from rclpy.serialization import deserialize_message  # CDR only: no rclpy.init, no DDS
     from sensor_msgs.msg import JointState
@@ -83,65 +86,36 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
 
     from gyro_sim.recording.reader import open_bag
 
-    from .node import JOINTS, parse_config, positions_of
-
-    options = resolve_options(options or {})
-    overrides = dict(overrides or {})
-    est = None
-    values: Optional[Dict[str, Any]] = None
-    pending: List[Tuple[int, Tuple[float, ...]]] = []
+    session = MonitorSession(options or {}, overrides or {}, observe=observe, strict=True)
     recorded = 0
     last_ns: Optional[int] = None
-    joints = JOINTS["esg"]
     with open_bag(path, salvage=salvage) as bag:
-        if TOPIC_GIMBAL not in bag.topics:
-            raise BagError(f"{path}: no {TOPIC_GIMBAL} messages in this bag")
-        if TOPIC_CONFIG not in bag.topics:
-            raise BagError(f"{path}: no {TOPIC_CONFIG} in this bag: the simulator's parameters are unknown")
-        for m in bag.messages([TOPIC_GIMBAL, TOPIC_CONFIG]):
-            if m.topic == TOPIC_CONFIG:
-                new = parse_config(deserialize_message(m.data, String).data)
-                new.update(overrides)
-                new = resolve(new)
-                if est is None or values is None or new["model"] != values["model"]:
-                    est = make_estimator(new, options)
-                elif new != values and hasattr(est, "set_values"):
-                    est.set_values(new)
-                values = new
-                joints = JOINTS.get(values["model"], JOINTS["esg"])
-                for sample in pending:
-                    est.update(*sample)
-                    if observe is not None:
-                        observe(*sample, est)
-                pending = []
+        if GIMBAL.name not in bag.topics:
+            raise BagError(f"{path}: no {GIMBAL.name} messages in this bag")
+        if CONFIG.name not in bag.topics:
+            raise BagError(f"{path}: no {CONFIG.name} in this bag: the simulator's parameters are unknown")
+        for m in bag.messages([GIMBAL.name, CONFIG.name]):
+            if m.topic == CONFIG.name:
+                session.on_config(deserialize_message(m.data, String).data)
                 continue
             msg = deserialize_message(m.data, JointState)
             recorded += 1
-            t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            t_ns = stamp_ns(msg.header.stamp)
             last_ns = t_ns if last_ns is None else max(last_ns, t_ns)
-            sample = (t_ns, positions_of(msg, joints))
-            if est is None:
-                pending.append(sample)
-            else:
-                est.update(*sample)
-                if observe is not None:
-                    observe(*sample, est)
-    if est is None or values is None:
-        raise BagError(f"{path}: {TOPIC_CONFIG} has no readable configuration")
-    out = est.summary()
-    dt_ns = sample_period_s(values) * 1e9
+            session.on_sample(t_ns, msg.name, msg.position)
+    if session.values is None:
+        raise BagError(f"{path}: {CONFIG.name} has no readable configuration")
+    out = session.summary()
+    dt_ns = sample_period_s(session.values) * 1e9
     out["samples_recorded"] = recorded
     out["samples_published"] = 0 if last_ns is None else int(round(last_ns / dt_ns))
     out["bag"] = str(path)
-    out["values"] = est.verdict().values
     return out
 
 
 def format_summary(summary: Dict[str, Any]) -> str:
     """The verdict as people read it: the state, the message, then the diagnostics key/values."""
-    from .node import format_value
-
-    levels = {0: "OK", 1: "WARN", 2: "ERROR"}
+    levels = LEVEL_NAMES
     lines = [f"bag:        {summary['bag']}",
              f"verdict:    {summary['verdict']} ({levels.get(summary.get('level'), '?')})",
              f"            {summary.get('message', '')}",
@@ -158,9 +132,8 @@ def _run_node(ros: List[str]) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     from gyro_sim.cli import stop_signals
-    from gyro_sim.spinning import spin_until_done, teardown
-
-    from .node import GyroMonitorNode
+    from gyro_sim.ros.monitor_node import GyroMonitorNode
+    from gyro_sim.ros.spinning import spin_until_done, teardown
 
     check_params_files(PROG, ros, MONITOR_NODE, (*MONITOR_PARAMS, *SIM_PARAMS))
     # our own SIGINT/SIGTERM handling: rclpy's would invalidate the context mid-callback

@@ -29,382 +29,40 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
-from scipy.optimize import brentq
 
-from gyro_sim.errors import ModelError
-from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
-from gyro_sim.model.stepper import esg_params, sample_period_s
+from gyro_sim.model.esg import TORQUE_NAMES, base_matrix, k_from_alpha, mat_t_vec
+from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import SIM_PARAMS, resolve
-from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle, PolarFocus
+from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle
 
+from .fits import (
+    Identification,
+    LeastSquares,
+    ReturnMapFit,
+    SpiralFit,
+    fit_return_map,
+    fit_spiral,
+    identify_drift_rows,
+)
+from .interp import cubic_integral, cubic_root, cubic_value
 from .params import resolve_options
-from .verdict import ERROR, OK, WARN, Value, Verdict
+from .predictions import Predictor, predict
+from .verdict import ERROR, OK, WARN, MarkerCycle, Value, Verdict
 
-__all__ = [
-    "EsgEstimator",
-    "Predictions",
-    "Predictor",
-    "predict",
-    "Revolution",
-    "ReturnMapFit",
-    "Identification",
-    "SpiralFit",
-    "fit_return_map",
-    "identify_drift_rows",
-    "fit_spiral",
-    "cubic_integral",
-    "cubic_root",
-    "cubic_value",
-    "TORQUES",
-]
+__all__ = ["EsgEstimator", "Revolution", "COUNTERS"]
 
 TWO_PI = 2.0 * math.pi
-#: Parameters that change the dynamics but not the frames: new predictions, same run.
-TORQUES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
 #: Parameters whose change makes the run a different one: reset.
 _STRUCTURE = ("model", "latitude_deg", "base", "base_rpy_deg", "earth_rate", "samples_per_revolution")
 #: A revolution lasts about 2 pi of tau; returns outside this range mean a
 #: missed or spurious crossing (a long gap, noise) and are not used.
 _MIN_RETURN_TAU, _MAX_RETURN_TAU = math.pi, 3.0 * math.pi
-#: Below this spread of the section values the return map is flat noise:
-#: keep the last multiplier instead of fitting one to rounding errors.
-_FLAT_MU = 1e-9
 _SIM_NAMES = frozenset(s.name for s in SIM_PARAMS)
 
 
-# -- cubic interpolation on four samples ----------------------------------
-def _cubic(x: np.ndarray, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Coefficients of the cubics through rows of 4 points, in ``s = (x - x1) / (x2 - x1)``.
-
-    Scaling to the middle interval keeps the 4x4 systems well conditioned
-    whatever the time origin; non-uniform spacing is allowed.
-    """
-    x = np.atleast_2d(np.asarray(x, dtype=float))
-    y = np.atleast_2d(np.asarray(y, dtype=float))
-    x0 = x[:, 1]
-    h = x[:, 2] - x0
-    s = (x - x0[:, None]) / h[:, None]
-    vander = s[:, :, None] ** np.arange(4)[None, None, :]
-    coef = np.linalg.solve(vander, y[:, :, None])[:, :, 0]
-    return coef, x0, h
-
-
-def cubic_integral(x: Any, y: Any, lo: Any, hi: Any) -> np.ndarray:
-    """Integral over ``[lo, hi]`` of the cubic through each row of 4 points ``(x, y)``."""
-    coef, x0, h = _cubic(x, y)
-    sl = (np.asarray(lo, dtype=float) - x0) / h
-    sh = (np.asarray(hi, dtype=float) - x0) / h
-    total = np.zeros_like(x0)
-    for p in range(4):
-        total += coef[:, p] * (sh ** (p + 1) - sl ** (p + 1)) / (p + 1)
-    return h * total
-
-
-def cubic_value(x: Sequence[float], y: Sequence[float], at: float) -> float:
-    """The cubic through 4 points, evaluated at ``at``."""
-    coef, x0, h = _cubic(x, y)
-    s = (at - x0[0]) / h[0]
-    return float(((coef[0, 3] * s + coef[0, 2]) * s + coef[0, 1]) * s + coef[0, 0])
-
-
-def cubic_root(x: Sequence[float], y: Sequence[float]) -> float:
-    """The root between ``x[1]`` and ``x[2]`` of the cubic through 4 points (y[1], y[2] bracket it)."""
-    coef, x0, h = _cubic(x, y)
-    c0, c1, c2, c3 = coef[0]
-
-    def poly(s: float) -> float:
-        return ((c3 * s + c2) * s + c1) * s + c0
-
-    if y[2] == 0.0:
-        return float(x[2])
-    p0, p1 = poly(0.0), poly(1.0)
-    if p0 * p1 > 0.0:
-        # rounding at a sample sitting on the section: the straight line is as good
-        s = y[1] / (y[1] - y[2]) if y[1] != y[2] else 0.5
-    else:
-        s = brentq(poly, 0.0, 1.0, xtol=1e-14)
-    return float(x0[0] + h[0] * s)
-
-
-# -- predictions from the known parameters ---------------------------------
-@dataclass(frozen=True)
-class Predictions:
-    """The theory's answers for one parameter set (empty tuples: none exists)."""
-
-    first_order: Tuple[FirstOrderCycle, ...] = ()
-    exact: Optional[Tuple[ExactCycle, ...]] = None
-    polar_focus: Optional[PolarFocus] = None
-    #: why a part is missing (theory not importable, solver failure)
-    errors: Tuple[str, ...] = ()
-    #: the full model's equilibrium near the pole and its spiral rates (polar base)
-    polar_focus_exact: Optional[PolarFocus] = None
-
-    def to_json(self) -> Dict[str, Any]:
-        """``predicted`` as gyro_predict prints it (CONTRACT.md)."""
-        out: Dict[str, Any] = {
-            "first_order": {"cycles": [{"mu": c.mu, "rho_deg": c.rho_deg, "stable": c.stable, "slope": c.slope}
-                                       for c in self.first_order]},
-            "exact": None if self.exact is None else {"cycles": [
-                {"mean_rho_deg": c.mean_rho_deg, "section_rho_deg": c.section_rho_deg, "section_mu": c.section_mu,
-                 "period_tau": c.period_tau, "multiplier": c.multiplier, "stable": c.stable}
-                for c in self.exact]},
-            "polar_focus": None if self.polar_focus is None else {
-                "alpha1c": self.polar_focus.alpha1c, "alpha2c": self.polar_focus.alpha2c,
-                "lambda": self.polar_focus.lam, "nu": self.polar_focus.nu, "stable": self.polar_focus.stable},
-        }
-        fx = self.polar_focus_exact
-        out["polar_focus_exact"] = None if fx is None else {
-            "alpha1c": fx.alpha1c, "alpha2c": fx.alpha2c, "lambda": fx.lam, "nu": fx.nu, "stable": fx.stable}
-        if self.errors:
-            out["errors"] = list(self.errors)
-        return out
-
-
-#: ``predict(values, exact=...)``: the single entry point to the theory.
-Predictor = Callable[..., Predictions]
-
-
-def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
-    """First-order cycles (seed 000, eqs. 5.1/7.7), the full model's cycles and,
-    on a polar base, the focus of section 8, from :mod:`gyro_sim.theory`.
-
-    ``exact=False`` skips the (costly) return-map search: the identification
-    only needs the first-order cycle of the identified torques.
-    """
-    params = esg_params(values)
-    errors: List[str] = []
-    first: Tuple[FirstOrderCycle, ...] = ()
-    cycles: Optional[Tuple[ExactCycle, ...]] = None
-    focus: Optional[PolarFocus] = None
-    focus_exact: Optional[PolarFocus] = None
-    try:
-        from gyro_sim.theory import first_order
-
-        first = tuple(first_order.cycles(params))
-    except Exception as exc:  # noqa: BLE001 - a monitor reports a broken theory, it does not die of it
-        errors.append(f"first order: {type(exc).__name__}: {exc}")
-    if exact:
-        try:
-            from gyro_sim.theory import exact as exact_theory
-
-            cycles = tuple(exact_theory.cycles(params))
-        except Exception as exc:  # noqa: BLE001
-            errors.append(f"exact: {type(exc).__name__}: {exc}")
-    if params.base == "polar":
-        try:
-            from gyro_sim.theory import polar
-
-            focus = polar.focus(params)
-            if exact:
-                try:
-                    focus_exact = polar.focus_exact(params)
-                except ModelError:
-                    pass  # torques too large for an equilibrium near the pole: none to compare with
-        except Exception as exc:  # noqa: BLE001
-            errors.append(f"polar focus: {type(exc).__name__}: {exc}")
-    return Predictions(first, cycles, focus, tuple(errors), focus_exact)
-
-
-# -- fits ----------------------------------------------------------------
-@dataclass(frozen=True)
-class ReturnMapFit:
-    """Data-only cycle: ``mu_{n+1} - mu* = q (mu_n - mu*)`` on the section."""
-
-    multiplier: float
-    section_mu: Optional[float]
-    #: the revolution means extrapolated with the same q
-    mean_rho_deg: Optional[float]
-    returns: int
-
-    @property
-    def section_rho_deg(self) -> Optional[float]:
-        if self.section_mu is None:
-            return None
-        return math.degrees(math.acos(max(-1.0, min(1.0, self.section_mu))))
-
-    def to_json(self) -> Dict[str, Any]:
-        return {"multiplier": self.multiplier, "section_mu": self.section_mu,
-                "section_rho_deg": self.section_rho_deg, "mean_rho_deg": self.mean_rho_deg,
-                "stable": abs(self.multiplier) < 1.0, "returns": self.returns}
-
-
-def fit_return_map(mu: Sequence[float], starts: Sequence[float] = (), means: Sequence[float] = (),
-                   prev_multiplier: Optional[float] = None) -> Optional[ReturnMapFit]:
-    """Data-only cycle from a chain of consecutive section values ``mu``.
-
-    With 3 returns, least squares ``mu_{n+1} - mu* = q (mu_n - mu*)``.  With
-    4 or more, a curvature term ``+ c (mu_n - mu*)^2`` joins it: far from the
-    cycle the return map is visibly curved (moscow_stable from 60 deg: the
-    local slope grows from 0.63 to 0.77 over the first ten revolutions), and
-    the straight fit then puts the cycle 0.7 deg short after 6 revolutions
-    where the curved one is within 0.1 deg.  ``q`` is the map's slope at the
-    fixed point either way.
-
-    The revolution means (``means[j]`` of the revolution that starts at
-    section value ``starts[j]``) are extrapolated to the cycle the same way:
-    a fit of mean against start value with the same degree, evaluated at mu*.
-    For a straight map this is ``rbar_{n+1} - rbar* = q (rbar_n - rbar*)``.
-
-    None with fewer than 4 values.  Once the chain has settled below
-    :data:`_FLAT_MU` the slope is rounding noise: the previous multiplier is
-    kept and the cycle is the chain's end.
-    """
-    if len(mu) < 4:
-        return None
-    returns = len(mu) - 1
-    centre = float(mu[-1])  # polynomial in the offset from the newest value: well conditioned
-    x = np.asarray(mu[:-1], dtype=float) - centre
-    y = np.asarray(mu[1:], dtype=float) - centre
-    if np.ptp(x) < _FLAT_MU:
-        q = prev_multiplier if prev_multiplier is not None else 0.0
-        return ReturnMapFit(q, centre, float(means[-1]) if len(means) else None, returns)
-    star: Optional[float] = None
-    q = math.nan
-    for degree in ((2, 1) if len(x) >= 4 else (1,)):
-        coef = np.polyfit(x, y, degree)
-        fixed = coef.copy()
-        fixed[-2] -= 1.0  # P(u) - u = 0
-        roots = np.roots(fixed)
-        roots = roots[np.abs(roots.imag) < 1e-12].real
-        if len(roots) == 0:
-            continue
-        u = float(roots[np.argmin(np.abs(roots))])  # the fixed point the chain is heading for
-        q = float(np.polyval(np.polyder(coef), u))
-        star = centre + u
-        break
-    if star is None:
-        return ReturnMapFit(float(np.polyfit(x, y, 1)[0]), None, None, returns)
-    mean_star: Optional[float] = None
-    if len(means) >= degree + 1:
-        st = np.asarray(starts, dtype=float) - centre
-        r = np.asarray(means, dtype=float)
-        mean_star = float(r[-1]) if np.ptp(st) < _FLAT_MU else float(np.polyval(np.polyfit(st, r, degree), u))
-    if not -1.0 <= star <= 1.0:
-        star = None
-    return ReturnMapFit(q, star, mean_star, returns)
-
-
-def _drift_basis(mu: float, latitude_deg: float, base: str) -> Optional[List[float]]:
-    """Columns of the first-order rate f(mu), linear in the torques (seed 000 eqs. 5.1, 7.7).
-
-    polar: ``(1 - mu^2) [m21 sin phi + m22 (1 - 3 sin^2 phi) mu]``;
-    equatorial: the same plus ``mc1 sqrt(1 - mu^2)``.  None for other bases
-    (no closed form to identify against).
-    """
-    s = math.sin(math.radians(latitude_deg))
-    w = 1.0 - mu * mu
-    cols = [w * s, w * (1.0 - 3.0 * s * s) * mu]
-    if base == "polar":
-        return cols
-    if base == "equatorial":
-        return cols + [math.sqrt(max(0.0, w))]
-    return None
-
-
-def identify_drift_rows(mu_a: float, mu_b: float, duration_tau: float, latitude_deg: float,
-                        base: str) -> Optional[List[float]]:
-    """One regression row for ``delta mu = integral of f over the revolution``.
-
-    The integral is the trapezoid in the two section values times the
-    revolution's duration; the row multiplies (m21, m22[, mc1]).
-    """
-    fa = _drift_basis(mu_a, latitude_deg, base)
-    fb = _drift_basis(mu_b, latitude_deg, base)
-    if fa is None or fb is None:
-        return None
-    return [0.5 * duration_tau * (a + b) for a, b in zip(fa, fb)]
-
-
-@dataclass(frozen=True)
-class Identification:
-    """Torques identified from the section returns, and the cycle they predict."""
-
-    names: Tuple[str, ...]
-    values: Tuple[float, ...]
-    #: RMS of delta mu not explained by the fit
-    residual: float
-    returns: int
-    cycles: Tuple[FirstOrderCycle, ...] = ()
-
-    def to_json(self) -> Dict[str, Any]:
-        return {"torques": dict(zip(self.names, self.values)), "residual": self.residual, "returns": self.returns,
-                "cycles": [{"mu": c.mu, "rho_deg": c.rho_deg, "stable": c.stable} for c in self.cycles]}
-
-
-class _LeastSquares:
-    """Normal equations accumulated one row at a time: O(1) memory for an endless run."""
-
-    def __init__(self, n: int):
-        self.ata = np.zeros((n, n))
-        self.atb = np.zeros(n)
-        self.btb = 0.0
-        self.rows = 0
-
-    def add(self, row: Sequence[float], b: float) -> None:
-        a = np.asarray(row, dtype=float)
-        self.ata += np.outer(a, a)
-        self.atb += a * b
-        self.btb += b * b
-        self.rows += 1
-
-    def solve(self) -> Optional[Tuple[np.ndarray, float]]:
-        n = len(self.atb)
-        if self.rows <= n:
-            return None
-        try:
-            x = np.linalg.solve(self.ata, self.atb)
-        except np.linalg.LinAlgError:
-            return None
-        sse = max(0.0, self.btb - 2.0 * x @ self.atb + x @ self.ata @ x)
-        return x, math.sqrt(sse / self.rows)
-
-
-@dataclass(frozen=True)
-class SpiralFit:
-    """Seed 000 section 8: the spiral around the focus, fitted to the gimbal samples."""
-
-    alpha1c: float
-    alpha2c: float
-    lam: float
-    nu: float
-    multiplier: complex
-    samples: int
-
-    def to_json(self) -> Dict[str, Any]:
-        return {"alpha1c": self.alpha1c, "alpha2c": self.alpha2c, "lambda": self.lam, "nu": self.nu,
-                "samples": self.samples}
-
-
-def fit_spiral(alpha1: Sequence[float], alpha2: Sequence[float], dtau: float,
-               pair_ok: Optional[Sequence[bool]] = None) -> Optional[SpiralFit]:
-    """Linear least squares of ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``.
-
-    The solution (8.2) is ``z - z_c = A exp((-lambda - i nu) tau)``, so the
-    centre is ``d / (1 - q)``, ``lambda = -ln|q| / dtau`` and ``nu = -arg(q) / dtau``.
-    ``pair_ok[j]`` says whether samples j and j+1 are consecutive (no gap).
-    """
-    z = np.asarray(alpha1, dtype=float) + 1j * np.asarray(alpha2, dtype=float)
-    if len(z) < 3:
-        return None
-    zn, zn1 = z[:-1], z[1:]
-    if pair_ok is not None:
-        ok = np.asarray(pair_ok, dtype=bool)[: len(zn)]
-        zn, zn1 = zn[ok], zn1[ok]
-    if len(zn) < 3:
-        return None
-    a = np.column_stack([zn, np.ones_like(zn)])
-    (q, d), *_ = np.linalg.lstsq(a, zn1, rcond=None)
-    if q == 0 or abs(1.0 - q) < 1e-15:
-        return None
-    zc = d / (1.0 - q)
-    return SpiralFit(float(zc.real), float(zc.imag), float(-math.log(abs(q)) / dtau),
-                     float(-np.angle(q) / dtau), complex(q), int(len(zn)))
-
-
-# -- the estimator -------------------------------------------------------
 @dataclass(frozen=True)
 class Revolution:
     """One return to the section."""
@@ -467,7 +125,7 @@ class _Run:
     locked: bool = False
     lock_t_s: Optional[float] = None
     data_only: Optional[ReturnMapFit] = None
-    ident: Optional[_LeastSquares] = None
+    ident: Optional[LeastSquares] = None
     identification: Optional[Identification] = None
     # polar regime: recent gimbal samples
     polar_a1: Deque[float] = field(default_factory=deque)
@@ -540,7 +198,7 @@ class EsgEstimator:
             self._reset("configuration changed (" + ", ".join(k for k in _STRUCTURE if merged[k] != self.values[k])
                         + ")")
             return
-        if all(merged[k] == self.values[k] for k in TORQUES):
+        if all(merged[k] == self.values[k] for k in TORQUE_NAMES):
             self.values = merged
             return
         self._configure(merged)
@@ -558,7 +216,7 @@ class EsgEstimator:
         run.data_only = None
         base = self.values["base"]
         n = {"polar": 2, "equatorial": 3}.get(base)
-        run.ident = _LeastSquares(n) if n else None
+        run.ident = LeastSquares(n) if n else None
         run.identification = None
         # the revolution under way straddles the change: its end starts the new chain
         if run.crossing is not None:
@@ -571,8 +229,9 @@ class EsgEstimator:
         self._new_chain()
 
     # -- samples ----------------------------------------------------------
-    def update(self, t_ns: int, positions: Tuple[float, float]) -> None:
-        """One sample: sim time in ns and ``(alpha1, alpha2)`` in rad.  Never raises on bad data."""
+    def update(self, t_ns: int, positions: Tuple[float, float]) -> bool:
+        """One sample: sim time in ns and ``(alpha1, alpha2)`` in rad; True if it was taken.
+        Never raises on bad data."""
         c = self.counters
         c["samples_received"] += 1
         try:
@@ -580,23 +239,23 @@ class EsgEstimator:
             a1, a2 = float(positions[0]), float(positions[1])
         except (TypeError, ValueError, IndexError, OverflowError):
             c["invalid_samples"] += 1
-            return
+            return False
         if not (math.isfinite(a1) and math.isfinite(a2)):
             c["nan_samples"] += 1
-            return
+            return False
         run = self._run
         gap = False
         if run.last_ns is not None:
             if t_ns == run.last_ns:
                 c["duplicate_stamps"] += 1
-                return
+                return False
             if t_ns < run.last_ns:
                 if run.last_ns - t_ns > self.options["reset_jump_samples"] * self.dt_ns:
                     self._reset(f"time jumped back from {run.last_ns * 1e-9:.3f} s to {t_ns * 1e-9:.3f} s")
                     run = self._run
                 else:
                     c["out_of_order_stamps"] += 1
-                    return
+                    return False
             elif t_ns - run.last_ns > 1.5 * self.dt_ns:
                 gap = True
                 c["gaps"] += 1
@@ -628,6 +287,7 @@ class EsgEstimator:
             self._heading_for_pole(tau, k[2])
         if len(run.tau) >= 4:
             self._check_crossing()
+        return True
 
     def _trim(self, start: int) -> None:
         run = self._run
@@ -872,6 +532,17 @@ class EsgEstimator:
     @property
     def spiral(self) -> Optional[SpiralFit]:
         return self._run.spiral
+
+    def last_revolution_mean_deg(self) -> Optional[float]:
+        """Mean cone angle of the revolution completed last (None if it had gaps), degrees."""
+        history = self._run.history
+        return history[-1].mean_rho_deg if history else None
+
+    def marker_cycles(self) -> List[MarkerCycle]:
+        """The exact cycles, then the first-order ones, as cones to draw."""
+        p = self.predictions
+        return ([MarkerCycle(c.mean_rho_deg, "exact", c.stable) for c in p.exact or ()]
+                + [MarkerCycle(c.rho_deg, "first_order", c.stable) for c in p.first_order])
 
     def spin_axis(self) -> Optional[Tuple[float, float, float]]:
         """The last sample's spin axis in the Earth frame."""

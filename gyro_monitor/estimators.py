@@ -1,0 +1,29 @@
+"""The estimator for a model: one place that knows both (pure)."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from gyro_sim.model.gyrocompass import GyrocompassStepper
+from gyro_sim.model.stepper import EsgStepper
+
+from .esg import EsgEstimator
+from .gyrocompass import GyrocompassEstimator
+from .verdict import Estimator
+
+__all__ = ["make_estimator", "ESTIMATORS", "JOINTS"]
+
+#: estimator class per ``model``
+ESTIMATORS = {"esg": EsgEstimator, "gyrocompass": GyrocompassEstimator}
+#: joint names per model, in the order the estimator wants them
+JOINTS = {"esg": EsgStepper.joint_names, "gyrocompass": GyrocompassStepper.joint_names}
+
+
+def make_estimator(values: Mapping[str, Any], options: Mapping[str, Any]) -> Estimator:
+    """The estimator for ``values['model']``: ``values`` is the simulator's full
+    parameter set (from /gyro/config), ``options`` the monitor's own parameters."""
+    model = values.get("model", "esg")
+    cls = ESTIMATORS.get(model)
+    if cls is None:
+        raise ValueError(f"unknown model {model!r}")
+    return cls(values, options)

@@ -1,0 +1,97 @@
+"""The theory the monitor judges by: one facade over :mod:`gyro_sim.theory` (pure).
+
+:func:`predict` gives the first-order cycles (seed 000, eqs. 5.1/7.7), the
+full model's exact cycles and, on a polar base, the focus of section 8;
+:meth:`Predictions.to_json` is the ``predicted`` object of every ``--json``
+output (``gyro_predict`` prints the same).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
+
+from gyro_sim.errors import ModelError
+from gyro_sim.model.stepper import esg_params
+from gyro_sim.theory import ExactCycle, FirstOrderCycle, PolarFocus
+
+__all__ = ["Predictions", "Predictor", "predict"]
+
+
+
+@dataclass(frozen=True)
+class Predictions:
+    """The theory's answers for one parameter set (empty tuples: none exists)."""
+
+    first_order: Tuple[FirstOrderCycle, ...] = ()
+    exact: Optional[Tuple[ExactCycle, ...]] = None
+    polar_focus: Optional[PolarFocus] = None
+    #: why a part is missing (theory not importable, solver failure)
+    errors: Tuple[str, ...] = ()
+    #: the full model's equilibrium near the pole and its spiral rates (polar base)
+    polar_focus_exact: Optional[PolarFocus] = None
+
+    def to_json(self) -> Dict[str, Any]:
+        """``predicted`` as gyro_predict prints it (CONTRACT.md)."""
+        out: Dict[str, Any] = {
+            "first_order": {"cycles": [{"mu": c.mu, "rho_deg": c.rho_deg, "stable": c.stable, "slope": c.slope}
+                                       for c in self.first_order]},
+            "exact": None if self.exact is None else {"cycles": [
+                {"mean_rho_deg": c.mean_rho_deg, "section_rho_deg": c.section_rho_deg, "section_mu": c.section_mu,
+                 "period_tau": c.period_tau, "multiplier": c.multiplier, "stable": c.stable}
+                for c in self.exact]},
+            "polar_focus": None if self.polar_focus is None else {
+                "alpha1c": self.polar_focus.alpha1c, "alpha2c": self.polar_focus.alpha2c,
+                "lambda": self.polar_focus.lam, "nu": self.polar_focus.nu, "stable": self.polar_focus.stable},
+        }
+        fx = self.polar_focus_exact
+        out["polar_focus_exact"] = None if fx is None else {
+            "alpha1c": fx.alpha1c, "alpha2c": fx.alpha2c, "lambda": fx.lam, "nu": fx.nu, "stable": fx.stable}
+        if self.errors:
+            out["errors"] = list(self.errors)
+        return out
+
+
+#: ``predict(values, exact=...)``: the single entry point to the theory.
+Predictor = Callable[..., Predictions]
+
+
+def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
+    """First-order cycles (seed 000, eqs. 5.1/7.7), the full model's cycles and,
+    on a polar base, the focus of section 8, from :mod:`gyro_sim.theory`.
+
+    ``exact=False`` skips the (costly) return-map search: the identification
+    only needs the first-order cycle of the identified torques.
+    """
+    params = esg_params(values)
+    errors: List[str] = []
+    first: Tuple[FirstOrderCycle, ...] = ()
+    cycles: Optional[Tuple[ExactCycle, ...]] = None
+    focus: Optional[PolarFocus] = None
+    focus_exact: Optional[PolarFocus] = None
+    try:
+        from gyro_sim.theory import first_order
+
+        first = tuple(first_order.cycles(params))
+    except Exception as exc:  # noqa: BLE001 - a monitor reports a broken theory, it does not die of it
+        errors.append(f"first order: {type(exc).__name__}: {exc}")
+    if exact:
+        try:
+            from gyro_sim.theory import exact as exact_theory
+
+            cycles = tuple(exact_theory.cycles(params))
+        except Exception as exc:  # noqa: BLE001
+            errors.append(f"exact: {type(exc).__name__}: {exc}")
+    if params.base == "polar":
+        try:
+            from gyro_sim.theory import polar
+
+            focus = polar.focus(params)
+            if exact:
+                try:
+                    focus_exact = polar.focus_exact(params)
+                except ModelError:
+                    pass  # torques too large for an equilibrium near the pole: none to compare with
+        except Exception as exc:  # noqa: BLE001
+            errors.append(f"polar focus: {type(exc).__name__}: {exc}")
+    return Predictions(first, cycles, focus, tuple(errors), focus_exact)

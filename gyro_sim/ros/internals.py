@@ -1,0 +1,86 @@
+"""Every place where gyro_sim relies on rclpy's or rmw's internals, in one module.
+
+Each workaround checks what it relies on and raises :class:`InternalsError`,
+naming the library and what changed, instead of degrading silently when a
+new rclpy moves the internal.  ``test/test_internals.py`` exercises each one
+against the installed libraries, so an upgrade that breaks one fails there.
+
+* :func:`parameter_overrides`: what ``--ros-args`` and params files set for a
+  node, before it declares anything (rclpy keeps it in
+  ``Node._parameter_overrides``; there is no public accessor in Jazzy).
+* :func:`take_message`: take one more message from a subscription's queue
+  inside its callback (``Subscription.handle.take_message``, what the
+  executor itself calls), so that one wait set serves a burst.
+* :func:`serialize`: ``serialize_message`` cut to the CDR size: rmw_fastrtps
+  returns its buffer size *estimate*, which can exceed what it serialized.
+* :func:`reinstall_signal_handlers`: rclpy's shutdown puts back, at the C
+  level, the handlers it found when loaded; Python still records ours.
+"""
+
+from __future__ import annotations
+
+import signal
+from typing import Any, Dict
+
+__all__ = ["InternalsError", "parameter_overrides", "take_message", "serialize", "reinstall_signal_handlers"]
+
+
+class InternalsError(RuntimeError):
+    """An rclpy/rmw internal that gyro_sim relies on is not what it was."""
+
+
+def parameter_overrides(node: Any) -> Dict[str, Any]:
+    """The node's start-up parameter overrides (name -> rclpy Parameter), as rclpy holds them.
+
+    The dict is rclpy's own: a change to it changes what the node declares with.
+    """
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        raise InternalsError(
+            "rclpy.node.Node._parameter_overrides is gone or no longer a dict (this rclpy is "
+            f"{_rclpy_version()}): gyro_sim reads it to see which parameters --ros-args set")
+    return overrides
+
+
+def take_message(sub: Any) -> Any:
+    """One more message of ``sub``'s queue as ``(msg, info)``, or None if the queue is empty."""
+    handle = getattr(sub, "handle", None)
+    take = getattr(handle, "take_message", None)
+    if take is None:
+        raise InternalsError(
+            "rclpy Subscription.handle.take_message is gone (this rclpy is "
+            f"{_rclpy_version()}): gyro_sim's draining subscriptions take queued messages with it")
+    with handle:
+        return take(sub.msg_type, sub.raw)
+
+
+def serialize(msg: Any) -> bytes:
+    """``msg`` as the CDR bytes a DDS subscription would take (see the module docstring)."""
+    from rclpy.serialization import serialize_message
+
+    from gyro_sim.ros.cdr import cdr_size
+
+    data = serialize_message(msg)
+    size = cdr_size(msg)
+    if len(data) < size:
+        raise InternalsError(
+            f"serialize_message gave {len(data)} bytes for a {type(msg).__name__} of {size} CDR bytes: "
+            "the rmw no longer pads its buffer the way gyro_sim's trimming expects")
+    return data[:size]
+
+
+def reinstall_signal_handlers() -> None:
+    """Re-set the SIGINT/SIGTERM handlers Python records (after ``rclpy.try_shutdown()``)."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(signum)
+        if handler is not None:
+            signal.signal(signum, handler)
+
+
+def _rclpy_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("ros-jazzy-rclpy")
+    except Exception:  # noqa: BLE001 - only for the message
+        return "of unknown version"

@@ -1,0 +1,229 @@
+"""The monitor node ``gyro_monitor``: a thin rclpy adapter around :class:`gyro_monitor.session.MonitorSession`.
+
+Messages in, plain numbers to the session, its outputs out as messages:
+
+* subscribes ``/gyro/gimbal`` and ``/gyro/config`` (latched: a monitor started
+  late still learns the configuration); simulator parameters given to this
+  node (``-p m21:=...``) override the configuration's;
+* acknowledges every processed sample on ``/gyro/ack`` (:class:`gyro_sim.ros.flow.Acker`),
+  so the simulator never outruns it (in ``gyro_stack`` it gets the samples
+  directly instead, :mod:`gyro_sim.ros.local`, and needs no acknowledgements);
+* publishes ``/gyro/cone_angle`` (one per sample), ``/gyro/cone_angle_mean``
+  (one per completed revolution), ``/gyro/converged`` (latched, on change),
+  ``/diagnostics`` (each revolution and every ``diagnostics_period_s`` of wall
+  time) and ``/gyro/markers`` (spin axis, Earth axis, predicted cones).
+
+Runs on sim time unless ``use_sim_time`` is given explicitly.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Dict, List, Optional
+
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, ColorRGBA, Float64, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
+from gyro_monitor.session import MonitorSession, Outputs
+from gyro_monitor.verdict import Estimator, Verdict, format_value
+from gyro_sim import topics
+from gyro_sim.params import SIM_PARAMS
+from gyro_sim.ros import internals
+from gyro_sim.ros.flow import Acker, subscribe_draining
+from gyro_sim.ros.local import LocalBus, publisher_factory
+from gyro_sim.ros.parameters import check_parameters, coerced, descriptor
+from gyro_sim.ros.qos import profile
+from gyro_sim.stamps import stamp_ns, to_time
+from gyro_sim.topics import DATA_DEPTH
+
+__all__ = ["GyroMonitorNode", "diagnostic_status"]
+
+_SIM_NAMES = frozenset(s.name for s in SIM_PARAMS)
+
+
+def diagnostic_status(verdict: Verdict, hardware_id: str = "gyro_sim") -> DiagnosticStatus:
+    status = DiagnosticStatus()
+    status.level = bytes([verdict.level])
+    status.name = MONITOR_NODE
+    status.message = verdict.message
+    status.hardware_id = hardware_id
+    status.values = [KeyValue(key=k, value=format_value(v)) for k, v in verdict.values.items()]
+    return status
+
+
+class GyroMonitorNode(Node, Outputs):
+    """Feeds /gyro/gimbal to a :class:`~gyro_monitor.session.MonitorSession` and publishes what it says."""
+
+    def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
+        """``bus``: take the simulator's messages from it and publish through it
+        (:mod:`gyro_sim.ros.local`, one process); no acknowledgements are needed then."""
+        super().__init__(MONITOR_NODE, **kwargs)
+        # Sim time by default: the stamps are sim time and timers should follow /clock.
+        overrides = internals.parameter_overrides(self)  # what --ros-args / params files set
+        if "use_sim_time" not in overrides:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self._specs = {s.name: s for s in MONITOR_PARAMS}
+        self.add_on_set_parameters_callback(lambda params: check_parameters(params, self._specs, role="monitor"))
+        self.add_post_set_parameters_callback(self._apply)
+        for spec in MONITOR_PARAMS:
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        options = {s.name: s.coerce(self.get_parameter(s.name).value) for s in MONITOR_PARAMS}
+        # simulator parameters given to this node override the configuration's (ParamsError names a bad one)
+        own = {name: p.value for name, p in overrides.items() if name in _SIM_NAMES}
+        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH)
+
+        publisher = publisher_factory(self, bus)
+        self._pub_cone = publisher(Float64, topics.CONE_ANGLE.name, profile(topics.CONE_ANGLE))
+        self._pub_mean = publisher(Float64, topics.CONE_ANGLE_MEAN.name, profile(topics.CONE_ANGLE_MEAN))
+        self._pub_conv = publisher(Bool, topics.CONVERGED.name, profile(topics.CONVERGED))
+        self._pub_diag = publisher(DiagnosticArray, topics.DIAGNOSTICS.name, profile(topics.DIAGNOSTICS))
+        self._pub_markers = publisher(MarkerArray, topics.MARKERS.name, profile(topics.MARKERS))
+        self.acker = Acker(self) if bus is None else None
+        # Wall-clock timers: diagnostics must flow while sim time stands still.
+        self._t_start = time.monotonic()
+        self._diag_timer = self._make_timer(options["diagnostics_period_s"])
+        own_text = self.session.own_values
+        self.get_logger().info("waiting for /gyro/config and /gyro/gimbal"
+                               + (f" (own overrides: {own_text})" if own_text else ""))
+        if bus is None:
+            self.create_subscription(String, topics.CONFIG.name, self._on_config, profile(topics.CONFIG))
+            subscribe_draining(self, JointState, topics.GIMBAL.name, lambda msg, _info: self._on_gimbal(msg),
+                               profile(topics.GIMBAL))
+        else:  # last: a latched configuration already on the bus comes at once
+            bus.subscribe(self, topics.CONFIG.name, self._on_config)
+            bus.subscribe(self, topics.GIMBAL.name, self._on_gimbal)
+
+    # -- what the session holds ---------------------------------------------
+    @property
+    def estimator(self) -> Optional[Estimator]:
+        return self.session.estimator
+
+    @property
+    def options(self) -> Dict[str, Any]:
+        return self.session.options
+
+    @property
+    def samples_received(self) -> int:
+        return self.session.samples_received
+
+    # -- parameters -------------------------------------------------------
+    def _make_timer(self, period_s: float):
+        return self.create_timer(period_s, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _apply(self, params: List[Parameter]) -> None:
+        changed = coerced(params, self._specs)
+        if not changed or not hasattr(self, "session"):
+            return  # the declarations in __init__
+        self.session.set_options(changed)
+        if "diagnostics_period_s" in changed:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self._make_timer(changed["diagnostics_period_s"])
+
+    # -- messages in --------------------------------------------------------
+    def _on_config(self, msg: String) -> None:
+        self.session.on_config(msg.data)
+
+    def _on_gimbal(self, msg: JointState) -> None:
+        self.session.on_sample(stamp_ns(msg.header.stamp), msg.name, msg.position)
+
+    def _on_timer(self) -> None:
+        if self.session.estimator is None:
+            waited = time.monotonic() - self._t_start
+            if waited >= self.session.options["config_timeout_s"]:
+                self.get_logger().warning(
+                    f"no /gyro/config after {waited:.1f} s: using the simulator's defaults and this node's own "
+                    "parameters")
+                self.session.configure_defaults()
+            return
+        self.session.publish_verdict()
+
+    # -- the session's outputs ------------------------------------------------
+    def processed(self, t_ns: int) -> None:
+        if self.acker is not None:
+            self.acker.processed(t_ns)
+
+    def cone_angle(self, t_ns: int, rad: float) -> None:
+        self._pub_cone.publish(Float64(data=rad))
+
+    def revolution_mean(self, t_ns: int, rad: float) -> None:
+        self._pub_mean.publish(Float64(data=rad))
+
+    def converged(self, flag: bool, verdict: Verdict) -> None:
+        self._pub_conv.publish(Bool(data=flag))
+        self.get_logger().info(f"{verdict.state}: {verdict.message}")
+
+    def log(self, level: str, text: str) -> None:
+        getattr(self.get_logger(), level)(text)
+
+    def verdict(self, verdict: Verdict, estimator: Estimator, t_ns: int) -> None:
+        # stamped with the last sample's sim time (never zero): nothing before the first one
+        t_ns = t_ns or self.get_clock().now().nanoseconds
+        if t_ns <= 0:
+            return
+        array = DiagnosticArray()
+        to_time(t_ns, array.header.stamp)
+        array.status = [diagnostic_status(verdict)]
+        self._pub_diag.publish(array)
+        self._publish_markers(array.header.stamp, estimator)
+
+    def _publish_markers(self, stamp, est: Estimator) -> None:
+        markers: List[Marker] = []
+        k = est.spin_axis()
+        if k is not None:
+            markers.append(_arrow(0, stamp, k, ColorRGBA(r=1.0, g=0.6, b=0.0, a=1.0), "spin axis"))
+        markers.append(_arrow(1, stamp, (0.0, 0.0, 1.2), ColorRGBA(r=0.3, g=0.3, b=1.0, a=1.0), "earth axis"))
+        cycles = est.marker_cycles()
+        mid = 2
+        for c in cycles:
+            if c.kind == "exact":
+                colour = ColorRGBA(r=0.0, g=0.8, b=0.0, a=1.0) if c.stable else ColorRGBA(r=0.9, g=0.0, b=0.0, a=1.0)
+                markers.append(_cone_circle(mid, stamp, c.rho_deg, colour, "exact cycle", 0.01))
+            else:
+                markers.append(_cone_circle(mid, stamp, c.rho_deg, ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.8),
+                                            "first-order cycle", 0.005))
+            mid += 1
+        # clear circles left over from an earlier configuration (a no-op where there were none)
+        for stale in range(mid, mid + 4):
+            m = Marker(ns="gyro_monitor", id=stale, action=Marker.DELETE)
+            m.header.frame_id = "earth"
+            m.header.stamp = stamp
+            markers.append(m)
+        self._pub_markers.publish(MarkerArray(markers=markers))
+
+
+def _arrow(mid: int, stamp, tip, colour: ColorRGBA, text: str) -> Marker:
+    m = Marker(ns="gyro_monitor", id=mid, type=Marker.ARROW, action=Marker.ADD)
+    m.header.frame_id = "earth"
+    m.header.stamp = stamp
+    m.points = [Point(x=0.0, y=0.0, z=0.0), Point(x=float(tip[0]), y=float(tip[1]), z=float(tip[2]))]
+    m.scale.x, m.scale.y, m.scale.z = 0.02, 0.05, 0.1  # shaft and head diameters, head length
+    m.color = colour
+    m.pose.orientation.w = 1.0
+    m.lifetime = Duration()
+    m.text = text
+    return m
+
+
+def _cone_circle(mid: int, stamp, rho_deg: float, colour: ColorRGBA, text: str, width: float) -> Marker:
+    """The unit-sphere circle at cone angle rho about Earth's axis: where the spin axis runs on that cycle."""
+    m = Marker(ns="gyro_monitor", id=mid, type=Marker.LINE_STRIP, action=Marker.ADD)
+    m.header.frame_id = "earth"
+    m.header.stamp = stamp
+    rho = math.radians(rho_deg)
+    r, z = math.sin(rho), math.cos(rho)
+    m.points = [Point(x=r * math.cos(a), y=r * math.sin(a), z=z)
+                for a in (2 * math.pi * i / 72 for i in range(73))]
+    m.scale.x = width
+    m.color = colour
+    m.pose.orientation.w = 1.0
+    m.text = text
+    return m
