@@ -17,6 +17,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import yaml
 
 from .errors import ParamsError
+from .topics import MAX_ACK_WINDOW
 
 __all__ = [
     "ParamSpec",
@@ -163,7 +164,7 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               1e-6, 1.0, read_only=True),
     ParamSpec("ack_window", 200, "flow control: samples the simulator may run ahead of the slowest "
               "subscriber that acknowledges on /gyro/ack (below the topics' queue depth, so none is lost)",
-              1, 900, read_only=True),
+              1, MAX_ACK_WINDOW, read_only=True),
     ParamSpec("wait_for_ackers", 0, "do not start before this many acknowledging subscribers "
               "(monitor, recorder) are on the graph", 0, 100, read_only=True),
     # -- gyrocompass, seed 002 ----------------------------------------------

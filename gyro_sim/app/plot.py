@@ -62,6 +62,7 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import offset_copy
 from PIL import Image
 
+from gyro_monitor.verdict import LEVEL_NAMES
 from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
 from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.model.esg import TORQUE_NAMES
@@ -127,7 +128,6 @@ DOCS_PHASE_SCENARIO = "gyrocompass_equator_17h"
 DOCS_PHASE_BAG = Path("bags/gyrocompass_equator_17h")
 
 _LEVEL_COLOURS = {0: "#1a7f37", 1: "#b35900", 2: "#c62828"}
-_LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR"}
 _EXACT_COLOUR = "#c62828"
 _DATA_COLOUR = "#6a1b9a"
 _FIELD_COLOUR = "#4f8fc7"
@@ -214,8 +214,8 @@ def _time_axes(ax: Axes, earth_rate: float) -> None:
 def _verdict_text(summary: Mapping[str, Any], width: int) -> str:
     level = summary.get("level")
     head = f"verdict {summary.get('verdict', '?')}"
-    if level in _LEVEL_NAMES:
-        head += f" ({_LEVEL_NAMES[level]})"
+    if level in LEVEL_NAMES:
+        head += f" ({LEVEL_NAMES[level]})"
     return textwrap.fill(f"{head}: {summary.get('message', '')}", width)
 
 
