@@ -13,8 +13,11 @@ against the installed libraries, so an upgrade that breaks one fails there.
   executor itself calls), so that one wait set serves a burst.
 * :func:`serialize`: ``serialize_message`` cut to the CDR size: rmw_fastrtps
   returns its buffer size *estimate*, which can exceed what it serialized.
-* :func:`reinstall_signal_handlers`: rclpy's shutdown puts back, at the C
-  level, the handlers it found when loaded; Python still records ours.
+* :func:`reinstall_signal_handlers`: re-set, after rclpy's shutdown, the
+  SIGINT/SIGTERM handlers Python records, so that the C-level handlers are
+  ours for a run's last moments (a late signal once killed a finished run
+  there; rclpy 7.1 alone does not reset them in a plain probe, so this is a
+  guard, and test_internals checks the invariant it keeps).
 """
 
 from __future__ import annotations
