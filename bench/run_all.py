@@ -33,6 +33,7 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_recording.py": (["100000"], ["30000"], "table"),
     "bench_live.py": (["--json"], ["--json", "--quick"], "json"),
     "bench_scale.py": (["--json"], ["--json", "--revolutions", "100", "1000", "3000"], "json"),
+    "bench_data_only.py": ([], ["--revolutions", "20", "100"], "table"),
 }
 TIMEOUT_S = 1200
 
