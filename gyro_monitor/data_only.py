@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any, Deque, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -114,8 +114,9 @@ class DataOnlyOptions:
             return cls()
         if isinstance(options, DataOnlyOptions):
             return options
-        names = {f.name for f in fields(cls)}
-        return replace(cls(), **{k: v for k, v in options.items() if k in names})
+        # each value converted to its field's type: a bad one fails here, naming itself
+        types = {f.name: type(getattr(cls(), f.name)) for f in fields(cls)}
+        return replace(cls(), **{k: types[k](v) for k, v in options.items() if k in types})
 
 
 @dataclass(frozen=True)
@@ -288,7 +289,6 @@ class DataOnlyPredictor:
         self._revs: Deque[RevolutionSummary] = deque(maxlen=int(self.options.max_revolutions))
         self._last_tau: Optional[float] = None
         self._cached: Optional[DataOnlyPrediction] = None
-        self._closed = 0
 
     @property
     def revolutions(self) -> Tuple[RevolutionSummary, ...]:
@@ -401,12 +401,12 @@ class DataOnlyPredictor:
                 ra = float(np.interp(t_a, tau, rho))
                 rb = float(np.interp(t_b, tau, rho))
                 # boundary jitter moves the mean by (rho_end - mean) dtau_end / T
-                var = noise * noise * float(w @ w) + ((rb - mean) ** 2 * var_b + (ra - mean) ** 2 * var_a) / duration ** 2
+                jitter = ((rb - mean) ** 2 * var_b + (ra - mean) ** 2 * var_a) / duration ** 2
+                var = noise * noise * float(w @ w) + jitter
                 se = max(math.sqrt(var), o.se_floor_rad)
         if not math.isfinite(mean):
             self.counters["incomplete_revolutions"] += 1
         self._revs.append(RevolutionSummary(tr.chain, m, t_a, t_b, mean, se, mu_a, mu_a_se, noise, n))
-        self._closed += 1
         self._cached = None
 
     def prediction(self) -> DataOnlyPrediction:

@@ -330,3 +330,34 @@ def test_summaries_match_the_incremental_path():
     assert pred.revolutions == revs and counters == pred.counters
     # revolutions last the full model's period, about 6.298 tau, not 2 pi
     assert all(abs((r.tau_end - r.tau_start) - 6.298) < 0.02 for r in revs)
+
+
+def test_ten_times_the_noise():
+    """sigma = 1e-2 rad (the single-crossing monitor never leaves CONVERGING there): a
+    number within 0.05 of the multiplier with an interval covering it, or not_enough_data."""
+    values = scenario("moscow_stable")
+    truth = exact_cycle(values)
+    tau, alpha = trajectory(values, 20)
+    for seed in (31, 32, 33):
+        p = predict(values, tau, noisy(alpha, 1e-2, seed))
+        if p.ok:
+            assert abs(p.multiplier - truth.multiplier) < 0.05, f"seed {seed}: {p.multiplier}"
+            assert covers(p.multiplier_ci95, truth.multiplier), f"seed {seed}: {p.multiplier_ci95}"
+        else:
+            assert p.status == STATUS_NOT_ENOUGH_DATA and p.multiplier is None, f"seed {seed}"
+
+
+def test_garbage_never_raises():
+    """Angles that are pure noise, holes of every length, a jump back in time: counted, no
+    exception, and no number (there is no cycle in them)."""
+    rng = np.random.default_rng(41)
+    values = scenario("moscow_stable")
+    pred = DataOnlyPredictor(values)
+    tau = np.cumsum(rng.exponential(2 * math.pi / 360 * 3, 20000))
+    tau[15000:] -= 50.0  # time jumps back
+    for t, a1, a2 in zip(tau, rng.uniform(-4, 4, len(tau)), rng.uniform(-1.6, 1.6, len(tau))):
+        pred.add(t, a1, a2)
+    p = pred.prediction()
+    assert p.status == STATUS_NOT_ENOUGH_DATA and p.multiplier is None, p.message
+    assert pred.counters["out_of_order_samples"] > 0 and pred.counters["fit_errors"] == 0
+    assert len(pred._track.tau) < 3 * 360  # the buffer stays bounded
