@@ -86,8 +86,11 @@ class DataOnlyOptions:
     min_window_samples: int = 8
     #: a revolution with a hole longer than this many sample periods has no mean
     max_gap_samples: float = 8.0
-    #: a hole longer than this (tau) loses the phase: the chain of revolutions restarts
-    max_gap_tau: float = 0.5
+    #: a hole longer than this (tau) loses the phase: the chain of revolutions restarts.
+    #: Shorter ones are bridged by the expected advance of the phase (sigma' ~ -1, off by
+    #: O(epsilon) ripple and 0.2% drift): the revolutions they touch have no mean, and
+    #: the map is fitted across them
+    max_gap_tau: float = 2.0
     #: below this cone angle (sin rho) the phase is noise: samples are not used
     min_sin_rho: float = 0.02
     #: revolution summaries kept (the fit's longest window)

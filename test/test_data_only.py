@@ -283,19 +283,33 @@ def test_bad_samples_are_counted_not_raised():
     assert pred.prediction().ok
 
 
-def test_a_long_hole_restarts_the_chain():
-    """A hole of a sixth of a revolution loses the phase: the fit starts again after it."""
+@pytest.mark.parametrize("hole_tau", [1.0, 3.0])
+def test_holes(hole_tau):
+    """A hole of a sixth of a revolution is bridged: the revolutions it touches have no
+    mean and the map is fitted across them.  Half a revolution loses the phase: the
+    fit starts again after it."""
     values = scenario("moscow_stable")
+    truth = exact_cycle(values)
     tau, alpha = trajectory(values, 20)
-    hole = (tau > 8 * 2 * math.pi) & (tau < 8 * 2 * math.pi + 1.0)
+    start = 8 * 2 * math.pi + 0.1  # over the section crossing that closes revolution 7
+    hole = (tau > start) & (tau < start + hole_tau)
     pred = DataOnlyPredictor(values)
-    for t, (a1, a2) in zip(tau[~hole], alpha[~hole]):
+    seed = 12
+    for t, (a1, a2) in zip(tau[~hole], noisy(alpha, 1e-3, seed)[~hole]):
         pred.add(t, a1, a2)
-    assert pred.counters["chain_breaks"] == 1
-    chains = {r.chain for r in pred.revolutions}
-    assert chains == {0, 1}
     p = pred.prediction()
-    assert p.revolutions_used == len([r for r in pred.revolutions if r.chain == 1 and r.complete])
+    chains = {r.chain for r in pred.revolutions}
+    if hole_tau < 2.0:
+        assert pred.counters["chain_breaks"] == 0 and chains == {0}
+        assert pred.counters["incomplete_revolutions"] == 2  # both sides of the crossing lost
+        assert p.status == STATUS_OK, f"seed {seed}: {p.message}"
+        # the acceptance bounds (coverage with this hole, measured over 100 seeds: 94%)
+        assert abs(p.multiplier - truth.multiplier) < 0.05, f"seed {seed}: {p.multiplier}"
+        assert abs(p.mean_rho_deg - truth.mean_rho_deg) < 0.05, f"seed {seed}: {p.mean_rho_deg}"
+        assert p.revolutions_used == 16 and p.returns == 14
+    else:
+        assert pred.counters["chain_breaks"] == 1 and chains == {0, 1}
+        assert p.revolutions_used == len([r for r in pred.revolutions if r.chain == 1 and r.complete])
 
 
 def test_memory_is_bounded_and_json_has_the_keys():
