@@ -25,9 +25,10 @@ No torque, no model: the cycle is read off the sequence of revolutions.
   both means, and consecutive pairs share one).  Far from the cycle the map is
   curved (moscow_stable from 60 deg: its local slope grows from 0.63 to 0.77
   over ten revolutions), so the degree and the window of recent revolutions
-  are chosen by the data: the lowest degree whose chi-square is consistent
-  with the per-revolution errors, confirmed by one degree more not moving the
-  answer beyond its interval (an extrapolation a straight line cannot see).
+  are chosen by the data: the largest window in which some degree has a
+  chi-square consistent with the per-revolution errors, and the answer from
+  one degree more than the lowest such, so that a curvature too small to see
+  in the residuals still shows in the interval of an extrapolation.
 * The answer carries 95% intervals (delta method through the fixed point
   ``P(u*) = u*``, ``q = P'(u*)``) and says ``not_enough_data`` instead of a
   number when too few revolutions, an unresolved q or a too wide interval
@@ -272,7 +273,9 @@ class DataOnlyPredictor:
 
     ``values`` is the simulator's full parameter set (``base``, ``base_rpy_deg``,
     ``samples_per_revolution``); ``add`` takes tau (= earth_rate * t) and the
-    gimbal angles in rad and never raises on bad data (it counts it).
+    gimbal angles in rad and never raises on bad data (it counts it).  Out-of-order
+    stamps are dropped; a restart (time jumping back) or a torque change is the
+    caller's to recognise, with :meth:`reset`: the map changes with the torques.
     """
 
     def __init__(self, values: Mapping[str, Any], options: Union[None, DataOnlyOptions, Mapping[str, Any]] = None):
