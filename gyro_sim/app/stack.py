@@ -19,7 +19,7 @@ import sys
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, TextIO
+from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
 from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
@@ -52,6 +52,9 @@ def _parser() -> ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="override one simulator or monitor parameter, e.g. --set m21=0.05 (repeatable)")
+    p.add_argument("--foxglove", metavar="[HOST:]PORT", default=None,
+                   help="serve the run live to Foxglove over its WebSocket protocol (host 127.0.0.1 unless given; "
+                        "port 0: any free one); use a --set real_time_factor=... to watch it")
     return p
 
 
@@ -91,8 +94,12 @@ StackResult = Dict[str, Any]
 
 def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Optional[Path],
               max_revolutions: int, progress: Optional[Progress] = None,
-              ros_args: Sequence[str] = ()) -> StackResult:
-    """Run the three nodes in one executor; return the contract's result keys."""
+              ros_args: Sequence[str] = (), foxglove: Optional[Tuple[str, int]] = None,
+              announce: Optional[TextIO] = None) -> StackResult:
+    """Run the three nodes in one executor; return the result keys (docs/outputs.md).
+
+    ``foxglove``: (host, port) to serve the run on (:mod:`gyro_sim.ros.live_view`);
+    its address goes to ``announce``."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -102,11 +109,12 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
     sim_values = dict(values, revolutions=max_revolutions)
     with stop_signals() as stop:
         rclpy.init(args=["gyro_stack", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-        return _run_nodes(sim_values, monitor_options, writer, bag, progress, stop)
+        return _run_nodes(sim_values, monitor_options, writer, bag, progress, stop, foxglove, announce)
 
 
 def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writer: Any, bag: Optional[Path],
-               progress: Optional[Progress], stop: List[int]) -> StackResult:
+               progress: Optional[Progress], stop: List[int], foxglove: Optional[Tuple[str, int]] = None,
+               announce: Optional[TextIO] = None) -> StackResult:
     from rclpy.parameter import Parameter
 
     from gyro_sim.ros.local import LocalBus
@@ -116,6 +124,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
 
     nodes: List[Any] = []
     bus = LocalBus()
+    view = None
     t0 = time.monotonic()
     try:
         sim = GyroSimNode(bus, parameter_overrides=[Parameter(k, value=v) for k, v in sim_values.items()])
@@ -131,6 +140,14 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
 
             recorder = Recorder(writer, bus=bus)
             nodes.append(recorder)
+        if foxglove is not None:
+            from gyro_sim.ros.live_view import LiveView
+
+            view = LiveView(bus, sim, *foxglove)
+            if announce is not None:
+                announce.write(f"gyro_stack: Foxglove live view on {view.url}"
+                               + (f" (open {view.app_url()})" if view.app_url() else "") + "\n")
+                announce.flush()
         hold = int(monitor.options.get("hold_revolutions", 3))
         held = {"state": None, "since": 0, "checked": 0.0}
 
@@ -158,6 +175,8 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             are): a failed recording, and progress within a revolution."""
             if recorder is not None and recorder.error is not None:
                 raise GyroSimError(f"recording failed: {recorder.error}")
+            if view is not None:
+                view.apply_pending()
             now = time.monotonic()
             if monitor.estimator is not None and now - held["checked"] >= VERDICT_PERIOD_S:
                 held["checked"] = now
@@ -195,6 +214,9 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         }
     finally:
         try:
+            if view is not None:
+                view.flush_time()
+                view.stop()
             if writer is not None:
                 writer.finish()  # nothing spins any more: the bag is complete before DDS goes
         finally:
@@ -283,7 +305,12 @@ def _main_body(args, ros: Sequence[str]) -> int:
             raise ParamsError(f"{bag}: already exists; choose another --output")
         bag.parent.mkdir(parents=True, exist_ok=True)
     progress = Progress(sys.stderr, max_revs, enabled=not args.quiet)
-    result = run_stack(values, monitor_options, bag, max_revs, progress, ros)
+    foxglove = None
+    if args.foxglove is not None:
+        from gyro_sim.ros.live_view import parse_address
+
+        foxglove = parse_address(args.foxglove)
+    result = run_stack(values, monitor_options, bag, max_revs, progress, ros, foxglove, sys.stderr)
     if bag is not None and not args.no_plot:
         from gyro_sim.app.plot import plot_bag
 
