@@ -21,8 +21,8 @@ import time
 import pytest
 import yaml
 
-from gyro_sim.ros.live_view import parse_address
 from gyro_sim.errors import ParamsError
+from gyro_sim.ros.live_view import parse_address
 
 websockets = pytest.importorskip("websockets", reason="the test client needs the websockets package")
 

@@ -128,3 +128,47 @@ def test_parameter_tables_match_what_the_nodes_declare(rclpy_node, procs):
         assert declared == {s.name for s in specs}, node
         for s in specs:
             assert f"| `{s.name}` |" in README, s.name
+
+
+def _scenario_rows():
+    """``{scenario: verdict cell}`` of the README's scenario table."""
+    section = README.split("## Scenarios", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        m = re.match(r"\| `(\w+)` \| [^|]* \| ([^|]*) \|$", line)
+        if m:
+            rows[m.group(1)] = m.group(2).strip()
+    return rows
+
+
+def test_every_scenario_has_a_row():
+    from gyro_sim.resources import scenario_names
+
+    assert sorted(_scenario_rows()) == scenario_names()
+
+
+@pytest.mark.parametrize("name", sorted(_scenario_rows()))
+def test_scenario_table_says_what_the_run_prints(name, tmp_path, ros_env):
+    """The row's verdict and every angle it quotes come out of ``gyro_stack --scenario NAME``."""
+    import json
+
+    cell = _scenario_rows()[name]
+    proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--scenario", name, "--json", "--quiet",
+                           "--no-plot", "-o", str(tmp_path / name)], cwd=REPO, env=ros_env, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout)
+    state = cell.split()[0]
+    assert out["verdict"] == state, (cell, out["verdict"], out["message"])
+    pred = out.get("predicted") or {}
+    figures = [out.get("rho_mean_deg")]
+    figures += [c["mean_rho_deg"] for c in (pred.get("exact") or {}).get("cycles", [])]
+    figures += [c["rho_deg"] for c in (pred.get("first_order") or {}).get("cycles", [])]
+    for quoted in re.findall(r"(-?\d+\.\d+)°", cell):
+        assert any(f is not None and abs(f - float(quoted)) <= 0.5 * 10 ** -len(quoted.split(".")[1]) + 1e-9
+                   for f in figures), (name, quoted, figures)
+    for side in ("north", "south"):
+        if side in cell:
+            assert out["values"]["attractor"] == side, (cell, out["values"]["attractor"])
+    if "WARN" in cell:
+        assert out["level"] == 1, (cell, out["level"])

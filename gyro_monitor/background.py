@@ -1,0 +1,206 @@
+"""The fitted cycle's refits on another core, so that a live run never waits for them (pure).
+
+A refit of the full model costs tenths of a second of CPU
+(:mod:`gyro_monitor.fitted_cycle`); ``gyro_stack`` at full speed completes
+a revolution in well under that.  :class:`BackgroundFitter` keeps the
+:class:`~gyro_monitor.fitted_cycle.CycleFitter` in a worker process: the
+monitor ships each revolution's samples with a refit request and goes on;
+the worker answers with the newest :class:`~gyro_monitor.fitted_cycle.FittedCycle`.
+When requests come faster than refits, the worker fits the newest data and
+skips the requests it has fallen behind on (the samples are all kept), so it
+refits every revolution whenever the run is paced slower than a refit (any
+real-time run) and as often as it can otherwise.  :meth:`BackgroundFitter.final`
+waits for a fit of every sample, so a run's last answer covers all of it.
+
+:class:`InlineFitter` has the same interface and fits in the caller's
+thread, every time it is asked: ``gyro_monitor --bag`` uses it, and its
+answers are the same whatever the machine's speed.
+
+The worker is a ``spawn``-ed process (no fork of a process with DDS threads)
+that exits when its pipe closes, so it never outlives the monitor, even one
+killed with SIGKILL.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from typing import Any, List, Mapping, Optional, Tuple
+
+__all__ = ["InlineFitter", "BackgroundFitter", "make_fitter"]
+
+Sample = Tuple[float, float, float]
+
+
+class InlineFitter:
+    """Refits in the caller's thread: deterministic, for offline analysis."""
+
+    def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None):
+        from .fitted_cycle import CycleFitter
+
+        self._fitter = CycleFitter(values, options)
+        self._latest: Any = None
+
+    def add(self, tau: float, alpha1: float, alpha2: float) -> None:
+        self._fitter.add(tau, alpha1, alpha2)
+
+    def request(self) -> None:
+        self._latest = self._fitter.refit()
+
+    def latest(self) -> Any:
+        return self._latest
+
+    def final(self, timeout_s: float = 60.0) -> Any:
+        if self._latest is None or self._latest.samples_used != self._fitter.samples:
+            self._latest = self._fitter.refit()
+        return self._latest
+
+    def reset(self, values: Optional[Mapping[str, Any]] = None) -> None:
+        if values is not None:
+            self._fitter.set_nominal(values)
+        self._fitter.reset()
+        self._latest = None
+
+    def close(self) -> None:
+        pass
+
+
+def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str, Any]]) -> None:
+    """The worker process: samples and requests in, fits out, until the pipe closes."""
+    from .fitted_cycle import CycleFitter
+
+    fitter = CycleFitter(values, options)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        # take everything already waiting: samples are all kept, only the newest request is fitted
+        batch = [msg]
+        while conn.poll():
+            try:
+                batch.append(conn.recv())
+            except (EOFError, OSError):
+                return
+        want: Optional[Tuple[str, int]] = None
+        for kind, payload, ticket in batch:
+            if kind == "samples":
+                for s in payload:
+                    fitter.add(*s)
+            elif kind == "reset":
+                if payload is not None:
+                    fitter.set_nominal(payload)
+                fitter.reset()
+                want = None
+            elif kind in ("refit", "final"):
+                if want is None or want[0] != "final":
+                    want = (kind, ticket)
+            elif kind == "stop":
+                return
+        if want is not None:
+            try:
+                result = fitter.refit()
+            except Exception as exc:  # noqa: BLE001 - a fitter bug must not leave the monitor waiting
+                result = ("error", f"{type(exc).__name__}: {exc}")
+            try:
+                conn.send((want[1], result))
+            except (BrokenPipeError, OSError):
+                return
+
+
+class BackgroundFitter:
+    """The same interface as :class:`InlineFitter`, fitting in a worker process."""
+
+    def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None):
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_worker, args=(child, dict(values), dict(options or {})),
+                                 name="gyro_monitor fit", daemon=True)
+        self._proc.start()
+        child.close()
+        self._pending: List[Sample] = []
+        self._ticket = 0
+        self._answered = 0
+        self._latest: Any = None
+        self.error: Optional[str] = None
+
+    def add(self, tau: float, alpha1: float, alpha2: float) -> None:
+        self._pending.append((tau, alpha1, alpha2))
+
+    def _send(self, kind: str, payload: Any = None) -> int:
+        if self._pending:
+            self._conn.send(("samples", self._pending, 0))
+            self._pending = []
+        self._ticket += 1
+        self._conn.send((kind, payload, self._ticket))
+        return self._ticket
+
+    def request(self) -> None:
+        """Ship the samples so far and ask for a refit; returns at once."""
+        try:
+            self._send("refit")
+        except (BrokenPipeError, OSError) as exc:
+            self.error = f"the fit worker is gone: {exc}"
+        self._collect()
+
+    def _collect(self, block_for: Optional[int] = None, timeout_s: float = 0.0) -> None:
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        try:
+            while True:
+                wait = max(0.0, deadline - time.monotonic()) if block_for is not None else 0.0
+                if not self._conn.poll(wait):
+                    return
+                ticket, result = self._conn.recv()
+                self._answered = max(self._answered, ticket)
+                if isinstance(result, tuple) and result and result[0] == "error":
+                    self.error = result[1]
+                else:
+                    self._latest = result
+                if block_for is not None and ticket >= block_for:
+                    return
+        except (EOFError, OSError) as exc:
+            self.error = f"the fit worker is gone: {exc}"
+
+    def latest(self) -> Any:
+        """The newest fit the worker has answered with (None before the first)."""
+        self._collect()
+        return self._latest
+
+    def final(self, timeout_s: float = 60.0) -> Any:
+        """A fit of every sample so far (waits for it, at most ``timeout_s``)."""
+        try:
+            ticket = self._send("final")
+        except (BrokenPipeError, OSError) as exc:
+            self.error = f"the fit worker is gone: {exc}"
+            return self._latest
+        self._collect(block_for=ticket, timeout_s=timeout_s)
+        return self._latest
+
+    def reset(self, values: Optional[Mapping[str, Any]] = None) -> None:
+        self._pending = []
+        self._latest = None
+        try:
+            self._send("reset", None if values is None else dict(values))
+        except (BrokenPipeError, OSError) as exc:
+            self.error = f"the fit worker is gone: {exc}"
+
+    def close(self) -> None:
+        try:
+            self._conn.send(("stop", None, 0))
+        except (BrokenPipeError, OSError):
+            pass
+        self._conn.close()
+        self._proc.join(timeout=5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+
+
+def make_fitter(mode: str, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,
+                background_ok: bool = True) -> Any:
+    """``mode``: ``inline``, ``background``, or ``auto`` (background where the caller allows it)."""
+    if mode == "background" or (mode == "auto" and background_ok):
+        return BackgroundFitter(values, options)
+    return InlineFitter(values, options)
+
