@@ -9,7 +9,11 @@ explicitly: ``pytest test/isolation_probe.py`` with
   time), publishes for ``GYRO_PROBE_SECONDS`` and writes ``<pid>.json``;
 * ``GYRO_PROBE_DOMAIN`` (optional): use this ROS domain instead of the one
   test/conftest.py claimed for this process (the control experiment: two
-  probes that *should* see each other).
+  probes that *should* see each other);
+* ``GYRO_PROBE_MATCH`` (default 1): before publishing, wait until this many
+  subscriptions (its own included) are matched to the probe's publisher, so
+  that the control's count does not depend on how long discovery took on a
+  loaded machine.
 
 Every probe publishes its own token on one fixed topic and records every
 token and node name it sees, so the outer test can say who saw whom.
@@ -60,6 +64,10 @@ def test_publish_and_listen():
         deadline = time.monotonic() + 60
         while len(list(out.glob("*.ready"))) < peers:
             assert time.monotonic() < deadline, "the other probes never started"
+            executor.spin_once(timeout_sec=0.05)
+        match = int(os.environ.get("GYRO_PROBE_MATCH", "1"))
+        while pub.get_subscription_count() < match or node.count_publishers(TOPIC) < match:
+            assert time.monotonic() < deadline, f"only {pub.get_subscription_count()} of {match} readers matched"
             executor.spin_once(timeout_sec=0.05)
         sent = 0
         t0 = time.monotonic()

@@ -27,7 +27,10 @@ SECONDS = 2.0
 
 def _start(tmp_path, name: str, peers_dir, peers: int, domain=None) -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "GYRO_PROBE_DOMAIN"}
-    env.update(GYRO_PROBE_DIR=str(peers_dir), GYRO_PROBE_PEERS=str(peers), GYRO_PROBE_SECONDS=str(SECONDS))
+    env.update(GYRO_PROBE_DIR=str(peers_dir), GYRO_PROBE_PEERS=str(peers), GYRO_PROBE_SECONDS=str(SECONDS),
+               # the control pair publishes once it is matched with its peer; an isolated
+               # probe only with itself (it must never match the other)
+               GYRO_PROBE_MATCH=str(peers if domain is not None else 1))
     if domain is not None:
         env["GYRO_PROBE_DOMAIN"] = str(domain)
     log = open(tmp_path / f"{name}.log", "w")
