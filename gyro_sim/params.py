@@ -21,6 +21,7 @@ from .topics import MAX_ACK_WINDOW
 
 __all__ = [
     "ParamSpec",
+    "RUNTIME_PARAMS",
     "SIM_PARAMS",
     "SIM_NODE",
     "USE_SIM_TIME",
@@ -167,6 +168,24 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               1, MAX_ACK_WINDOW, read_only=True),
     ParamSpec("wait_for_ackers", 0, "do not start before this many acknowledging subscribers "
               "(monitor, recorder) are on the graph", 0, 100, read_only=True),
+    # -- the sensor (gyro_sim/model/sensor.py); every term 0: the bare model's numbers ----------
+    ParamSpec("noise_sigma_rad", [0.0, 0.0], "sensor: standard deviation of the white noise on each measured "
+              "angle (alpha1, alpha2; gyrocompass alpha, beta), rad; independent between samples and angles",
+              0.0, 0.1, length=2),
+    ParamSpec("quantization_rad", 0.0, "sensor: quantisation step of the measured angles, rad (0: none); "
+              "the reading is rounded to the nearest multiple", 0.0, 0.1),
+    ParamSpec("bias_rad", [0.0, 0.0], "sensor: constant bias added to each measured angle, rad", -0.1, 0.1,
+              length=2),
+    ParamSpec("drop_probability", 0.0, "sensor: probability that a sample is lost (not published on "
+              "/gyro/gimbal; /clock, /gyro/spin_axis and /gyro/gimbal_truth still are)", 0.0, 0.5),
+    ParamSpec("drift_noise_density", 0.0, "random drift torque: density D of the white noise added to each of "
+              "m11, m12, m21, m22 (torque^2 per unit tau: the integrated torque's variance grows as D tau), "
+              "drawn constant over each sample interval with variance D / dtau; moves the true motion",
+              0.0, 1e-3, models=("esg",)),
+    ParamSpec("noise_seed", 0, "sensor: seed of the sensor's and the random torque's random streams "
+              "(same seed and parameters: the same samples, bit for bit)", 0, 1_000_000_000, read_only=True),
+    ParamSpec("publish_velocity", True, "publish JointState.velocity on /gyro/gimbal (the true rates, rad/s; "
+              "the sensor model adds no rate noise); false: velocity is empty, as from a rig's encoders"),
     # -- gyrocompass, seed 002 ----------------------------------------------
     ParamSpec("gamma", 1.0, "gyrocompass: kinetic moment of the rotor, N m s", 1e-12, 1e12,
               read_only=True, models=("gyrocompass",)),
@@ -184,6 +203,9 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
 )
 
 _BY_NAME: Dict[str, ParamSpec] = {s.name: s for s in SIM_PARAMS}
+
+#: Parameters that may change while a run goes on (torques, pacing, sensor levels): the ones not read-only.
+RUNTIME_PARAMS = frozenset(s.name for s in SIM_PARAMS if not s.read_only)
 
 #: rclpy's own parameter, which every node has
 USE_SIM_TIME = ParamSpec("use_sim_time", False, "run on /clock instead of the system clock")

@@ -33,7 +33,7 @@ from support import REPO, Collector, ProcessGroup, spin_until
 
 from gyro_sim.errors import GyroSimError
 from gyro_sim.model.stepper import EsgStepper, make_stepper, sample_period_s, sample_stamp_ns
-from gyro_sim.params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
+from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS, load_params_file, resolve
 from gyro_sim.recording import BagReader, BagWriter
 from gyro_sim.resources import scenario_file
 
@@ -69,7 +69,7 @@ def _run(args: Sequence[str], env, cwd: Path = REPO, timeout: float = TIME_BOUND
 
 #: ~200 samples per wall second: visible progress, little load
 RTF = 200.0 * 86164.0905 / 360.0
-RUNTIME = ("m11", "m12", "m21", "m22", "mc1", "mc2", "real_time_factor", "k", "h")
+RUNTIME = tuple(sorted(RUNTIME_PARAMS))
 
 
 class Live:

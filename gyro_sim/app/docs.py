@@ -32,7 +32,8 @@ def _md_table(header: Iterable[str], rows: Iterable[Iterable[str]]) -> str:
 def param_table(specs: Iterable[ParamSpec]) -> str:
     rows = []
     for s in specs:
-        default = f"`{s.default}`" if not isinstance(s.default, str) else f"`{s.default}`"
+        # a bool as YAML and ROS write it (true, not Python's True)
+        default = f"`{str(s.default).lower()}`" if isinstance(s.default, bool) else f"`{s.default}`"
         flags = "read-only" if s.read_only else "runtime"
         models = "/".join(s.models) if s.models else "all"
         rows.append((f"`{s.name}`", s.kind, default, s.range_text() or "—", flags, models, s.description))

@@ -13,11 +13,7 @@ from typing import Any, Dict, Mapping, Protocol, Tuple
 from .esg import EsgParams, Vec3, alpha_from_k, k_from_rho_sigma, mat_t_vec, mat_vec
 from .integrator import AlphaIntegrator
 
-__all__ = ["Stepper", "EsgStepper", "make_stepper", "esg_params", "RUNTIME_PARAMS", "sample_period_s", "sample_stamp_ns"]
-
-#: Parameters that may change while a run goes on (torques, and pacing).
-RUNTIME_PARAMS = frozenset({"m11", "m12", "m21", "m22", "mc1", "mc2", "k", "h", "real_time_factor"})
-
+__all__ = ["Stepper", "EsgStepper", "make_stepper", "esg_params", "sample_period_s", "sample_stamp_ns"]
 
 class Stepper(Protocol):
     joint_names: Tuple[str, str]

@@ -31,8 +31,8 @@ from std_msgs.msg import String
 from gyro_sim import topics
 from gyro_sim.cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
-from gyro_sim.model.stepper import RUNTIME_PARAMS, Stepper, make_stepper, sample_period_s, sample_stamp_ns
-from gyro_sim.params import SIM_NODE, SIM_PARAMS
+from gyro_sim.model.stepper import Stepper, make_stepper, sample_period_s, sample_stamp_ns
+from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
 from gyro_sim.ros import internals
 from gyro_sim.ros.flow import AckTracker
 from gyro_sim.ros.local import LocalBus, publisher_factory

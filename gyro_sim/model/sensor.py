@@ -1,0 +1,183 @@
+"""The sensor between the simulated gyroscope and ``/gyro/gimbal``: what a test rig would measure.
+
+A rig's ring encoders are noisy and quantised, carry a bias, and now and
+then lose a sample; its gyroscope also feels torques nobody modelled.  Two
+kinds of terms, therefore:
+
+* **Measurement terms** act on the published angles only; the motion (the
+  *truth*) is untouched.  For each angle ``i`` (``alpha1, alpha2``; the
+  gyrocompass's ``alpha, beta``) and each sample::
+
+      y_i = Q(alpha_i + bias_rad[i] + noise_sigma_rad[i] * z_i),   z_i ~ N(0, 1)
+
+  with ``Q(x) = q * floor(x / q + 1/2)`` for ``quantization_rad = q > 0``
+  (the identity for ``q = 0``).  ``Q`` acts on the continuous (unwrapped)
+  angle that the simulator reports, so its grid is anchored at zero; the
+  quantisation error is uniform on ``[-q/2, q/2]`` (standard deviation
+  ``q / sqrt(12)``) once the noise or the motion spreads the angle over
+  many steps.  A sample is dropped (not measured at all) with probability
+  ``drop_probability``, independently of the others.
+* **The random drift torque** acts on the gyroscope itself, so the truth
+  changes: white noise ``w_j(tau)`` is added to each drift torque
+  ``m_j``, ``j = 11, 12, 21, 22`` (seed 000 (Gubarenko & Kuzmenko 1993),
+  eq. 4.2; dimensionless, like the torques: divided by ``H U``), with
+  ``E[w_j(tau) w_k(tau')] = D delta_jk delta(tau - tau')``.  The density
+  ``D = drift_noise_density`` is in (dimensionless torque)^2 per unit of
+  tau = U t (one revolution, a sidereal day, is 2 pi of tau).  It is
+  discretised as a torque constant over each sample interval
+  ``dtau = U dt``, drawn ``N(0, D / dtau)`` independently per interval and
+  torque, so that the torque's integral over any whole number of intervals
+  of total length ``T`` (in tau) has variance ``D T``: a random walk of
+  the integrated torque with diffusion ``D``, whatever the sample rate.
+  The drawn torques go to the stepper as its torques for that interval;
+  the nominal ones (the parameters) stay as they are.  Seed 002's
+  gyrocompass has no drift torques: there the term does nothing.
+
+Reproducibility: each term has its own random stream, numpy's PCG64 seeded
+by ``SeedSequence(noise_seed, spawn_key=(stream,))``; a stream is drawn
+only while its term is on, once per sample interval, in a fixed order.  So
+the same seed and the same parameter history give the same samples bit
+for bit, one term's setting never changes another's realisation (the
+noise on a sample is the same whether or not it is dropped), and with
+every term at zero nothing is drawn and every number is the bare
+stepper's own.
+
+Pure: numpy and math, no ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, Mapping, Optional, Tuple
+
+import numpy as np
+
+from .stepper import Stepper
+
+__all__ = ["SENSOR_PARAMS", "DRIFT_TORQUES", "Sensor", "SensedStepper", "sensor_active"]
+
+#: The sensor's parameters (gyro_sim.params.SIM_PARAMS describes each).
+SENSOR_PARAMS = ("noise_sigma_rad", "quantization_rad", "bias_rad", "drop_probability", "drift_noise_density",
+                 "noise_seed", "publish_velocity")
+#: The torques the random drift torque is added to (seed 000, eq. 4.2).
+DRIFT_TORQUES = ("m11", "m12", "m21", "m22")
+
+#: spawn keys of the random streams, one per term
+_STREAM_NOISE, _STREAM_DROP, _STREAM_DRIFT = 0, 1, 2
+
+
+def _rng(seed: int, stream: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(stream,))))
+
+
+def _drift_on(values: Mapping[str, Any]) -> bool:
+    return values.get("model", "esg") == "esg" and float(values["drift_noise_density"]) > 0.0
+
+
+def sensor_active(values: Mapping[str, Any]) -> bool:
+    """Whether any sensor term is on: then the measurement differs from the truth, which the
+    simulator publishes beside it.  ``publish_velocity`` is not a term (it changes no number)."""
+    return (any(float(v) != 0.0 for v in values["noise_sigma_rad"]) or float(values["quantization_rad"]) > 0.0
+            or any(float(v) != 0.0 for v in values["bias_rad"]) or float(values["drop_probability"]) > 0.0
+            or _drift_on(values))
+
+
+class Sensor:
+    """The measurement terms: truth angles in, measured angles (or a dropped sample) out."""
+
+    def __init__(self, values: Mapping[str, Any]):
+        seed = int(values["noise_seed"])
+        self._noise_rng = _rng(seed, _STREAM_NOISE)
+        self._drop_rng = _rng(seed, _STREAM_DROP)
+        self.set_values(values)
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """New levels act from the next sample (names other than the sensor's are ignored)."""
+        if "noise_sigma_rad" in values:
+            self.sigma: Tuple[float, float] = tuple(float(v) for v in values["noise_sigma_rad"])  # type: ignore
+        if "bias_rad" in values:
+            self.bias: Tuple[float, float] = tuple(float(v) for v in values["bias_rad"])  # type: ignore
+        if "quantization_rad" in values:
+            self.step = float(values["quantization_rad"])
+        if "drop_probability" in values:
+            self.p_drop = float(values["drop_probability"])
+
+    def measure(self, truth: Tuple[float, float]) -> Optional[Tuple[float, float]]:
+        """This sample's measurement of ``truth``, or ``None`` if it is dropped.  Call once per sample."""
+        y = truth
+        if self.sigma[0] != 0.0 or self.sigma[1] != 0.0:
+            # drawn before the drop decision: a sample's noise does not depend on drop_probability
+            z0 = self._noise_rng.standard_normal()
+            z1 = self._noise_rng.standard_normal()
+            y = (y[0] + self.bias[0] + self.sigma[0] * z0, y[1] + self.bias[1] + self.sigma[1] * z1)
+        elif self.bias[0] != 0.0 or self.bias[1] != 0.0:
+            y = (y[0] + self.bias[0], y[1] + self.bias[1])
+        if self.step > 0.0:
+            q = self.step
+            y = (q * math.floor(y[0] / q + 0.5), q * math.floor(y[1] / q + 0.5))
+        if self.p_drop > 0.0 and self._drop_rng.random() < self.p_drop:
+            return None
+        return y
+
+
+class SensedStepper:
+    """A :class:`~gyro_sim.model.stepper.Stepper` seen through a :class:`Sensor`, with the random
+    drift torque applied through the stepper's torques.
+
+    :meth:`positions`, :meth:`velocities` and :meth:`spin_axis` are the truth;
+    :meth:`measurement` is what the sensor gave for the current sample.
+    """
+
+    def __init__(self, stepper: Stepper, values: Mapping[str, Any]):
+        self.stepper = stepper
+        self.joint_names = stepper.joint_names
+        self.frame_id = stepper.frame_id
+        self.values: Dict[str, Any] = dict(values)
+        self.sensor = Sensor(values)
+        self._drift_rng = _rng(int(values["noise_seed"]), _STREAM_DRIFT)
+        #: whether the stepper runs on drawn torques (and must get the nominal ones back)
+        self._perturbed = False
+        self._measured: Optional[Tuple[float, float]] = stepper.positions()
+
+    @property
+    def calls(self) -> int:
+        return self.stepper.calls
+
+    @property
+    def active(self) -> bool:
+        return sensor_active(self.values)
+
+    def advance(self, dt_s: float) -> None:
+        """One sample interval: the drift torque for it (if on), the step, the measurement."""
+        if _drift_on(self.values):
+            dtau = dt_s * float(self.values["earth_rate"])
+            sd = math.sqrt(float(self.values["drift_noise_density"]) / dtau)
+            self.stepper.set_values({name: float(self.values[name]) + sd * self._drift_rng.standard_normal()
+                                     for name in DRIFT_TORQUES})
+            self._perturbed = True
+        elif self._perturbed:
+            self.stepper.set_values({name: self.values[name] for name in DRIFT_TORQUES})
+            self._perturbed = False
+        self.stepper.advance(dt_s)
+        self._measured = self.sensor.measure(self.stepper.positions())
+
+    def measurement(self) -> Optional[Tuple[float, float]]:
+        """The current sample's measured angles; ``None`` if the sensor dropped it."""
+        return self._measured
+
+    def positions(self) -> Tuple[float, float]:
+        return self.stepper.positions()
+
+    def velocities(self) -> Tuple[float, float]:
+        return self.stepper.velocities()
+
+    def spin_axis(self) -> Tuple[float, float, float]:
+        return self.stepper.spin_axis()
+
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """Runtime changes: torques become the new nominal ones, sensor levels act from the next sample."""
+        self.values.update(values)
+        self.sensor.set_values(values)
+        model_values = {k: v for k, v in values.items() if k not in SENSOR_PARAMS}
+        if model_values:
+            self.stepper.set_values(model_values)
