@@ -20,6 +20,7 @@ __all__ = [
     "BY_NAME",
     "CLOCK",
     "GIMBAL",
+    "GIMBAL_TRUTH",
     "SPIN_AXIS",
     "CONFIG",
     "ACK",
@@ -65,7 +66,7 @@ class Topic:
     #: one message per simulator sample: what the acknowledging recorder
     #: counts, and what replay paces by
     per_sample: bool = False
-    #: published only in some configurations (the README's live-graph test skips it)
+    #: published only in some configurations (the README's live-graph test runs one that has it)
     optional: bool = False
 
     @property
@@ -76,7 +77,11 @@ class Topic:
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DATA, ("gyro_sim",),
               "sim time; the only /clock publisher", per_sample=True)
 GIMBAL = Topic("/gyro/gimbal", "sensor_msgs/msg/JointState", DATA, ("gyro_sim",),
-               "`alpha1, alpha2` (gyrocompass: `alpha, beta`): position rad, velocity rad/s", per_sample=True)
+               "`alpha1, alpha2` (gyrocompass: `alpha, beta`): the measured angles, position rad, velocity rad/s "
+               "(empty with `publish_velocity: false`); a dropped sample is not published", per_sample=True)
+GIMBAL_TRUTH = Topic("/gyro/gimbal_truth", "sensor_msgs/msg/JointState", DATA, ("gyro_sim",),
+                     "only while a sensor term is on: the true angles and rates of every sample, same stamps "
+                     "as `/gyro/gimbal`", per_sample=True, optional=True)
 SPIN_AXIS = Topic("/gyro/spin_axis", "geometry_msgs/msg/Vector3Stamped", DATA, ("gyro_sim",),
                   "unit spin axis; frame `earth` (gyroscope) or `enu` (gyrocompass)", per_sample=True)
 CONFIG = Topic("/gyro/config", "std_msgs/msg/String", LATCHED, ("gyro_sim",),
@@ -93,7 +98,7 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", STATU
 MARKERS = Topic("/gyro/markers", "visualization_msgs/msg/MarkerArray", STATUS, ("gyro_monitor",),
                 "spin axis, Earth axis, predicted cones (frame `earth`)")
 
-TOPICS: Tuple[Topic, ...] = (CLOCK, GIMBAL, SPIN_AXIS, CONFIG, ACK, CONE_ANGLE, CONE_ANGLE_MEAN,
+TOPICS: Tuple[Topic, ...] = (CLOCK, GIMBAL, GIMBAL_TRUTH, SPIN_AXIS, CONFIG, ACK, CONE_ANGLE, CONE_ANGLE_MEAN,
                              CONVERGED, DIAGNOSTICS, MARKERS)
 BY_NAME: Dict[str, Topic] = {t.name: t for t in TOPICS}
 

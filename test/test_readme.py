@@ -82,12 +82,13 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
 
     from gyro_sim.topics import TOPICS
 
-    table = [(t.name, t.type, ", ".join(t.publishers), t.qos_text) for t in TOPICS if not t.optional]
+    table = [(t.name, t.type, ", ".join(t.publishers), t.qos_text) for t in TOPICS]
 
     procs.python("gyro_sim.app.monitor", name="monitor")
     procs.python("gyro_sim.ros.record_node", "-o", str(tmp_path / "bag"), name="record")
+    # a sensor term on: the optional /gyro/gimbal_truth is published too
     procs.python("gyro_sim.ros.sim_node", "--scenario", "moscow_stable", "--ros-args", "-p", "real_time_factor:=3e4",
-                 "-p", "wait_for_ackers:=2", name="sim")
+                 "-p", "wait_for_ackers:=2", "-p", "noise_sigma_rad:=[1.0e-5, 1.0e-5]", name="sim")
 
     def graph():
         return dict(rclpy_node.get_topic_names_and_types())

@@ -199,6 +199,7 @@ def test_an_existing_bag_directory_is_refused(ros_env, tmp_path):
     ("moscow_unstable", "DIVERGING"),
     ("equatorial_fig2_1", "NO_CYCLE"),
     ("gyrocompass_equator_17h", "CONVERGED"),
+    ("moscow_rig", "CONVERGED"),  # noisy, quantised, biased angles without velocities
 ])
 def test_other_scenarios_settle_with_their_verdicts(ros_env, scenario, verdict):
     proc = _stack(ros_env, "--scenario", scenario, "--no-bag", "--json")

@@ -60,13 +60,15 @@ def check_parameters(params: List[Parameter], specs: Mapping[str, ParamSpec],
 
 
 def as_declared_types(params: List[Parameter], specs: Mapping[str, ParamSpec]) -> List[Parameter]:
-    """An integer given for a double parameter (``m21:=1``) becomes a double, so that
-    tools see the type the table declares."""
+    """An integer given for a double parameter (``m21:=1``) becomes a double, and integers for
+    a double array (``bias_rad:=[0, 0]``) doubles, so that tools see the type the table declares."""
     out = []
     for p in params:
         spec = specs.get(p.name)
         if spec is not None and spec.kind == "double" and p.type_ == Parameter.Type.INTEGER:
             p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+        elif spec is not None and spec.kind == "double[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
+            p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
         out.append(p)
     return out
 

@@ -33,7 +33,7 @@ from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
 from gyro_sim.recording.reader import BagReader
 from gyro_sim.ros.messages import message_class
 from gyro_sim.ros.spinning import teardown
-from gyro_sim.topics import CLOCK
+from gyro_sim.topics import CLOCK, GIMBAL
 from gyro_sim.topics import PER_SAMPLE as PER_SAMPLE_TOPICS
 
 __all__ = ["main", "parse_args", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
@@ -135,6 +135,9 @@ class _Player:
         self.tracker = AckTracker(node)
         self.window: Deque[int] = deque()  # stamps of samples published and not yet acked by everyone
         self.last_sample_ns: Optional[int] = None
+        #: stamp of the last /gyro/gimbal message played: acknowledgements name /gyro/gimbal stamps, so a
+        #: sample the sensor dropped from it (gyro_sim.model.sensor) can never be acknowledged itself
+        self.last_measured_ns: Optional[int] = None
         self.published = 0
 
     def _spin(self, timeout_s: float) -> None:
@@ -220,6 +223,8 @@ class _Player:
                         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(stamp, 1_000_000_000)
                         self.clock_pub.publish(self._clock_msg)
             self.pubs[m.topic].publish(m.data)
+            if m.topic == GIMBAL.name:
+                self.last_measured_ns = stamp
             self.published += 1
             if self.published % 50 == 0:
                 self._spin(0.0)  # let acks in without slowing the fast path
@@ -229,9 +234,10 @@ class _Player:
     def drain(self) -> None:
         """Wait (bounded) until every acknowledging subscriber has the last sample, then let DDS deliver."""
         deadline = time.monotonic() + DRAIN_TIMEOUT_S
-        while not self.stop and self.last_sample_ns is not None and time.monotonic() < deadline:
+        last = self.last_measured_ns if self.last_measured_ns is not None else self.last_sample_ns
+        while not self.stop and last is not None and time.monotonic() < deadline:
             slowest = self.tracker.slowest_ns(self.last_sample_ns)
-            if slowest is None or slowest >= self.last_sample_ns:
+            if slowest is None or slowest >= last:
                 break
             self._spin(0.01)
         end = time.monotonic() + 0.3

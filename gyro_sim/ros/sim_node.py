@@ -5,6 +5,10 @@ the physics from :mod:`gyro_sim.model`, and pacing from
 :mod:`gyro_sim.ros.flow`.  It is the only ``/clock`` publisher; sample ``i``
 is stamped ``i * dt`` (never zero), with ``dt`` = one revolution (2 pi of
 tau, a sidereal day) / ``samples_per_revolution``.
+
+``/gyro/gimbal`` carries what the sensor measures (:mod:`gyro_sim.model.sensor`); while any sensor
+term is on, ``/gyro/gimbal_truth`` carries the true angles of every sample beside it (same type, QoS
+and stamp), and a dropped sample is published everywhere but on ``/gyro/gimbal``.
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ from std_msgs.msg import String
 from gyro_sim import topics
 from gyro_sim.cli import ArgumentParser, check_params_files, fail, ros_args_split, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
-from gyro_sim.model.stepper import Stepper, make_stepper, sample_period_s, sample_stamp_ns
+from gyro_sim.model.sensor import SensedStepper, sensor_active
+from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
 from gyro_sim.ros import internals
 from gyro_sim.ros.flow import AckTracker
@@ -59,7 +64,8 @@ def config_yaml(values: Dict[str, Any]) -> str:
 
 
 class GyroSimNode(Node):
-    """Integrates the configured model and publishes /clock, /gyro/gimbal, /gyro/spin_axis, /gyro/config."""
+    """Integrates the configured model and publishes /clock, /gyro/gimbal, /gyro/spin_axis, /gyro/config
+    (and /gyro/gimbal_truth while a sensor term is on)."""
 
     def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
         """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.ros.local`)."""
@@ -80,7 +86,7 @@ class GyroSimNode(Node):
         for name, spec in self._specs.items():
             self.values[name] = spec.coerce(self.values[name])
         try:
-            self.stepper: Stepper = make_stepper(self.values)
+            self.stepper = SensedStepper(make_stepper(self.values), self.values)
         except (ValueError, GyroSimError) as exc:
             raise ParamsError(str(exc)) from None
         self._starting = False
@@ -90,6 +96,8 @@ class GyroSimNode(Node):
         #: the sample after which the run ends (None: until stopped)
         self.limit: Optional[int] = int(self.values["revolutions"]) * self.samples_per_revolution or None
         self.published = 0
+        #: the last sample published on /gyro/gimbal (dropped ones are not): what acknowledgements can reach
+        self.last_measured = 0
         #: why the run ended early, if it did
         self.error: Optional[str] = None
         self.finished = Future()
@@ -97,6 +105,9 @@ class GyroSimNode(Node):
         publisher = publisher_factory(self, bus)
         self._pub_clock = publisher(ClockMsg, topics.CLOCK.name, profile(topics.CLOCK))
         self._pub_gimbal = publisher(JointState, topics.GIMBAL.name, profile(topics.GIMBAL))
+        self._publisher = publisher
+        #: /gyro/gimbal_truth, made when a sensor term is first on (a run without one has no such topic)
+        self._pub_truth: Optional[Any] = None
         self._pub_axis = publisher(Vector3Stamped, topics.SPIN_AXIS.name, profile(topics.SPIN_AXIS))
         self._pub_config = publisher(String, topics.CONFIG.name, profile(topics.CONFIG))
         self._acks = AckTracker(self)
@@ -105,10 +116,14 @@ class GyroSimNode(Node):
         self._msg_gimbal = JointState()
         self._msg_gimbal.header.frame_id = "gimbal_base"
         self._msg_gimbal.name = list(self.stepper.joint_names)
+        self._msg_truth = JointState()
+        self._msg_truth.header.frame_id = self._msg_gimbal.header.frame_id
+        self._msg_truth.name = list(self.stepper.joint_names)
         self._msg_axis = Vector3Stamped()
         self._msg_axis.header.frame_id = self.stepper.frame_id
 
         self._publish_config()
+        self._truth_if_sensing()
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_wall: Optional[float] = None
         self._t0_sample = 0
@@ -144,20 +159,37 @@ class GyroSimNode(Node):
         if "real_time_factor" in changed:
             self._t0_wall = None  # re-anchor pacing at the current sample
         self._publish_config()
+        self._truth_if_sensing()
         self.get_logger().info("parameters changed at sample %d: %s" % (
             self.published, ", ".join(f"{k}={v}" for k, v in changed.items())))
 
     def _publish_config(self) -> None:
         self._pub_config.publish(String(data=config_yaml(self.values)))
 
+    def _truth_if_sensing(self) -> None:
+        """Once a sensor term is on, the truth goes out beside the measurement, from the next
+        sample to the end of the run (also if the terms go back to zero: its topic stays whole)."""
+        if self._pub_truth is None and sensor_active(self.values):
+            self._pub_truth = self._publisher(JointState, topics.GIMBAL_TRUTH.name, profile(topics.GIMBAL_TRUTH))
+
     # -- publishing -------------------------------------------------------
     def _allowed(self) -> int:
-        """How many samples may go out now without outrunning an acknowledging subscriber."""
+        """How many samples may go out now without outrunning an acknowledging subscriber.
+
+        Acknowledgements name the last /gyro/gimbal sample handled, so they can reach no further
+        than the last *measured* sample: one that has handled that has handled all it was sent
+        (the recorder acknowledges the least over its topics), and the samples since, dropped from
+        /gyro/gimbal, must not hold the run.  What may then be queued unacknowledged on /clock or
+        /gyro/spin_axis is the run of drops plus the window, below the queue depth but for a run of
+        more than ``DATA_DEPTH - ack_window`` drops (at drop_probability <= 0.5: 2**-100 or less).
+        """
         window = int(self.values["ack_window"])
         slowest = self._acks.slowest_ns(self._stamp_ns(self.published))
         if slowest is None:
             return BATCH
         acked = int(round(slowest / (self.dt_s * 1e9)))
+        if acked >= self.last_measured:
+            acked = self.published
         return max(0, min(BATCH, acked + window - self.published))
 
     def _stamp_ns(self, i: int) -> int:
@@ -209,30 +241,44 @@ class GyroSimNode(Node):
         self.limit = self.published
 
     def _step_and_publish(self) -> None:
-        self.stepper.advance(self.dt_s)
+        stepper = self.stepper
+        stepper.advance(self.dt_s)
         self.published += 1
         t_ns = self._stamp_ns(self.published)
         clock, gimbal, axis = self._msg_clock, self._msg_gimbal, self._msg_axis
         to_time(t_ns, clock.clock)
-        to_time(t_ns, gimbal.header.stamp)
         to_time(t_ns, axis.header.stamp)
-        gimbal.position = list(self.stepper.positions())
-        gimbal.velocity = list(self.stepper.velocities())
+        velocities = list(stepper.velocities())
         v = axis.vector
-        v.x, v.y, v.z = self.stepper.spin_axis()
+        v.x, v.y, v.z = stepper.spin_axis()
+        measured = stepper.measurement()
         self._pub_clock.publish(clock)
-        self._pub_gimbal.publish(gimbal)
+        if measured is not None:
+            to_time(t_ns, gimbal.header.stamp)
+            gimbal.position = list(measured)
+            # the sensor adds no rate noise: the true rates, or none as from a rig's encoders
+            gimbal.velocity = velocities if self.values["publish_velocity"] else []
+            self._pub_gimbal.publish(gimbal)
+            self.last_measured = self.published
+        if self._pub_truth is not None:
+            truth = self._msg_truth
+            to_time(t_ns, truth.header.stamp)
+            truth.position = list(stepper.positions())
+            truth.velocity = velocities
+            self._pub_truth.publish(truth)
         self._pub_axis.publish(axis)
 
     def _drain(self) -> None:
-        """After the last sample: finish once every acknowledging subscriber has it."""
+        """After the last sample: finish once every acknowledging subscriber has the last one
+        measured (acknowledgements cannot name a sample dropped from /gyro/gimbal)."""
         slowest = self._acks.slowest_ns(self._stamp_ns(self.published))
-        if slowest is None or slowest >= self._stamp_ns(self.published):
+        if slowest is None or slowest >= self._stamp_ns(self.last_measured):
             # What the acks do not cover (the other topics' last samples, and
             # non-acknowledging subscribers) must at least reach the readers'
             # caches before this process and its writers go away.
             deadline = time.monotonic() + DRAIN_TIMEOUT_S
-            for pub in (self._pub_clock, self._pub_gimbal, self._pub_axis, self._pub_config):
+            pubs = (self._pub_clock, self._pub_gimbal, self._pub_truth, self._pub_axis, self._pub_config)
+            for pub in (p for p in pubs if p is not None):
                 pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
             self.get_logger().info(
                 f"done: {self.published} samples ({self.published / self.samples_per_revolution:g} revolutions)")
