@@ -9,6 +9,7 @@ declared ROS parameter with a descriptor; ``gyro_predict`` and
 
 from __future__ import annotations
 
+import array
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,7 +70,8 @@ class ParamSpec:
         """``None`` if ``value`` is acceptable, else the reason, naming the value."""
         kind = self.kind
         if kind == "double[]":
-            if not isinstance(value, (list, tuple)) or len(value) != self.length:
+            # array.array: how rclpy hands over a double array set through the parameter service
+            if not isinstance(value, (list, tuple, array.array)) or len(value) != self.length:
                 return f"{self.name} must be a list of {self.length} numbers, got {value!r}"
             for v in value:
                 reason = _check_number(self, v, float)

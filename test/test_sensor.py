@@ -294,3 +294,13 @@ def test_the_random_drift_torque_moves_the_truth_with_the_predicted_variance(hor
         f"seeds 0..{runs - 1}: variance {var}, predicted {predicted}"
     assert np.all(np.abs(dev.mean(axis=0)) <= Z * np.sqrt(predicted / runs))
     print(f"T = {horizon} samples: Var(alpha1, alpha2) = {var} rad^2, predicted {predicted}")
+
+
+def test_a_double_array_as_rclpy_hands_it_over_is_accepted():
+    """A runtime set through the parameter service arrives as array('d'), not a list."""
+    import array
+
+    spec = {s.name: s for s in SIM_PARAMS}["noise_sigma_rad"]
+    assert spec.check(array.array("d", [1e-3, 1e-3])) is None
+    assert spec.coerce(array.array("d", [1e-3, 2e-3])) == [1e-3, 2e-3]
+    assert "list of 2" in spec.check(array.array("d", [1e-3]))

@@ -225,3 +225,63 @@ def test_separate_processes_with_dropouts_and_a_small_window_give_the_same_bag(r
     separate = _read(bag)
     for topic in SAMPLE_TOPICS:
         assert _decoded(separate, topic) == _decoded(stack, topic), topic
+
+
+#: about 2,000 samples per wall second: time to switch the sensor on while the run goes on
+RTF = 2000.0 * 86164.0905 / 360.0
+
+
+@pytest.mark.parametrize("how", ["gyro_stack", "separate processes"])
+def test_a_sensor_switched_on_during_the_run_starts_a_complete_truth(how, rclpy_node, procs, tmp_path):
+    """The truth topic appears with the first sensor term at runtime: from its first sample on, the
+    bag has every sample's truth once (the simulator holds until the new publisher has matched the
+    recorder; in gyro_stack the recorder takes it from the in-process bus only), nothing stalls,
+    and the measurement turns noisy from there."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from sensor_msgs.msg import JointState
+
+    from gyro_sim.ros.qos import DATA_QOS
+    from support import Collector, spin_until
+
+    bag = tmp_path / "bag"
+    common = ["-p", "revolutions:=20", "-p", f"real_time_factor:={RTF!r}"]
+    if how == "gyro_stack":
+        sim = procs.python(STACK, "--quiet", "--scenario", "moscow_stable", "--revolutions", "20", "-o", str(bag),
+                           "--no-plot", "--json", f"--set=real_time_factor={RTF!r}", "--set=hold_revolutions=1000",
+                           name="stack")
+        recorder = None
+    else:
+        recorder = procs.python(RECORD, "-o", str(bag), name="record")
+        sim = procs.python(SIM, "--scenario", "moscow_stable", "--ros-args", *common, "-p", "wait_for_ackers:=1",
+                           name="sim")
+    gimbal = Collector(rclpy_node, JointState, "/gyro/gimbal", DATA_QOS)
+    spin_until(rclpy_node, lambda: len(gimbal.messages) >= 300 or sim.poll() is not None, 60, "300 samples")
+    client = AsyncParameterClient(rclpy_node, SIM_NODE)
+    assert client.wait_for_services(10.0)
+    future = client.set_parameters([Parameter("noise_sigma_rad", value=[1e-3, 1e-3]),
+                                    Parameter("drop_probability", value=0.3)])
+    spin_until(rclpy_node, future.done, 10, "the parameters to be set")
+    assert all(r.successful for r in future.result().results), future.result()
+    assert procs.wait(sim, 120) == 0, procs.log(sim)[-3000:]
+    if recorder is not None:
+        recorder.send_signal(signal.SIGINT)
+        assert procs.wait(recorder, 30) == 0, procs.log(recorder)[-3000:]
+    messages = _read(bag)
+    values = _values(revolutions=20)
+    dt_ns = sample_period_s(values) * 1e9
+    n = len(messages["/clock"])
+    assert n == 20 * 360
+    truth = _joint_states(messages, "/gyro/gimbal_truth")
+    first = int(round(_stamp(truth[0]) / dt_ns))
+    assert 300 <= first < n  # switched on while the run went on
+    assert [int(round(_stamp(m) / dt_ns)) for m in truth] == list(range(first, n + 1))  # every one, once
+    measured = _joint_states(messages, "/gyro/gimbal")
+    index = [int(round(_stamp(m) / dt_ns)) for m in measured]
+    assert index[:first - 1] == list(range(1, first))  # nothing dropped before
+    after = [m for i, m in zip(index, measured) if i >= first]
+    p = 0.3
+    rate = 1 - len(after) / (n + 1 - first)
+    assert abs(rate - p) <= Z * math.sqrt(p * (1 - p) / (n + 1 - first)), rate
+    by_stamp = {_stamp(t): t for t in truth}
+    assert all(tuple(m.position) != tuple(by_stamp[_stamp(m)].position) for m in after)

@@ -185,6 +185,8 @@ def _make_node_class():
 
         def _callback(self, name: str) -> Callable:
             def on_message(data: bytes, info) -> None:
+                if self._local(name):
+                    return  # a publisher in this process made it a bus topic since: it comes from the bus
                 self._on_message(name, data, info)
 
             return on_message

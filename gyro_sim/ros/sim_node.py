@@ -56,6 +56,9 @@ BATCH = 50
 FAST_PERIOD_S = 0.001
 #: How long the last samples may take to reach every matched reader at exit, s.
 DRAIN_TIMEOUT_S = 2.0
+#: How long the samples wait, at most, for a new /gyro/gimbal_truth publisher to match the
+#: subscriptions the graph lists for it (one that never matches, e.g. transient local, does not hold the run), s.
+TRUTH_MATCH_TIMEOUT_S = 2.0
 
 
 def config_yaml(values: Dict[str, Any]) -> str:
@@ -108,6 +111,8 @@ class GyroSimNode(Node):
         self._publisher = publisher
         #: /gyro/gimbal_truth, made when a sensor term is first on (a run without one has no such topic)
         self._pub_truth: Optional[Any] = None
+        #: when that publisher was made, while it may not have matched its subscribers yet (monotonic s)
+        self._truth_since: Optional[float] = None
         self._pub_axis = publisher(Vector3Stamped, topics.SPIN_AXIS.name, profile(topics.SPIN_AXIS))
         self._pub_config = publisher(String, topics.CONFIG.name, profile(topics.CONFIG))
         self._acks = AckTracker(self)
@@ -171,6 +176,24 @@ class GyroSimNode(Node):
         sample to the end of the run (also if the terms go back to zero: its topic stays whole)."""
         if self._pub_truth is None and sensor_active(self.values):
             self._pub_truth = self._publisher(JointState, topics.GIMBAL_TRUTH.name, profile(topics.GIMBAL_TRUTH))
+            self._truth_since = time.monotonic()
+
+    def _truth_matched(self) -> bool:
+        """Whether a new /gyro/gimbal_truth publisher has matched every subscription the graph lists
+        for it (a recorder pre-subscribes the topic), or waited TRUTH_MATCH_TIMEOUT_S.
+
+        Until then no sample goes out: a recorder acknowledges nothing while a topic it records
+        has a publisher but no message yet, so truth samples published before the match would be
+        lost to it and, with the window full, leave it nothing to acknowledge.
+        """
+        if self._truth_since is None:
+            return True
+        listed = len(self.get_subscriptions_info_by_topic(topics.GIMBAL_TRUTH.name))
+        if (self._pub_truth.get_subscription_count() >= listed
+                or time.monotonic() - self._truth_since >= TRUTH_MATCH_TIMEOUT_S):
+            self._truth_since = None
+            return True
+        return False
 
     # -- publishing -------------------------------------------------------
     def _allowed(self) -> int:
@@ -202,6 +225,8 @@ class GyroSimNode(Node):
             self._drain()
             return
         if self.published == 0 and not self._ready():
+            return
+        if not self._truth_matched():
             return
         n = self._allowed()
         rtf = float(self.values["real_time_factor"])
