@@ -19,7 +19,6 @@ from typing import Any, Dict, List, Tuple
 import numpy as np
 import pytest
 import yaml
-
 from support import REPO
 
 from gyro_sim.model.sensor import SensedStepper
@@ -240,9 +239,9 @@ def test_a_sensor_switched_on_during_the_run_starts_a_complete_truth(how, rclpy_
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
+    from support import Collector, spin_until
 
     from gyro_sim.ros.qos import DATA_QOS
-    from support import Collector, spin_until
 
     bag = tmp_path / "bag"
     common = ["-p", "revolutions:=20", "-p", f"real_time_factor:={RTF!r}"]

@@ -52,6 +52,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 
+from .esg import TORQUE_NAMES
 from .stepper import Stepper
 
 __all__ = ["SENSOR_PARAMS", "DRIFT_TORQUES", "Sensor", "SensedStepper", "sensor_active"]
@@ -59,8 +60,9 @@ __all__ = ["SENSOR_PARAMS", "DRIFT_TORQUES", "Sensor", "SensedStepper", "sensor_
 #: The sensor's parameters (gyro_sim.params.SIM_PARAMS describes each).
 SENSOR_PARAMS = ("noise_sigma_rad", "quantization_rad", "bias_rad", "drop_probability", "drift_noise_density",
                  "noise_seed", "publish_velocity")
-#: The torques the random drift torque is added to (seed 000, eq. 4.2).
-DRIFT_TORQUES = ("m11", "m12", "m21", "m22")
+#: The torques the random drift torque is added to: the drift torques of seed 000, eq. 4.2
+#: (m11, m12, m21, m22), not the body torques mc1, mc2 of eq. 7.2.
+DRIFT_TORQUES = TORQUE_NAMES[:4]
 
 #: spawn keys of the random streams, one per term
 _STREAM_NOISE, _STREAM_DROP, _STREAM_DRIFT = 0, 1, 2
