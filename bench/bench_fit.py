@@ -8,11 +8,12 @@ Truth from the simulator's integrator (360 samples per revolution), seeded
 Gaussian noise on both angles; one sample at a time into
 :class:`gyro_monitor.fitted_cycle.CycleFitter`, one ``refit()`` at the end of
 every revolution (warm-started from the previous one).  Prints a table per
-refit for revolutions 1..20, then every 10th: wall seconds of the refit,
+refit for revolutions 1..20, then every 10th: wall and CPU seconds of the
+refit (CPU is the figure to read on a shared machine),
 Levenberg-Marquardt iterations, samples in the window, the fitted mean rho,
 its 95% half-width, its error against the exact cycle of the true torques,
-and the status.  The last line gives the largest refit time once the window
-is full, to show it stays bounded.
+and the status.  The last line gives the largest refit CPU time once the
+window is full, to show it stays bounded.
 """
 
 from __future__ import annotations
@@ -53,8 +54,9 @@ def main(argv=None) -> int:
     fitter = CycleFitter(values, {"window_revolutions": args.window})
     print(f"# {args.scenario}, sigma {args.sigma:g} rad, seed {args.seed}, window {args.window:g} revolutions, "
           f"exact cycle {truth_deg:.4f} deg")
-    print(f"{'revolution':>10} {'refit_s':>8} {'iter':>4} {'samples':>7} {'rho_deg':>9} {'half_width_deg':>14} "
-          f"{'error_deg':>9}  status")
+    # numbers last, so that run_all.py reads the rows (the case is "revolution N status")
+    print(f"{'revolution':>10} {'status':<15} {'rho_deg':>9} {'half_width_deg':>14} {'error_deg':>9} "
+          f"{'refit_s':>8} {'cpu_s':>7} {'iter':>4} {'samples':>7}")
     full_times = []
     for rev in range(1, args.revolutions + 1):
         for j in range(per_rev):
@@ -63,19 +65,19 @@ def main(argv=None) -> int:
             i = (rev - 1) * per_rev + j + 1
             noise = rng.standard_normal(2) * args.sigma
             fitter.add(i * dt * values["earth_rate"], a1 + noise[0], a2 + noise[1])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = fitter.refit()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         if rev > args.window:
-            full_times.append(wall)
+            full_times.append(cpu)
         if rev <= 20 or rev % 10 == 0:
             rho = f"{r.mean_rho_deg:9.4f}" if r.mean_rho_deg is not None else f"{'-':>9}"
             hw = f"{r.half_width_deg:14.4f}" if r.half_width_deg is not None else f"{'-':>14}"
-            err = f"{r.mean_rho_deg - truth_deg:+9.4f}" if r.mean_rho_deg is not None else f"{'-':>9}"
-            print(f"{rev:10d} {wall:8.3f} {r.iterations:4d} {r.samples_used:7d} {rho} {hw} {err}  {r.status}",
-                  flush=True)
+            err = f"{r.mean_rho_deg - truth_deg:9.4f}" if r.mean_rho_deg is not None else f"{'-':>9}"
+            print(f"{rev:10d} {r.status:<15} {rho} {hw} {err} {wall:8.3f} {cpu:7.3f} {r.iterations:4d} "
+                  f"{r.samples_used:7d}", flush=True)
     if full_times:
-        print(f"# window full (revolutions {int(args.window) + 1}..{args.revolutions}): refit max "
+        print(f"# window full (revolutions {int(args.window) + 1}..{args.revolutions}): refit CPU max "
               f"{max(full_times):.3f} s, median {float(np.median(full_times)):.3f} s")
     return 0
 

@@ -24,9 +24,33 @@ copy of the state with an imaginary perturbation (complex-step
 differentiation), which gives derivatives to rounding error, with no
 difference step to tune.
 
-Cost is bounded by a sliding window of :data:`DEFAULT_WINDOW_REVOLUTIONS`
-revolutions; the gimbal angles at the window's first sample are unknowns of
-the fit, so nothing before the window is needed.
+Which torques are fitted: all six unless the caller holds some
+(``fixed_torques``) or the data cannot tell them apart -- while the
+column-scaled Jacobian's condition number exceeds :data:`COND_MAX` the most
+collinear torque is held at its nominal value, and the result says so.  On
+polar, equatorial and custom bases three revolutions identify all six
+(condition numbers 80 to 300); on a polar base the body torques are the weakest,
+nearly confounded with the biases (correlation ~0.98), and at epsilon = 0.01
+they dominate the interval of the mean rho.
+
+The interval: the covariance ``s^2 (J^T J)^-1`` of the fit (``s`` from the
+residuals) pushed through the cycle by the delta method, with the gradient of
+the cycle's mean rho and multiplier from one complex-step pass of the return
+map (:func:`cycle_gradient`).  Over 20 seeds (moscow_stable, sigma 1e-3,
+three revolutions) it covers the exact cycle as often as a 95% interval
+should (test_fitted_cycle.py).
+
+Cost is bounded by a sliding window (option ``window_revolutions``, default
+10); the gimbal angles at the window's first sample are unknowns of the fit,
+so nothing before the window is needed.  A refit once per revolution is
+warm-started from the previous one: one model run of the window (plus a cold
+start's doubling spans the first time), a few return maps to follow the
+cycle (:func:`_track_cycle`; exact.cycles' full scan only when that fails),
+and one pass for the gradient.  bench/bench_fit.py measures it: about 0.2 s
+of CPU per refit with a full 10-revolution window at 360 samples per
+revolution, and no growth after that.  Results depend on the history of
+refits only through their starting points, by well under 1% of a standard
+deviation.
 """
 
 from __future__ import annotations
@@ -39,10 +63,9 @@ from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence
 import numpy as np
 from scipy.integrate._ivp import dop853_coefficients as _dop853
 
-from gyro_sim.model.esg import EsgParams, U_XI, mat_vec
+from gyro_sim.model.esg import TORQUE_NAMES, U_XI, EsgParams, mat_vec
 from gyro_sim.model.stepper import esg_params
-from gyro_sim.theory import SECTION_SIGMA, ExactCycle
-from gyro_sim.theory import exact, first_order
+from gyro_sim.theory import SECTION_SIGMA, ExactCycle, exact, first_order
 
 __all__ = [
     "TORQUES",
@@ -60,7 +83,8 @@ __all__ = [
 ]
 
 TWO_PI = 2.0 * math.pi
-TORQUES = ("m11", "m12", "m21", "m22", "mc1", "mc2")
+#: The six torque coefficients, in the order of :class:`EsgParams`.
+TORQUES = TORQUE_NAMES
 #: Fixed integration step in tau (24 per revolution): against the
 #: simulator's integrator the model error over ten revolutions is 4e-10 rad
 #: at torques of 0.1 (test_fitted_cycle.py), far below any sensor's noise.
@@ -353,7 +377,8 @@ def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str,
             n = len(tau)
             lag1 = max(float(res[:n - 1] @ res[1:n]) / max(float(res[:n] @ res[:n]), 1e-300),
                        float(res[n:-1] @ res[n + 1:]) / max(float(res[n:] @ res[n:]), 1e-300))
-            return _Fit(z=z, cov=cov, free=free, torques=dict(zip(TORQUES, (float(t) for t in _torque_values(free, fixed, z)))),
+            torques = dict(zip(TORQUES, (float(t) for t in _torque_values(free, fixed, z))))
+            return _Fit(z=z, cov=cov, free=free, torques=torques,
                         noise=math.sqrt(s2), rms=math.sqrt(cost / m), n_samples=len(tau),
                         tau0=float(tau[0]), tau1=float(tau[-1]), run=run, iterations=it, lag1=lag1)
         trial = evaluate(z + step)
@@ -368,36 +393,37 @@ def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str,
 
 
 # -- the cycle of the fitted torques, and its interval -------------------------
-#: Section-mu step of the multiplier's central difference (as in exact.cycles).
-_D_MU = 1e-5
 #: Section-mu step of the second differences in :func:`cycle_gradient`.
 _D_MU_GRAD = 1e-4
 #: Fixed step in sigma of the return map in :func:`cycle_gradient`.
 _SECTION_STEP = TWO_PI / 36.0
 
 
-def _track_cycle(params: EsgParams, near: Optional[ExactCycle], max_newton: int = 8) -> Optional[ExactCycle]:
+def _track_cycle(params: EsgParams, near: Optional[ExactCycle], max_iter: int = 8) -> Optional[ExactCycle]:
     """The cycle of ``params`` next to a known cycle of nearby torques.
 
-    Secant iterations on ``g = P(mu) - mu``, the first step with the known
-    cycle's slope, until ``|g| < 1e-14`` (what exact.cycles' Brent solve
-    reaches), then the multiplier by the same central difference as
-    :func:`gyro_sim.theory.exact.cycles`.  None when
-    it does not converge (or there is no ``near``); the caller then scans
-    with exact.cycles.
+    Secant iterations on ``g = P(mu) - mu`` of the full model's return map
+    (:func:`gyro_sim.theory.exact.return_map`), the first step with the
+    known cycle's slope, until ``|g| < 1e-13`` (the mean rho then agrees
+    with exact.cycles' to ~1e-11 deg).  From a refit's torques the fixed
+    point has moved by ~1e-5 in mu, so this takes three or four maps instead
+    of exact.cycles' scan of a hundred.  The multiplier returned is the
+    secant's estimate; :func:`cycle_gradient` gives the accurate one.  None
+    when it does not converge (or there is no ``near``); the caller then
+    scans with exact.cycles.
     """
     if near is None:
         return None
     mu, slope = near.section_mu, near.multiplier
     last: Optional[Tuple[float, float]] = None  # (mu, g) of the previous iterate, for the secant
-    for _ in range(max_newton):
+    for _ in range(max_iter):
         orbit = exact.return_map(params, mu)
         if orbit is None:
             return None
         g = orbit[0] - mu
         if last is not None and mu != last[0]:
             slope = 1.0 + (g - last[1]) / (mu - last[0])
-        if abs(g) < 1e-14:
+        if abs(g) < 1e-13:
             break
         last = (mu, g)
         mu -= g / (slope - 1.0)
@@ -405,30 +431,20 @@ def _track_cycle(params: EsgParams, near: Optional[ExactCycle], max_newton: int 
             return None
     else:
         return None
-    d = min(_D_MU, 0.5 * (1.0 - abs(mu)))
-    up, down = exact.return_map(params, mu + d), exact.return_map(params, mu - d)
-    if up is None or down is None:
-        return None
     return ExactCycle(section_mu=mu, section_rho_deg=math.degrees(math.acos(mu)), mean_rho_deg=orbit[2],
-                      period_tau=orbit[1], multiplier=(up[0] - down[0]) / (2.0 * d))
+                      period_tau=orbit[1], multiplier=slope)
 
 
 def _first_order_guess(params: EsgParams) -> Optional[ExactCycle]:
     """A starting point for :func:`_track_cycle` on a cold start: the stable
-    first-order cycle (seed 000 eqs. 5.1, 7.7), its slope from the map itself."""
+    first-order cycle (seed 000 eqs. 5.1, 7.7), with the multiplier of one
+    revolution of its averaged rate, ``exp(2 pi f'(mu*))``."""
     stable = [c for c in first_order.cycles(params) if c.stable]
     if len(stable) != 1:
         return None
-    mu = stable[0].mu
-    d = min(_D_MU, 0.5 * (1.0 - abs(mu)))
-    up, down = exact.return_map(params, mu + d), exact.return_map(params, mu - d)
-    if up is None or down is None:
-        return None
-    slope = (up[0] - down[0]) / (2.0 * d)
-    if not abs(slope) < 1.0:
-        return None
-    return ExactCycle(section_mu=mu, section_rho_deg=stable[0].rho_deg, mean_rho_deg=stable[0].rho_deg,
-                      period_tau=TWO_PI, multiplier=slope)
+    c = stable[0]
+    return ExactCycle(section_mu=c.mu, section_rho_deg=c.rho_deg, mean_rho_deg=c.rho_deg, period_tau=TWO_PI,
+                      multiplier=math.exp(TWO_PI * c.slope))
 
 
 def _choose_cycle(found: Sequence[ExactCycle], rho_now_deg: Optional[float]) -> Optional[ExactCycle]:
@@ -442,8 +458,9 @@ def _choose_cycle(found: Sequence[ExactCycle], rho_now_deg: Optional[float]) -> 
     return min(stable, key=lambda c: abs(c.mean_rho_deg - rho_now_deg))
 
 
-def cycle_gradient(params: EsgParams, cycle: ExactCycle, free: Sequence[str]) -> Optional[np.ndarray]:
-    """``d(mean_rho_deg, multiplier) / d(free torques)`` at a cycle, shape ``(2, len(free))``.
+def cycle_gradient(params: EsgParams, cycle: ExactCycle,
+                   free: Sequence[str]) -> Optional[Tuple[np.ndarray, float]]:
+    """``d(mean_rho_deg, multiplier) / d(free torques)`` at a cycle, shape ``(2, len(free))``, and the multiplier.
 
     One vectorised pass of the return map in the form
     :mod:`gyro_sim.theory.exact` integrates (sigma as the clock, seed eqs.
@@ -454,8 +471,9 @@ def cycle_gradient(params: EsgParams, cycle: ExactCycle, free: Sequence[str]) ->
         dmu*/dm = -P_m / (P_mu - 1),   d(mean rho)/dm = R_m + R_mu dmu*/dm,
         d(multiplier)/dm = P_mu_mu dmu*/dm + P_mu_m,
 
-    the mu-derivatives by central differences of step :data:`_D_MU_GRAD`.
-    None where the map does not exist along the way.
+    the mu-derivatives by central differences of step :data:`_D_MU_GRAD`;
+    ``P_mu`` is the multiplier itself (it agrees with exact.cycles' to 1e-7,
+    test_fitted_cycle.py).  None where the map does not exist along the way.
     """
     free = tuple(free)
     nf = len(free)
@@ -501,7 +519,7 @@ def cycle_gradient(params: EsgParams, cycle: ExactCycle, free: Sequence[str]) ->
     r_mu = (r0[2] - r0[0]) / (2.0 * d)
     p_mum = (p_m[2] - p_m[0]) / (2.0 * d)
     dmu = -p_m[1] / (p_mu - 1.0)
-    return np.stack([r_m[1] + r_mu * dmu, p_mumu * dmu + p_mum])
+    return np.stack([r_m[1] + r_mu * dmu, p_mumu * dmu + p_mum]), float(p_mu)
 
 
 # -- the result ----------------------------------------------------------------
@@ -803,6 +821,27 @@ class CycleFitter:
             del cols[worst]
         return tuple(free)
 
+    def _find_cycle(self, params: EsgParams, free: Sequence[str], rho_now_deg: float
+                    ) -> Tuple[Sequence[ExactCycle], Optional[ExactCycle], Optional[np.ndarray]]:
+        """``(cycles scanned, the stable cycle, its gradient)`` for the fitted torques.
+
+        The cycle is followed from the previous refit's (or the first-order
+        one) when that converges to a stable cycle; otherwise it is the
+        stable cycle of exact.cycles nearest the current mean rho.  No cycle:
+        None; a cycle whose gradient cannot be taken: no gradient.
+        """
+        tracked = _track_cycle(params, self._cycle or _first_order_guess(params))
+        if tracked is not None and tracked.stable:
+            out = cycle_gradient(params, tracked, free)
+            if out is not None and abs(out[1]) < 1.0:
+                return (), replace(tracked, multiplier=out[1]), out[0]
+        found = exact.cycles(params)
+        best = _choose_cycle(found, rho_now_deg)
+        out = cycle_gradient(params, best, free) if best is not None else None
+        if best is None or out is None:
+            return found, best, None
+        return found, replace(best, multiplier=out[1]), out[0]
+
     def _result(self, fit: _Fit, tau: np.ndarray, y1: np.ndarray, y2: np.ndarray,
                 base: Dict[str, Any]) -> FittedCycle:
         nf = len(fit.free)
@@ -822,18 +861,13 @@ class CycleFitter:
             params = replace(self.params, **fit.torques)
         except ValueError as exc:
             return FittedCycle("failed", f"fitted torques are not a model: {exc}", **base)
-        cycle = _track_cycle(params, self._cycle or _first_order_guess(params))
-        found: Sequence[ExactCycle] = ()
-        if cycle is None or not cycle.stable:
-            found = exact.cycles(params)
-            rough_now = mean_rho_deg(params, *_last_span(tau, y1 - b1, y2 - b2, TWO_PI))
-            cycle = _choose_cycle(found, rough_now)
-        self._cycle = cycle
+        rough_now = mean_rho_deg(params, *_last_span(tau, y1 - b1, y2 - b2, TWO_PI))
+        found, cycle, grad = self._find_cycle(params, fit.free, rough_now)
+        self._cycle = cycle if grad is not None else None
         if cycle is None:
             others = ", ".join(f"{c.mean_rho_deg:.3f} deg (multiplier {c.multiplier:.3f})" for c in found)
             return FittedCycle("no_cycle", "the fitted torques have no stable cycle"
                                + (f"; unstable: {others}" if others else ""), **fitted)
-        grad = cycle_gradient(params, cycle, fit.free)
         if grad is None:
             return FittedCycle("failed", "the return map does not exist next to the fitted cycle", **fitted)
         cov_t = fit.cov[2:2 + nf, 2:2 + nf]

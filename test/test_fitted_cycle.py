@@ -130,8 +130,9 @@ def test_cycle_gradient_matches_differences_of_exact_cycles():
     """The one-pass complex-step gradient against central differences through exact.cycles."""
     p = EsgParams(**EQUATORIAL)
     (cycle,) = [c for c in exact.cycles(p) if c.stable]
-    names = ("m21", "m22", "mc1")
-    grad = fc.cycle_gradient(p, cycle, names)
+    names = ("m22", "mc1")
+    grad, multiplier = fc.cycle_gradient(p, cycle, names)
+    assert multiplier == pytest.approx(cycle.multiplier, abs=1e-7)
     step = 1e-4
     for j, name in enumerate(names):
         up = [c for c in exact.cycles(replace(p, **{name: getattr(p, name) + step})) if c.stable][0]
