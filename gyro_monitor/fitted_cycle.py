@@ -44,7 +44,7 @@ Cost is bounded by a sliding window (option ``window_revolutions``, default
 10); the gimbal angles at the window's first sample are unknowns of the fit,
 so nothing before the window is needed.  A refit once per revolution is
 warm-started from the previous one: one model run of the window (plus a cold
-start's doubling spans the first time), a few return maps to follow the
+start's spans of 1, 3, 9 ... revolutions the first time), a few return maps to follow the
 cycle (:func:`_track_cycle`; exact.cycles' full scan only when that fails),
 and one pass for the gradient.  bench/bench_fit.py measures it: about 0.2 s
 of CPU per refit with a full 10-revolution window at 360 samples per
@@ -236,8 +236,10 @@ LOCK_COS_MIN = 0.05
 
 
 #: A Gauss-Newton step within this many standard deviations in every
-#: unknown is taken as the converged answer (see :func:`_least_squares`).
+#: unknown is taken as the converged answer (see :func:`_least_squares`):
+#: on a warm refit, and from a cold start.
 ACCEPT_SD = 2.0
+COLD_ACCEPT_SD = 0.01
 
 
 class FitError(Exception):
@@ -322,17 +324,20 @@ def _predict(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str, float
 
 
 def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str, float], z0: np.ndarray,
-                   tau: np.ndarray, y1: np.ndarray, y2: np.ndarray, max_iter: int = 40) -> _Fit:
+                   tau: np.ndarray, y1: np.ndarray, y2: np.ndarray, accept_sd: float = COLD_ACCEPT_SD,
+                   max_iter: int = 40) -> _Fit:
     """Levenberg-Marquardt on column-scaled Jacobians, deterministic.
 
     Converged when every component of the Gauss-Newton step is within
-    :data:`ACCEPT_SD` standard deviations: that step is taken without another
+    ``accept_sd`` standard deviations: that step is taken without another
     model run.  What it leaves is the quadratic term of a Gauss-Newton step,
     (step / sd)^2 times the model's relative curvature over one sd; measured
     on moscow_stable at sigma 1e-3 (one refit per revolution), single steps
     of up to 3 sd land within 0.006 sd of the fully converged fit, and the
     next refit starts from there.  A warm refit (one more revolution of data)
-    is therefore one model run.
+    is therefore one model run.  From a cold start the model can be far from
+    linear over a standard deviation (near the pole, say), so there the
+    default :data:`COLD_ACCEPT_SD` asks for a step of 1% of an sd.
     """
     y = np.concatenate([y1, y2])
     m = len(y)
@@ -372,7 +377,7 @@ def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str,
         s2 = cost / (m - p)
         cov = (vt.T / sv ** 2) @ vt * s2 / np.outer(scale, scale)
         sd = np.sqrt(np.diag(cov))
-        if lam == 0.0 and np.all(np.abs(step) <= ACCEPT_SD * sd):
+        if lam == 0.0 and np.all(np.abs(step) <= accept_sd * sd):
             z = z + step
             n = len(tau)
             lag1 = max(float(res[:n - 1] @ res[1:n]) / max(float(res[:n] @ res[:n]), 1e-300),
@@ -657,7 +662,7 @@ class CycleFitter:
     ``window_revolutions`` revolutions of samples (so its cost stops growing
     once the window is full), warm-started from the previous fit when there
     is one (the angles at the new window start taken from its trajectory),
-    else grown from one revolution by doubling spans so that a 30% error in
+    else grown from one revolution by spans tripling each time so that a 30% error in
     the nominal torques is corrected before the phase error accumulates.
 
     When the torques of the run itself change, the window mixes two models:
@@ -778,7 +783,7 @@ class CycleFitter:
             z0 = np.array([a1, math.atan2(k[0], math.hypot(k[1], k[2]))]
                           + [prev.torques[t] for t in prev.free] + [b1, b2])
             try:
-                return _least_squares(self.params, prev.free, self.nominal, z0, tau, y1, y2)
+                return _least_squares(self.params, prev.free, self.nominal, z0, tau, y1, y2, ACCEPT_SD)
             except FitError:
                 pass  # fall back to a cold start below
         free = self._identifiable(tau, y1, y2)
@@ -790,7 +795,7 @@ class CycleFitter:
             if part[-1]:
                 return fit
             z = fit.z
-            end = tau[0] + 2.0 * (end - tau[0])
+            end = tau[0] + 3.0 * (end - tau[0])
 
     def _identifiable(self, tau: np.ndarray, y1: np.ndarray, y2: np.ndarray) -> Tuple[str, ...]:
         """Torques the window's data can tell apart, from the Jacobian at the nominal values.

@@ -27,6 +27,7 @@ from gyro_sim.theory import exact
 
 SIX_TORQUES = dict(m11=0.02, m12=-0.015, m21=0.04, m22=0.05, mc1=0.01, mc2=-0.012)
 EQUATORIAL = dict(base="equatorial", m21=0.1, m22=-0.1, mc1=-0.1)
+CUSTOM_SIX = dict(base="custom", base_rpy_deg=[20.0, 30.0, 40.0], **SIX_TORQUES)
 
 
 def scenario(name: str, **extra: Any) -> Dict[str, Any]:
@@ -98,7 +99,7 @@ def check_bounds(result: fc.FittedCycle, truth_deg: float, half_width_max: float
 
 # -- the model the fit integrates ------------------------------------------------
 @pytest.mark.parametrize("torques", [dict(m21=0.1, m22=0.1), EQUATORIAL, SIX_TORQUES,
-                                     dict(base="custom", base_rpy_deg=(20.0, 30.0, 40.0), **SIX_TORQUES)],
+                                     CUSTOM_SIX],
                          ids=["polar", "equatorial", "six", "custom"])
 def test_spin_rate_is_the_simulators(torques):
     p = EsgParams(**torques)
@@ -149,6 +150,7 @@ CASES = [
     pytest.param("moscow_realistic", {}, 1e-4, 0.1, id="realistic-sigma1e-4"),
     pytest.param("moscow_stable", EQUATORIAL, 1e-4, 0.05, id="equatorial-mc1-sigma1e-4"),
     pytest.param("moscow_stable", SIX_TORQUES, 1e-4, 0.05, id="polar-six-torques-sigma1e-4"),
+    pytest.param("moscow_stable", CUSTOM_SIX, 1e-4, 0.05, id="custom-six-torques-sigma1e-4"),
 ]
 
 
@@ -293,6 +295,19 @@ def test_no_stable_cycle():
     assert result.status == "no_cycle", result
     assert result.mean_rho_deg is None and result.ci95_deg is None
     assert result.torques["mc1"] == pytest.approx(0.1, abs=5 * result.torques_sd["mc1"])
+
+
+def test_unidentifiable_torques_are_held_and_named():
+    """At the celestial pole with no torque (polar base) a torque's effect on the angles is, to first
+    order, a bias plus a change of the initial angles (seed 000 section 8: the centre moves): none is
+    identifiable, all are held at nominal, and there is no cycle to report."""
+    values = scenario("moscow_stable", rho0_deg=0.0, m21=0.0, m22=0.0)
+    tau, alpha = truth(values, 2)
+    y, _ = measure(alpha, 0, sigma=1e-4)
+    result = fit(values, tau, y)
+    assert result.fixed_torques == fc.TORQUES
+    assert all(result.torques_sd[t] == 0.0 for t in fc.TORQUES)
+    assert result.status == "no_cycle" and result.mean_rho_deg is None
 
 
 def test_json_keys_and_eta():
