@@ -117,19 +117,22 @@ def spin_rate_fn(params: EsgParams, torques: Sequence[Any]) -> Callable[[np.ndar
     """
     s = params.matrix
     u, h = mat_vec(s, U_XI), mat_vec(s, params.h_xi)
-    h_row = np.array(h)
-    h_col = h_row[:, None]
-    hx, ux = _cross_matrix(h), _cross_matrix(u)
+    h_col = np.array(h)[:, None]
+    # One product gives h x k (rows 0-2), -u x k (rows 3-5) and c = h.k (row 6).
+    linear = np.vstack([_cross_matrix(h), -_cross_matrix(u), np.array(h)[None, :]])
     m11, m12, m21, m22, mc1, mc2 = torques
+    m12x2, m22x2 = 2.0 * m12, 2.0 * m22
     body = bool(np.any(mc1 != 0.0) or np.any(mc2 != 0.0))
 
     def w(k: np.ndarray) -> np.ndarray:
-        c = h_row @ k  # cos(gamma), seed eq. (4.1)
-        f1 = m11 - 2.0 * m12 * c  # seed eq. (4.2)
-        f2 = m21 - 2.0 * m22 * c
+        g = linear @ k
+        c = g[..., 6, :]  # cos(gamma), seed eq. (4.1)
+        f1 = m11 - m12x2 * c  # seed eq. (4.2)
+        f2 = m21 - m22x2 * c
         # k x (h x k) = h (k.k) - k (k.h): an identity, so the field stays tangent.
         kk = (k * k).sum(axis=-2)
-        out = f1[..., None, :] * (hx @ k) + (f2 * kk)[..., None, :] * h_col - (f2 * c)[..., None, :] * k - ux @ k
+        out = f1[..., None, :] * g[..., 0:3, :] + g[..., 3:6, :] + (f2 * kk)[..., None, :] * h_col \
+            - (f2 * c)[..., None, :] * k
         if body:
             # Body torques on the platform axes, seed eq. (7.2): x1 = (r, -k1 k2 / r,
             # -k1 k3 / r), x2 = (0, k3 / r, -k2 / r), r = cos(alpha2).
@@ -364,18 +367,17 @@ def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str,
         if not np.all(scale > 0.0):
             raise FitError("an unknown has no effect on the data")
         js = jac / scale
-        if lam > 0.0:
-            a = np.vstack([js, math.sqrt(lam) * np.eye(p)])
-            rhs = np.concatenate([res, np.zeros(p)])
-        else:
-            a, rhs = js, res
-        step_s, *_ = np.linalg.lstsq(a, rhs, rcond=None)
-        step = step_s / scale
-        u, sv, vt = np.linalg.svd(js, full_matrices=False)
-        if sv[-1] <= sv[0] * 1e-12:
-            raise FitError(f"singular fit (condition number {sv[0] / max(sv[-1], 1e-300):.3g})")
+        # The scaled normal equations, p x p: with unit columns their condition
+        # number is the square of the Jacobian's (a few 1e4 here), far from
+        # trouble, and an SVD of the tall Jacobian costs a hundred times more.
+        info, grad = js.T @ js, js.T @ res
+        ev, vec = np.linalg.eigh(info)
+        if not ev[0] > ev[-1] * 1e-14:
+            raise FitError(f"singular fit (condition number {math.sqrt(ev[-1] / max(ev[0], 1e-300)):.3g})")
+        # Levenberg-Marquardt: (Js^T Js + lam I) d = Js^T r
+        step = (vec @ ((vec.T @ grad) / (ev + lam))) / scale
         s2 = cost / (m - p)
-        cov = (vt.T / sv ** 2) @ vt * s2 / np.outer(scale, scale)
+        cov = (vec / ev) @ vec.T * s2 / np.outer(scale, scale)
         sd = np.sqrt(np.diag(cov))
         if lam == 0.0 and np.all(np.abs(step) <= accept_sd * sd):
             z = z + step
@@ -401,7 +403,7 @@ def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str,
 #: Section-mu step of the second differences in :func:`cycle_gradient`.
 _D_MU_GRAD = 1e-4
 #: Fixed step in sigma of the return map in :func:`cycle_gradient`.
-_SECTION_STEP = TWO_PI / 36.0
+_SECTION_STEP = TWO_PI / 24.0
 
 
 def _track_cycle(params: EsgParams, near: Optional[ExactCycle], max_iter: int = 8) -> Optional[ExactCycle]:
@@ -816,10 +818,11 @@ class CycleFitter:
             j = jac[:, cols]
             scale = np.sqrt(np.einsum("ij,ij->j", j, j))
             js = j / np.where(scale > 0.0, scale, 1.0)
-            sv = np.linalg.svd(js, compute_uv=False)
-            if np.all(scale > 0.0) and sv[-1] * COND_MAX >= sv[0]:
+            info = js.T @ js
+            ev = np.linalg.eigvalsh(info)  # squares of the singular values of js
+            if np.all(scale > 0.0) and ev[0] * COND_MAX ** 2 >= ev[-1]:
                 break
-            info_inv = np.linalg.pinv(js.T @ js)
+            info_inv = np.linalg.pinv(info)
             torque_cols = [i for i, c in enumerate(cols) if 2 <= c < 2 + len(names)]
             worst = max(torque_cols, key=lambda i: (info_inv[i, i] if scale[i] > 0.0 else math.inf))
             free.remove(names[cols[worst] - 2])
