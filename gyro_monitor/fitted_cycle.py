@@ -158,59 +158,75 @@ class FixedStepRun:
     ODEs I*, II.6) are added afterwards, one vectorised call per stage for
     all steps at once, and :meth:`at` evaluates the copies anywhere in
     ``[t0, t1]``.  ``t1 < t0`` integrates backwards in ``t``.
+
+    Steps are ``step`` long (equal ones that fit the interval) unless
+    ``shrink(t, y)`` returns a factor below 1 for the next ones: body
+    torques turn with the platform axes ever faster near gimbal lock, and
+    there the step shrinks (:func:`lock_shrink`).
     """
 
     def __init__(self, f: Callable[[Any, np.ndarray], np.ndarray], y0: np.ndarray, t0: float, t1: float,
-                 step: float, dense: bool = True):
-        n = max(1, int(math.ceil(abs(t1 - t0) / step - 1e-9)))
-        self.n = n
-        self.t0 = float(t0)
-        self.step = (t1 - t0) / n if t1 != t0 else step
-        h = self.step
+                 step: float, dense: bool = True,
+                 shrink: Optional[Callable[[float, np.ndarray], float]] = None):
         y = np.array(y0)
-        ts = self.t0 + h * np.arange(n)
-        y_old = np.empty((n,) + y.shape, dtype=y.dtype)
-        # K[s] for every step: stages 0..11, the FSAL stage 12, and 13..15 below.
-        stages = np.empty((n, _NS + 4) + y.shape, dtype=y.dtype)
-        flat = stages.reshape(n, _NS + 4, -1)  # a view: each stage sum is one dot
-        ha_all = h * _A
-        ha_rows = [ha_all[i, :i] for i in range(_NS)]
-        hb = h * _B
-        hc = h * _C
-        k_first = f(ts[0], y)
-        for j in range(n):
-            kk, kf, t = stages[j], flat[j], ts[j]
-            y_old[j] = y
+        a_rows = [_A[i, :i] for i in range(_NS)]
+        starts: List[float] = []
+        widths: List[float] = []
+        olds: List[np.ndarray] = []
+        all_stages: List[np.ndarray] = []
+        t, remaining = float(t0), float(t1) - float(t0)
+        k_first = f(t, y)
+        while remaining != 0.0:
+            h_max = step if shrink is None else step * shrink(t, y)
+            n = max(1, math.ceil(abs(remaining) / h_max - 1e-9))
+            h = remaining / n
+            kk = np.empty((_NS + 4,) + y.shape, dtype=y.dtype)
+            kf = kk.reshape(_NS + 4, -1)  # a view: each stage sum is one dot
+            starts.append(t)
+            widths.append(h)
+            olds.append(y)
             kk[0] = k_first
             for i in range(1, _NS):
-                kk[i] = f(t + hc[i], y + (ha_rows[i] @ kf[:i]).reshape(y.shape))
-            y = y + (hb @ kf[:_NS]).reshape(y.shape)
-            k_first = f(t + h, y)
+                kk[i] = f(t + h * _C[i], y + h * (a_rows[i] @ kf[:i]).reshape(y.shape))
+            y = y + h * (_B @ kf[:_NS]).reshape(y.shape)
+            t = float(t1) if n == 1 else t + h
+            remaining = 0.0 if n == 1 else remaining - h
+            k_first = f(t, y)
             kk[_NS] = k_first
+            all_stages.append(kk)
         self.y_end = y
+        self.n = len(starts)
+        self._t = np.array(starts)
+        self._h = np.array(widths)
         if not dense:
             return
-        t_col = ts.reshape((n,) + (1,) * (y.ndim - 1)) if y.ndim > 1 else ts
+        y_old = np.stack(olds)
+        stages = np.stack(all_stages)
+        flat = stages.reshape(self.n, _NS + 4, -1)
+        hs = self._h.reshape((self.n,) + (1,) * y.ndim)
+        t_col = self._t.reshape((self.n,) + (1,) * (y.ndim - 1)) if y.ndim > 1 else self._t
+        h_col = self._h.reshape(t_col.shape)
         for s_i in range(_NS + 1, _NS + 4):
-            dy = (ha_all[s_i, :s_i] @ flat[:, :s_i]).reshape(y_old.shape)
-            stages[:, s_i] = f(t_col + hc[s_i], y_old + dy)
+            dy = (_A[s_i, :s_i] @ flat[:, :s_i]).reshape(y_old.shape) * hs
+            stages[:, s_i] = f(t_col + h_col * _C[s_i], y_old + dy)
         y_new = np.concatenate([y_old[1:], y[None]], axis=0)
         delta = y_new - y_old
         f_old = stages[:, 0]
         f_new = stages[:, _NS]
-        coeffs = np.empty((n, _POWER) + y.shape, dtype=y.dtype)
+        coeffs = np.empty((self.n, _POWER) + y.shape, dtype=y.dtype)
         coeffs[:, 0] = delta
-        coeffs[:, 1] = h * f_old - delta
-        coeffs[:, 2] = 2.0 * delta - h * (f_new + f_old)
-        coeffs[:, 3:] = (h * _D @ flat).reshape((n, _POWER - 3) + y.shape)
+        coeffs[:, 1] = hs * f_old - delta
+        coeffs[:, 2] = 2.0 * delta - hs * (f_new + f_old)
+        coeffs[:, 3:] = (_D @ flat).reshape((self.n, _POWER - 3) + y.shape) * hs[:, None]
         self._y_old = y_old
         self._coeffs = coeffs
 
     def at(self, t: np.ndarray) -> np.ndarray:
         """States at the times ``t`` (1-d), shape ``(len(t),) + y0.shape``."""
-        x = (np.asarray(t, dtype=float) - self.t0) / self.step
-        idx = np.clip(np.floor(x).astype(int), 0, self.n - 1)
-        x = x - idx
+        t = np.asarray(t, dtype=float)
+        sign = 1.0 if self._h[0] > 0.0 else -1.0
+        idx = np.clip(np.searchsorted(sign * self._t, sign * t, side="right") - 1, 0, self.n - 1)
+        x = (t - self._t[idx]) / self._h[idx]
         x = x[(slice(None),) + (None,) * (self._y_old.ndim - 1)]
         coeffs = self._coeffs[idx]
         y = np.zeros_like(self._y_old[idx])
@@ -220,12 +236,32 @@ class FixedStepRun:
         return y + self._y_old[idx]
 
 
+#: With body torques the step shrinks in proportion to ``|cos(alpha2)|``
+#: below this (down to 1/100): the platform axes they act on turn ever faster
+#: near gimbal lock.  Measured on a custom base (rpy 20/30/40 deg, six
+#: torques, passing 3.2 deg from lock): model error 6e-9 rad over ten
+#: revolutions with 372 steps, against 2e-6 with the simulator's threshold
+#: of 0.3 (test_fitted_cycle.py).
+LOCK_SHRINK_BELOW = 0.6
+
+
+def lock_shrink(r: float) -> float:
+    """Step factor at ``r = |cos(alpha2)|`` when body torques act (see :data:`LOCK_SHRINK_BELOW`)."""
+    return 1.0 if r >= LOCK_SHRINK_BELOW else max(0.01, r / LOCK_SHRINK_BELOW)
+
+
 def model_run(params: EsgParams, torques: Sequence[Any], k0: np.ndarray, tau0: float, tau1: float,
               step: float = STEP_TAU) -> FixedStepRun:
     """Copies of the spin axis ``k0`` (shape ``(3, M)``, zeta coordinates)
     integrated from ``tau0`` to ``tau1`` under eq. (2.1); torques scalars or ``(M,)`` arrays."""
-    w = spin_rate_fn(params, tuple(torques))
-    return FixedStepRun(lambda _tau, k: w(k), k0, tau0, tau1, step)
+    torques = tuple(torques)
+    w = spin_rate_fn(params, torques)
+    body = any(bool(np.any(t != 0.0)) for t in torques[4:])
+
+    def shrink(_tau: float, k: np.ndarray) -> float:
+        return lock_shrink(math.hypot(k[1, 0].real, k[2, 0].real))
+
+    return FixedStepRun(lambda _tau, k: w(k), k0, tau0, tau1, step, shrink=shrink if body else None)
 
 
 # -- the least-squares fit ----------------------------------------------------
@@ -401,7 +437,7 @@ def _least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str,
 
 # -- the cycle of the fitted torques, and its interval -------------------------
 #: Section-mu step of the second differences in :func:`cycle_gradient`.
-_D_MU_GRAD = 1e-4
+_D_MU_GRAD = 2e-5
 #: Fixed step in sigma of the return map in :func:`cycle_gradient`.
 _SECTION_STEP = TWO_PI / 24.0
 
@@ -511,8 +547,15 @@ def cycle_gradient(params: EsgParams, cycle: ExactCycle,
         dtau = 1.0 / sigma_rate
         return np.stack([wx[2] * dtau, dtau, np.arccos(mu) * dtau])
 
+    def shrink(sigma: float, y: np.ndarray) -> float:
+        mu = float(y[0, 0].real)
+        r = math.sqrt(max(0.0, 1.0 - mu * mu))
+        kz = mat_vec(params.matrix, (r * math.cos(sigma), r * math.sin(sigma), mu))
+        return lock_shrink(math.hypot(kz[1], kz[2]))
+
     with np.errstate(all="ignore"):
-        run = FixedStepRun(f, y0, SECTION_SIGMA, SECTION_SIGMA - TWO_PI, _SECTION_STEP, dense=False)
+        run = FixedStepRun(f, y0, SECTION_SIGMA, SECTION_SIGMA - TWO_PI, _SECTION_STEP, dense=False,
+                           shrink=shrink if (params.mc1 or params.mc2) else None)
     end = run.y_end
     if bad[0] or not np.all(np.isfinite(end)):
         return None

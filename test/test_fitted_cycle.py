@@ -111,10 +111,12 @@ def test_spin_rate_is_the_simulators(torques):
     assert np.max(np.abs(w - ref)) < 1e-15
 
 
-@pytest.mark.parametrize("name, extra", [("moscow_stable", {}), ("moscow_stable", EQUATORIAL)],
-                         ids=["polar", "equatorial"])
+@pytest.mark.parametrize("name, extra", [("moscow_stable", {}), ("moscow_stable", EQUATORIAL),
+                                         ("moscow_stable", CUSTOM_SIX)],
+                         ids=["polar", "equatorial", "custom-near-lock"])
 def test_model_matches_the_simulators_integrator(name, extra):
-    """The fit's coarse-step integrator with dense output, against the simulator's, over 10 revolutions."""
+    """The fit's coarse-step integrator with dense output, against the simulator's, over 10 revolutions
+    (the custom case passes 3.2 deg from gimbal lock with body torques on)."""
     values = scenario(name, **extra)
     tau, alpha = truth(values, 10)
     p = esg_params(values)
@@ -127,11 +129,12 @@ def test_model_matches_the_simulators_integrator(name, extra):
     assert err < 1e-8, err
 
 
-def test_cycle_gradient_matches_differences_of_exact_cycles():
+@pytest.mark.parametrize("torques, names", [(EQUATORIAL, ("m22", "mc1")), (CUSTOM_SIX, ("mc2",))],
+                         ids=["equatorial", "custom"])
+def test_cycle_gradient_matches_differences_of_exact_cycles(torques, names):
     """The one-pass complex-step gradient against central differences through exact.cycles."""
-    p = EsgParams(**EQUATORIAL)
+    p = EsgParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in torques.items()})
     (cycle,) = [c for c in exact.cycles(p) if c.stable]
-    names = ("m22", "mc1")
     grad, multiplier = fc.cycle_gradient(p, cycle, names)
     assert multiplier == pytest.approx(cycle.multiplier, abs=1e-7)
     step = 1e-4
