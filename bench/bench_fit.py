@@ -76,6 +76,14 @@ def main(argv=None) -> int:
             err = f"{r.mean_rho_deg - truth_deg:9.4f}" if r.mean_rho_deg is not None else f"{'-':>9}"
             print(f"{rev:10d} {r.status:<15} {rho} {hw} {err} {wall:8.3f} {cpu:7.3f} {r.iterations:4d} "
                   f"{r.samples_used:7d}", flush=True)
+    # the same window fitted from scratch (a monitor that starts late, or a bag read at once)
+    cold = CycleFitter(values, {"window_revolutions": args.window})
+    for t, a1, a2 in zip(fitter._tau, fitter._a1, fitter._a2):
+        cold.add(t, a1, a2)
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = cold.refit()
+    print(f"# cold refit of the last window ({r.samples_used} samples): {time.perf_counter() - t0:.3f} s wall, "
+          f"{time.process_time() - c0:.3f} s CPU, {r.status}, rho {r.mean_rho_deg}")
     if full_times:
         print(f"# window full (revolutions {int(args.window) + 1}..{args.revolutions}): refit CPU max "
               f"{max(full_times):.3f} s, median {float(np.median(full_times)):.3f} s")
