@@ -46,9 +46,10 @@ so nothing before the window is needed.  A refit once per revolution is
 warm-started from the previous one: one model run of the window (plus a cold
 start's spans of 1, 3, 9 ... revolutions the first time), a few return maps to follow the
 cycle (:func:`_track_cycle`; exact.cycles' full scan only when that fails),
-and one pass for the gradient.  bench/bench_fit.py measures it: about 0.2 s
-of CPU per refit with a full 10-revolution window at 360 samples per
-revolution, and no growth after that.  Results depend on the history of
+and one pass for the gradient.  bench/bench_fit.py measures it: 0.09 s of
+CPU at one revolution, 0.16 s median (0.3 s at most) once a 10-revolution
+window at 360 samples per revolution is full, and no growth after that; a
+cold fit of a full window, 0.7 s.  Results depend on the history of
 refits only through their starting points, by well under 1% of a standard
 deviation.
 """
