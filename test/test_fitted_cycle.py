@@ -331,6 +331,28 @@ def test_json_keys_and_eta():
     assert fc.eta_revolutions(1.0, 0.05, 1.2) is None
 
 
+def test_eta_comes_true():
+    """The ETA after three revolutions against the revolution at which the truth's mean rho over
+    one period gets within tolerance_deg of the cycle."""
+    values = scenario("moscow_stable")
+    tau, alpha = truth(values, 30)
+    cycle = exact_cycle(values)
+    per_rev = int(values["samples_per_revolution"])
+    n = 3 * per_rev
+    y, _ = measure(alpha[:n], 4, sigma=1e-3)
+    result = fit(values, tau[:n], y, options={"tolerance_deg": 0.05})
+    params = esg_params(values)
+    for k in range(4, 31):
+        m = k * per_rev
+        recent = tau[:m] >= tau[m - 1] - cycle.period_tau
+        mean = fc.mean_rho_deg(params, tau[:m][recent], alpha[:m, 0][recent], alpha[:m, 1][recent])
+        if abs(mean - cycle.mean_rho_deg) <= 0.05:
+            break
+    else:
+        pytest.fail("the truth never came within 0.05 deg in 30 revolutions")
+    assert abs(result.eta_revolutions - (k - 3)) <= 2.0, (result.eta_revolutions, k)
+
+
 def test_deterministic():
     values = scenario("moscow_stable")
     tau, alpha = truth(values, 2)
