@@ -38,15 +38,10 @@ from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import SIM_PARAMS, resolve
 from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle
 
-from .fits import (
-    Identification,
-    LeastSquares,
-    ReturnMapFit,
-    SpiralFit,
-    fit_return_map,
-    fit_spiral,
-    identify_drift_rows,
-)
+from .background import make_fitter
+from .data_only import DataOnlyPrediction, DataOnlyPredictor
+from .fits import Identification, LeastSquares, SpiralFit, fit_spiral, identify_drift_rows
+from .fitted_cycle import FittedCycle, eta_revolutions
 from .interp import cubic_integral, cubic_root, cubic_value
 from .params import resolve_options
 from .predictions import Predictor, predict
@@ -92,6 +87,32 @@ class _Crossing:
     breaks: bool = False
 
 
+#: How exactly two computations of one cycle's mean rho agree (the fit's integrator and the
+#: return-map search each keep ~1e-9 deg): a fitted interval narrower than this (noise-free
+#: data) says nothing against the nominal cycle.
+CYCLE_ACCURACY_DEG = 1e-5
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """One revolution's mean against the cycle it is judged by."""
+
+    #: the cycle's mean rho (nominal torques' exact cycle, or the fitted one), deg
+    cycle_deg: float
+    #: that cycle's own 95% half-width (0 for the nominal one), deg
+    cycle_halfwidth_deg: float
+    #: ``nominal`` or ``fitted``
+    source: str
+    #: |mean - cycle|, deg
+    distance_deg: float
+    #: 95% uncertainty of that distance, deg
+    u_deg: float
+    #: the part of it that is the revolution mean's own noise (more revolutions do not shrink it), deg
+    noise_u_deg: float
+    #: ``inside``, ``outside`` or ``undecided`` (the tolerance lies within the uncertainty)
+    verdict: str
+
+
 COUNTERS = ("samples_received", "samples_used", "nan_samples", "invalid_samples", "duplicate_stamps",
             "out_of_order_stamps", "gaps", "missing_samples", "incomplete_revolutions", "resets",
             "gimbal_lock_samples")
@@ -124,7 +145,15 @@ class _Run:
     state: str = "WAITING"
     locked: bool = False
     lock_t_s: Optional[float] = None
-    data_only: Optional[ReturnMapFit] = None
+    #: the data-only (model-free) prediction, fed every sample, and its latest answer
+    data_only_predictor: Any = None
+    data_only: Optional[DataOnlyPrediction] = None
+    #: the fitted cycle's latest answer
+    fitted: Optional[FittedCycle] = None
+    #: revolutions in a row whose mean could not be told inside or outside the tolerance
+    undecided: int = 0
+    #: the latest comparison of a revolution's mean with the cycle it is judged against
+    judged: Optional["Judgement"] = None
     ident: Optional[LeastSquares] = None
     identification: Optional[Identification] = None
     # polar regime: recent gimbal samples
@@ -148,9 +177,13 @@ class EsgEstimator:
     """
 
     def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,
-                 predictor: Optional[Predictor] = None):
+                 predictor: Optional[Predictor] = None, background_ok: bool = False):
+        """``background_ok``: the fitted cycle may be refitted in a worker process
+        (option ``fit_mode: auto``; a live node says so, offline analysis does not)."""
         self.options = resolve_options(options or {})
         self._predictor: Predictor = predictor or predict
+        self._background_ok = background_ok
+        self._fitter: Any = None
         self.counters: Dict[str, int] = {name: 0 for name in COUNTERS}
         self.last_reset: Optional[str] = None
         self._configure(values)
@@ -172,6 +205,7 @@ class EsgEstimator:
         self._lock_cos = math.sin(math.radians(self.options["gimbal_lock_margin_deg"]))
         self._cs, self._ss = math.cos(SECTION_SIGMA), math.sin(SECTION_SIGMA)
         self.predictions = self._predictor(self.values, exact=True)
+        self._hole_ns = (int(self.options["max_hole_samples"]) + 1.5) * self.dt_ns
         cycles, source = self._cycles()
         #: the theory says there is no cycle at all (then NO_CYCLE needs no full revolution)
         self._no_cycle = source is not None and not cycles
@@ -180,8 +214,12 @@ class EsgEstimator:
         """New monitor parameters (tolerance, hold, margins); take effect from the next sample."""
         merged = dict(self.options)
         merged.update(options)
+        old = self.options
         self.options = resolve_options(merged)
         self._lock_cos = math.sin(math.radians(self.options["gimbal_lock_margin_deg"]))
+        self._hole_ns = (int(self.options["max_hole_samples"]) + 1.5) * self.dt_ns
+        if any(old[k] != self.options[k] for k in ("fit_mode", "fit_window_revolutions")):
+            self._new_fitter()
 
     def set_values(self, values: Mapping[str, Any]) -> None:
         """New simulator parameters (e.g. torques changed mid-run: /gyro/config again).
@@ -214,6 +252,9 @@ class EsgEstimator:
         run.chain = []
         run.means, run.mean_starts = [], []
         run.data_only = None
+        run.data_only_predictor = DataOnlyPredictor(self.values, self.options)
+        run.fitted = None
+        self._new_fitter()
         base = self.values["base"]
         n = {"polar": 2, "equatorial": 3}.get(base)
         run.ident = LeastSquares(n) if n else None
@@ -221,6 +262,28 @@ class EsgEstimator:
         # the revolution under way straddles the change: its end starts the new chain
         if run.crossing is not None:
             run.crossing.breaks = True
+
+    def _new_fitter(self) -> None:
+        """The fitted cycle's fitter for the current nominal values, on no samples yet."""
+        if self._fitter is not None:
+            self._fitter.close()
+            self._fitter = None
+        if self.options["fit_mode"] != "off":
+            fit_options = {"tolerance_deg": self.options["tolerance_deg"],
+                           "window_revolutions": self.options["fit_window_revolutions"]}
+            self._fitter = make_fitter(self.options["fit_mode"], self.values, fit_options, self._background_ok)
+
+    def close(self) -> None:
+        """Stop the fitted cycle's worker, if any (the estimator still answers from what it has)."""
+        if self._fitter is not None:
+            self._fitter.close()
+
+    def finish(self) -> None:
+        """The end of the data: a last fit of every sample (waits for a worker's answer)."""
+        if self._fitter is not None and self._run.revolutions:
+            fit = self._fitter.final()
+            if fit is not None:
+                self._run.fitted = fit
 
     def _reset(self, reason: str) -> None:
         self.counters["resets"] += 1
@@ -257,9 +320,11 @@ class EsgEstimator:
                     c["out_of_order_stamps"] += 1
                     return False
             elif t_ns - run.last_ns > 1.5 * self.dt_ns:
-                gap = True
                 c["gaps"] += 1
                 c["missing_samples"] += max(1, int(round((t_ns - run.last_ns) / self.dt_ns)) - 1)
+                # a short hole (sensor dropouts) is interpolated over by the cubic stencils, which take
+                # the samples' own times; a longer one leaves the revolution without a mean
+                gap = t_ns - run.last_ns > self._hole_ns
         c["samples_used"] += 1
         run.last_ns = t_ns
 
@@ -275,6 +340,9 @@ class EsgEstimator:
                 if run.state != "NO_CYCLE":
                     run.state = "GIMBAL_LOCK"
         tau = t_ns * 1e-9 * self.earth_rate
+        run.data_only_predictor.add(tau, a1, a2)
+        if self._fitter is not None:
+            self._fitter.add(tau, a1, a2)
         run.tau.append(tau)
         run.rho.append(rho)
         # coordinates in the section's frame: the Earth frame turned by SECTION_SIGMA about xi3
@@ -378,11 +446,12 @@ class EsgEstimator:
 
     def _refit(self) -> None:
         run = self._run
-        w = int(self.options["fit_revolutions"])
-        prev = run.data_only.multiplier if run.data_only else None
-        fit = fit_return_map(run.chain[-(w + 1):], run.mean_starts[-w:], run.means[-w:], prev)
-        if fit is not None:
-            run.data_only = fit
+        run.data_only = run.data_only_predictor.prediction()
+        if self._fitter is not None:
+            self._fitter.request()
+            fit = self._fitter.latest()
+            if fit is not None:
+                run.fitted = fit
         if run.ident is not None:
             sol = run.ident.solve()
             if sol is not None:
@@ -469,6 +538,57 @@ class EsgEstimator:
             return None
         return min(stable, key=lambda c: abs(self._cycle_mu(c) - mu))
 
+    def _judge(self, rev: Revolution, target: Any) -> "Judgement":
+        """Is this revolution's mean within ``tolerance_deg`` of the cycle, at 95% confidence?
+
+        The cycle is the full model's for the nominal torques, unless the fitted
+        cycle's 95% interval excludes it: then the data say the nominal torques are
+        off, and the fitted cycle (with its interval) is the target.  The mean's own
+        standard error is the data-only summary's of the same revolution (noise and
+        boundary jitter; zero for clean data).
+        """
+        nominal = self._cycle_rho_deg(target)
+        fit = self._run.fitted
+        cycle, half, source = nominal, 0.0, "nominal"
+        if fit is not None and fit.status == "ok" and fit.ci95_deg is not None:
+            lo, hi = fit.ci95_deg
+            if not lo - CYCLE_ACCURACY_DEG <= nominal <= hi + CYCLE_ACCURACY_DEG:
+                cycle, half, source = float(fit.mean_rho_deg), 0.5 * (hi - lo), "fitted"
+        summaries = self._run.data_only_predictor.revolutions
+        se = math.degrees(summaries[-1].mean_rho_se) if summaries and summaries[-1].complete else 0.0
+        u = 1.959963984540054 * math.hypot(se, half / 1.959963984540054)
+        d = abs(rev.mean_rho_deg - cycle)
+        tol = float(self.options["tolerance_deg"])
+        verdict = "inside" if d + u <= tol else ("outside" if d - u > tol else "undecided")
+        return Judgement(cycle, half, source, d, u, 1.959963984540054 * se, verdict)
+
+    def _towards(self, rev: Revolution, target: Any, step: float, mu: float) -> Optional[bool]:
+        """Is the axis heading for the target cycle?  None: the data cannot tell.
+
+        From the distance of consecutive revolution means to the cycle, when both
+        have a mean: a change within 2.8 standard errors of the difference is noise.
+        Otherwise from the section values' step, as far as it goes."""
+        run = self._run
+        if run.hold > 0:
+            return True
+        j = run.judged
+        history = run.history
+        prev = history[-2] if len(history) >= 2 else None
+        if (rev.complete and j is not None and prev is not None and prev.mean_rho_deg is not None
+                and prev.index == rev.index - 1):
+            now_d = abs(rev.mean_rho_deg - j.cycle_deg)
+            prev_d = abs(prev.mean_rho_deg - j.cycle_deg)
+            noise = 2.0 * math.sqrt(2.0) * j.noise_u_deg / 1.959963984540054
+            if now_d < prev_d - noise:
+                return True
+            if now_d > prev_d + noise:
+                return False
+            return None
+        towards = step * (self._cycle_mu(target) - mu) > 0.0
+        if not towards and j is not None and j.verdict != "outside":
+            return None  # within the tolerance's reach: a step against the cycle is noise
+        return towards
+
     def _step_state(self, rev: Revolution) -> None:
         run = self._run
         if run.locked or run.polar:
@@ -477,31 +597,52 @@ class EsgEstimator:
             return
         mu = rev.mu_end
         target = self._target(mu)
-        tol = self.options["tolerance_deg"]
-        if rev.complete:
-            if target is not None and abs(rev.mean_rho_deg - self._cycle_rho_deg(target)) <= tol:
+        hold = int(self.options["hold_revolutions"])
+        if rev.complete and target is not None:
+            j = run.judged = self._judge(rev, target)
+            if j.verdict == "inside":
                 run.hold += 1
-            else:
+                run.undecided = 0
+            elif j.verdict == "outside":
                 run.hold = 0
-        if target is not None and run.hold >= int(self.options["hold_revolutions"]):
+                run.undecided = 0
+            else:
+                run.undecided += 1  # the hold neither grows nor restarts: no flip-flop on noise
+        elif rev.complete:
+            run.hold = 0
+        if target is not None and run.hold >= hold:
             run.state = "CONVERGED"
             return
         cycles, source = self._cycles()
         if not cycles and source is not None:
             run.state = "NO_CYCLE"
             return
+        j = run.judged
+        if target is not None and j is not None and j.verdict == "undecided" and (
+                j.noise_u_deg >= float(self.options["tolerance_deg"]) or run.undecided >= 2 * hold):
+            # a revolution mean's own noise is as large as the tolerance (more revolutions will not
+            # help), or the means have sat on its edge for twice the hold: this cannot be decided here
+            run.state = "INCONCLUSIVE"
+            return
+        if run.state == "INCONCLUSIVE" and j is not None and j.verdict == "undecided":
+            return  # still on the tolerance's edge: no flip back and forth
         if not rev.returns_ok:
             return  # no direction from this revolution: keep the state
         step = rev.mu_end - rev.mu_start
         if target is not None:
-            towards = run.hold > 0 or step * (self._cycle_mu(target) - mu) > 0.0
+            towards = self._towards(rev, target, step, mu)
+            if towards is None:  # the change is within the noise: no new direction
+                if run.state not in ("CONVERGING", "DIVERGING"):
+                    run.state = "CONVERGING"
+                return
             run.state = "CONVERGING" if towards else "DIVERGING"
         elif cycles:
             run.state = "DIVERGING"  # only unstable cycles: the axis is leaving one
         else:
-            # no theory to judge by: the data-only return map decides
+            # no theory to judge by: the data-only prediction decides once it has an answer
             d = run.data_only
-            run.state = "CONVERGING" if d is None or abs(d.multiplier) < 1.0 else "DIVERGING"
+            attracting = d is None or not d.ok or d.multiplier is None or abs(d.multiplier) < 1.0
+            run.state = "CONVERGING" if attracting else "DIVERGING"
 
     # -- results ----------------------------------------------------------
     @property
@@ -522,8 +663,13 @@ class EsgEstimator:
         return list(self._run.history)
 
     @property
-    def data_only(self) -> Optional[ReturnMapFit]:
+    def data_only(self) -> Optional[DataOnlyPrediction]:
         return self._run.data_only
+
+    @property
+    def fitted(self) -> Optional[FittedCycle]:
+        """The fitted cycle's latest answer (None before the first refit, or with fit_mode off)."""
+        return self._run.fitted
 
     @property
     def identification(self) -> Optional[Identification]:
@@ -600,11 +746,40 @@ class EsgEstimator:
             v["error_deg"] = run.last_mean_deg - ex.mean_rho_deg
         if run.data_only is not None:
             d = run.data_only
-            v["data_only_multiplier"] = d.multiplier
-            if d.section_rho_deg is not None:
-                v["data_only_section_rho_deg"] = d.section_rho_deg
-            if d.mean_rho_deg is not None:
-                v["data_only_rho_deg"] = d.mean_rho_deg
+            v["data_only_status"] = d.status
+            if d.ok:
+                v["data_only_multiplier"] = d.multiplier
+                v["data_only_multiplier_ci95_low"], v["data_only_multiplier_ci95_high"] = d.multiplier_ci95
+                if d.section_rho_deg is not None:
+                    v["data_only_section_rho_deg"] = d.section_rho_deg
+                if d.mean_rho_deg is not None:
+                    v["data_only_rho_deg"] = d.mean_rho_deg
+                    v["data_only_rho_ci95_low_deg"], v["data_only_rho_ci95_high_deg"] = d.mean_rho_ci95_deg
+        fit = run.fitted
+        if fit is not None:
+            v["fit_status"] = fit.status
+            if fit.status == "ok":
+                v["fitted_rho_deg"] = fit.mean_rho_deg
+                v["fitted_rho_ci95_low_deg"], v["fitted_rho_ci95_high_deg"] = fit.ci95_deg
+                v["fitted_multiplier"] = fit.multiplier
+                v["fitted_multiplier_ci95_low"], v["fitted_multiplier_ci95_high"] = fit.multiplier_ci95
+            if fit.status in ("ok", "no_cycle"):
+                for name, value in fit.torques.items():
+                    v[f"fitted_{name}"] = value
+                    v[f"fitted_{name}_sd"] = fit.torques_sd.get(name, 0.0)
+                if fit.bias_rad is not None:
+                    v["fitted_bias1_rad"], v["fitted_bias2_rad"] = fit.bias_rad
+                if fit.noise_rad is not None:
+                    v["fitted_noise_rad"] = fit.noise_rad
+                v["fitted_revolutions_used"] = fit.revolutions_used
+        j = run.judged
+        if j is not None:
+            v["judged_against"] = j.source
+            v["judged_cycle_deg"] = j.cycle_deg
+            v["judged_uncertainty_deg"] = j.u_deg
+        eta = self.eta_revolutions()
+        if eta is not None:
+            v["eta_revolutions"] = eta
         if run.identification is not None:
             ident = run.identification
             for name, value in zip(ident.names, ident.values):
@@ -629,7 +804,28 @@ class EsgEstimator:
         if self.predictions.errors:
             v["prediction_errors"] = "; ".join(self.predictions.errors)
         level, message = self._describe(state, ex, fo, gap)
+        if j is not None and j.source == "fitted" and state in ("CONVERGED", "CONVERGING", "INCONCLUSIVE"):
+            message += (f"; judged against the fitted cycle {j.cycle_deg:.3f} deg: the data exclude the "
+                        "nominal torques' cycle")
         return Verdict(state, level, message, state == "CONVERGED", v)
+
+    def eta_revolutions(self) -> Optional[float]:
+        """Revolutions until the mean is within tolerance of the cycle it is judged by, from the
+        fitted multiplier (the nominal cycle's without a fit); 0 once within; None: no attracting cycle."""
+        run = self._run
+        j = run.judged
+        if j is None or run.state not in ("CONVERGING", "CONVERGED", "INCONCLUSIVE"):
+            return None
+        if run.state == "CONVERGED":
+            return 0.0
+        fit = run.fitted
+        q = fit.multiplier if fit is not None and fit.status == "ok" else None
+        if q is None:
+            ex = self._exact_stable()
+            q = ex.multiplier if ex is not None else None
+        if q is None:
+            return None
+        return eta_revolutions(j.distance_deg, float(self.options["tolerance_deg"]), q)
 
     def _describe(self, state: str, ex: Optional[ExactCycle], fo: Optional[FirstOrderCycle],
                   gap: Optional[float]) -> Tuple[int, str]:
@@ -657,6 +853,15 @@ class EsgEstimator:
         elif state == "CONVERGING":
             level = WARN
             text = f"converging: {mean_text}" + (f", towards {target:.3f} deg" if target is not None else "") + gap_text
+            eta = self.eta_revolutions()
+            if eta is not None:
+                text += f"; within {self.options['tolerance_deg']:g} deg in about {math.ceil(eta)} revolutions"
+        elif state == "INCONCLUSIVE":
+            j = run.judged
+            level = WARN
+            text = (f"inconclusive: {mean_text} against {j.cycle_deg:.3f} deg +- {j.u_deg:.3f} deg (95%), "
+                    f"tolerance {self.options['tolerance_deg']:g} deg: the noise does not let the data decide"
+                    if j is not None else "inconclusive")
         elif state == "DIVERGING":
             mu = run.last_section_mu
             unstable = [c for c in self._cycles()[0] if not c.stable]
@@ -689,6 +894,7 @@ class EsgEstimator:
             "rho_mean_deg": run.last_mean_deg,
             "predicted": self.predictions.to_json(),
             "data_only": None if run.data_only is None else run.data_only.to_json(),
+            "fitted_cycle": None if run.fitted is None else run.fitted.to_json(),
             "identified": None if run.identification is None else run.identification.to_json(),
             "polar_fit": None if run.spiral is None else run.spiral.to_json(),
             "counters": dict(self.counters),

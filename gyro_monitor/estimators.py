@@ -19,11 +19,14 @@ ESTIMATORS = {"esg": EsgEstimator, "gyrocompass": GyrocompassEstimator}
 JOINTS = {"esg": EsgStepper.joint_names, "gyrocompass": GyrocompassStepper.joint_names}
 
 
-def make_estimator(values: Mapping[str, Any], options: Mapping[str, Any]) -> Estimator:
+def make_estimator(values: Mapping[str, Any], options: Mapping[str, Any], background_ok: bool = False) -> Estimator:
     """The estimator for ``values['model']``: ``values`` is the simulator's full
-    parameter set (from /gyro/config), ``options`` the monitor's own parameters."""
+    parameter set (from /gyro/config), ``options`` the monitor's own parameters;
+    ``background_ok``: work that may run on another core (the fitted cycle) may."""
     model = values.get("model", "esg")
     cls = ESTIMATORS.get(model)
     if cls is None:
         raise ValueError(f"unknown model {model!r}")
+    if cls is EsgEstimator:
+        return EsgEstimator(values, options, background_ok=background_ok)
     return cls(values, options)

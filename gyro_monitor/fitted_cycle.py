@@ -595,6 +595,10 @@ DEFAULT_OPTIONS: Dict[str, float] = {
 #: autocorrelation above this means it does not (a torque changed in the
 #: window, a random drift torque, a wrong base or latitude): no answer.
 MAX_LAG1 = 0.5
+#: Residuals below this RMS are the fit's own integration error, not a misfit: the
+#: data are noise-free (the simulator without a sensor model), where the model is
+#: exact and its residuals are smooth (correlated) rounding; no whiteness test then.
+MODEL_FLOOR_RAD = 1e-7
 #: A scaled Jacobian whose condition number exceeds this leaves a torque
 #: unidentified: the most collinear torque is fixed at its nominal value.
 COND_MAX = 1e6
@@ -906,7 +910,7 @@ class CycleFitter:
             bias_rad=(b1, b2), bias_sd_rad=(float(sd[-2]), float(sd[-1])),
             noise_rad=fit.noise, residual_rms_rad=fit.rms, residual_lag1=fit.lag1, iterations=fit.iterations,
             **base)
-        if fit.lag1 > MAX_LAG1:
+        if fit.lag1 > MAX_LAG1 and fit.rms > MODEL_FLOOR_RAD:
             return FittedCycle("failed", f"the residuals are correlated (lag-1 autocorrelation {fit.lag1:.2f} > "
                                f"{MAX_LAG1}): the model does not describe these data", **base)
         try:

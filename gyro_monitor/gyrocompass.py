@@ -301,3 +301,9 @@ class GyrocompassEstimator:
 
     def marker_cycles(self) -> List[MarkerCycle]:
         return []
+
+    def finish(self) -> None:
+        """Nothing to complete: every answer is up to date after each sample."""
+
+    def close(self) -> None:
+        """Nothing runs elsewhere."""

@@ -20,14 +20,19 @@ MONITOR_PARAMS = (
     ParamSpec("tolerance_deg", 0.05, "converged when the mean cone angle of a revolution is within this of "
               "the exact stable cycle's mean, degrees", 1e-9, 90.0),
     ParamSpec("hold_revolutions", 3, "revolutions in a row within tolerance_deg before CONVERGED", 1, 1_000_000),
-    ParamSpec("fit_revolutions", 4, "most recent section returns used in the data-only fit "
-              "mu_{n+1} - mu* = q (mu_n - mu*) (at least 3 are needed)", 3, 1_000_000),
     ParamSpec("gimbal_lock_margin_deg", 2.0, "GIMBAL_LOCK once alpha2 comes within this of +-90 degrees "
               "(cos(alpha2) = 0, spin axis along the outer-ring axis)", 0.0, 45.0),
     ParamSpec("polar_rho_deg", 10.0, "polar base: below this cone angle the axis is in the polar-focus "
               "regime of seed 000 section 8, degrees", 0.0, 90.0),
     ParamSpec("reset_jump_samples", 10, "a stamp this many sample periods earlier than the last one is a "
               "restart or replay (reset); a smaller step back is an out-of-order sample (dropped)", 1, 1_000_000),
+    ParamSpec("fit_mode", "auto", "fitted cycle: the full model fitted to the samples so far, refitted every "
+              "revolution; auto = on another core in a live node, in line offline (gyro_monitor --bag); "
+              "off = not fitted", choices=("auto", "inline", "background", "off")),
+    ParamSpec("fit_window_revolutions", 10.0, "fitted cycle: the most recent revolutions of samples the fit uses "
+              "(the cost of a refit stops growing there)", 1.0, 1000.0),
+    ParamSpec("max_hole_samples", 3, "a hole of up to this many missing samples (dropouts) is interpolated over: "
+              "its revolution keeps its mean; a longer one makes the revolution incomplete", 0, 1000),
     ParamSpec("diagnostics_period_s", 1.0, "node: /diagnostics at least this often (wall clock), s", 0.01, 3600.0),
     ParamSpec("config_timeout_s", 5.0, "node: without /gyro/config after this long (wall clock), run on the "
               "simulator's defaults plus this node's own overrides, s", 0.0, 1e6),

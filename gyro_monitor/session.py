@@ -31,7 +31,7 @@ from typing import Any, Callable, Deque, Dict, Mapping, Optional, Sequence, Tupl
 import yaml
 
 from gyro_sim.errors import GyroSimError, ParamsError
-from gyro_sim.params import SIM_NODE, SIM_PARAMS, node_section, resolve
+from gyro_sim.params import SIM_NODE, SIM_PARAMS, load_yaml, node_section, resolve
 
 from .estimators import JOINTS, make_estimator
 from .params import resolve_options
@@ -46,7 +46,7 @@ Sample = Tuple[int, Tuple[float, ...]]
 def parse_config(text: str) -> Dict[str, Any]:
     """The simulator's parameters from a /gyro/config YAML (a ROS params file for node gyro_sim)."""
     try:
-        doc = yaml.safe_load(text)
+        doc = load_yaml(text)
     except yaml.YAMLError as exc:
         raise GyroSimError(f"/gyro/config is not valid YAML: {str(exc).splitlines()[0]}") from None
     values = node_section(doc, SIM_NODE, "/gyro/config")
@@ -105,17 +105,19 @@ class MonitorSession:
     def __init__(self, options: Mapping[str, Any], own_values: Optional[Mapping[str, Any]] = None,
                  outputs: Optional[Outputs] = None, pending_limit: Optional[int] = None,
                  observe: Optional[Callable[[int, Tuple[float, ...], Estimator], None]] = None,
-                 strict: bool = False):
+                 strict: bool = False, background_ok: bool = False):
         """``options``: the monitor's parameters; ``own_values``: simulator parameters that
         override the configuration's; ``observe(t_ns, positions, estimator)``: called after
         every sample the estimator took; ``strict``: a configuration that cannot be used
         raises (GyroSimError) instead of being logged and ignored (offline, it is the bag's
-        fault; live, the next one may be good)."""
+        fault; live, the next one may be good); ``background_ok``: the estimator may refit its
+        fitted cycle on another core (a live node; offline it refits in line, the same every time)."""
         self.options: Dict[str, Any] = resolve_options(options)
         self.own_values: Dict[str, Any] = sim_overrides(own_values or {})
         self.outputs = outputs or Outputs()
         self.observe = observe
         self.strict = strict
+        self.background_ok = background_ok
         self.estimator: Optional[Estimator] = None
         self.values: Optional[Dict[str, Any]] = None
         self.samples_received = 0
@@ -159,7 +161,9 @@ class MonitorSession:
         else:
             t0 = time.monotonic()
             try:
-                self.estimator = make_estimator(values, self.options)
+                if self.estimator is not None:
+                    self.estimator.close()
+                self.estimator = make_estimator(values, self.options, self.background_ok)
             except (ValueError, GyroSimError) as exc:
                 if self.strict:
                     raise GyroSimError(f"cannot monitor this configuration: {exc}") from None
@@ -222,6 +226,18 @@ class MonitorSession:
             self.outputs.converged(verdict.converged, verdict)
         self.outputs.verdict(verdict, est, self.last_ns)
         return verdict
+
+    def finish(self) -> Optional[Verdict]:
+        """The data have ended: the estimator's last answers (a final fit of every sample), then the verdict."""
+        if self.estimator is None:
+            return None
+        self.estimator.finish()
+        return self.publish_verdict()
+
+    def close(self) -> None:
+        """Stop the estimator's worker, if any."""
+        if self.estimator is not None:
+            self.estimator.close()
 
     def summary(self) -> Dict[str, Any]:
         """The estimator's summary and its verdict's key/values (GyroSimError before a configuration)."""

@@ -78,6 +78,12 @@ class Estimator(Protocol):
     def marker_cycles(self) -> Sequence[MarkerCycle]:
         """The predicted cones to draw."""
 
+    def finish(self) -> None:
+        """The data have ended: bring every answer up to date (may wait for work done elsewhere)."""
+
+    def close(self) -> None:
+        """Stop whatever runs elsewhere for this estimator (a worker process)."""
+
 
 def format_value(value: Any) -> str:
     """A diagnostics value as text: floats with 10 significant digits (angles stay exact to 1e-8 deg)."""

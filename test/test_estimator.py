@@ -171,20 +171,32 @@ def test_moscow_stable_converges_to_the_exact_cycle():
     assert v.values["first_order_gap_deg"] == pytest.approx(38.181 - 38.347, abs=1e-3)
     # data-only multiplier against MODEL.md's return-map multiplier
     assert v.values["data_only_multiplier"] == pytest.approx(0.774, abs=0.005)
+    # the default configuration fits the full model too: on clean data it finds the nominal cycle
+    fit = est.fitted
+    assert fit.status == "ok" and fit.ci95_deg[0] - 1e-6 <= 38.34662 <= fit.ci95_deg[1] + 1e-6
+    assert fit.multiplier == pytest.approx(0.7737, abs=1e-4) and fit.torques["m21"] == pytest.approx(0.1, abs=1e-6)
+    assert v.values["judged_against"] == "nominal" and v.values["eta_revolutions"] == 0.0
     # revolutions last longer than 2 pi: MODEL.md's period 6.2976 (approached from above)
     assert v.values["revolution_period_tau"] == pytest.approx(6.2976, abs=2e-4)
 
 
-def test_moscow_stable_data_only_prediction_after_six_revolutions():
+def test_moscow_stable_data_only_prediction_from_the_first_revolutions():
+    """The data-only prediction says "not enough data" until it has six revolution means, then
+    gives the cycle with an interval that holds it (noise-free: the interval is tiny)."""
     values = scenario("moscow_stable")
     seen = {}
-    run_estimator(values, samples(values, 8),
+    run_estimator(values, samples(values, 12),
                   every_revolution=lambda e: seen.setdefault(e.revolutions, e.data_only))
-    assert seen[2] is None  # needs three returns
-    assert seen[3] is not None
-    six = seen[6]
-    print(f"after 6 revolutions: data-only mean rho {six.mean_rho_deg:.4f} deg, q = {six.multiplier:.4f}")
-    assert six.mean_rho_deg == pytest.approx(38.347, abs=0.2)
+    assert seen[2].status == "not_enough_data" and seen[2].multiplier is None and seen[2].mean_rho_deg is None
+    first = min(n for n, d in seen.items() if d.ok)
+    d = seen[first]
+    print(f"first answer after {first} revolutions: mean rho {d.mean_rho_deg:.4f} deg "
+          f"{d.mean_rho_ci95_deg}, q = {d.multiplier:.4f} {d.multiplier_ci95}")
+    assert first <= 9  # eight revolution means: the first boundary comes one turn in
+    # noise-free, the interval is the interpolation's error alone: it holds the cycle to 1e-3 deg
+    assert d.mean_rho_ci95_deg[0] - 1e-3 <= 38.34662 <= d.mean_rho_ci95_deg[1] + 1e-3
+    assert d.mean_rho_deg == pytest.approx(38.34662, abs=1e-3)
+    assert d.multiplier == pytest.approx(0.77369, abs=1e-3)
 
 
 def test_body_torque_cycle_is_far_from_first_order():
@@ -202,7 +214,7 @@ def test_body_torque_cycle_is_far_from_first_order():
 def test_moscow_unstable_is_diverging():
     """Started 2 deg inside the unstable cycle at 141.8 deg: the axis leaves it."""
     values = scenario("moscow_unstable")
-    est = EsgEstimator(values, {}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
     changes = states_by_sample(est, samples(values, 4))
     assert [s for _, _, s in changes] == ["WAITING", "DIVERGING"]
     v = est.verdict()
@@ -215,7 +227,7 @@ def test_equatorial_fig2_1_has_no_cycle_and_reaches_gimbal_lock():
     """Fig. 2 curve 1: no cycle; the axis heads for the pole, which on an equatorial base is
     the outer-ring axis: the verdict stays NO_CYCLE and says when gimbal lock was reached."""
     values = scenario("equatorial_fig2_1")
-    est = EsgEstimator(values, {}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
     assert est.predictions.exact == () and est.predictions.first_order == ()
     changes = states_by_sample(est, samples(values, 3))
     assert [s for _, _, s in changes] == ["WAITING", "NO_CYCLE"]
@@ -227,7 +239,7 @@ def test_equatorial_fig2_1_has_no_cycle_and_reaches_gimbal_lock():
 def test_gimbal_lock_without_a_pole_in_sight_is_the_error_state():
     """A polar base crossing rho = 90 deg passes the outer-ring axis: GIMBAL_LOCK (ERROR)."""
     values = resolve(dict(scenario("moscow_stable"), rho0_deg=91.0))
-    est = EsgEstimator(values, {"gimbal_lock_margin_deg": 2.0}, predictor=cached_predict)
+    est = EsgEstimator(values, {"gimbal_lock_margin_deg": 2.0, "fit_mode": "off"}, predictor=cached_predict)
     states = [s for _, _, s in states_by_sample(est, samples(values, 1))]
     assert "GIMBAL_LOCK" in states
     assert est.verdict().level == ERROR and "gimbal lock" in est.verdict().message
@@ -235,7 +247,7 @@ def test_gimbal_lock_without_a_pole_in_sight_is_the_error_state():
 
 def test_no_cycle_verdict():
     values = scenario("equatorial_fig2_1")
-    est = EsgEstimator(values, {}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
     data = samples(values, 1)
     for t_ns, pos in data[:200]:
         est.update(t_ns, pos)
@@ -309,7 +321,7 @@ def test_torque_change_mid_run_moves_the_target():
     values = scenario("moscow_stable", rho0_deg=38.4)
     stepper = EsgStepper(values)
     dt = sample_period_s(values)
-    est = EsgEstimator(values, {}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
     spr = values["samples_per_revolution"]
     i = 0
 

@@ -28,8 +28,10 @@ def clean():
     return values, data, feed(values, data)
 
 
-def feed(values, data):
-    est = EsgEstimator(values, {}, predictor=cached_predict)
+def feed(values, data, **options):
+    """The estimator over ``data``; by default any hole leaves its revolution without a mean
+    (``max_hole_samples`` 0), the strictest accounting, and the fitted cycle is off."""
+    est = EsgEstimator(values, {"fit_mode": "off", "max_hole_samples": 0, **options}, predictor=cached_predict)
     for t_ns, pos in data:
         est.update(t_ns, pos)
     return est
@@ -44,11 +46,14 @@ def assert_final_unchanged(est, ref, exact_fits=True):
     assert v.state == w.state == "CONVERGED"
     assert v.values["rho_mean_deg"] == w.values["rho_mean_deg"]
     assert est.revolutions == ref.revolutions
+    # the data-only prediction fits every sample: a missing one moves it, by far less than its interval
+    d, dref = est.data_only, ref.data_only
+    assert d.ok and dref.ok
+    assert d.mean_rho_deg == pytest.approx(dref.mean_rho_deg, abs=1e-6)
+    assert d.multiplier == pytest.approx(dref.multiplier, abs=1e-5)
     if exact_fits:
-        assert est.data_only == ref.data_only
         assert est.identification.values == ref.identification.values
     else:
-        assert est.data_only.mean_rho_deg == pytest.approx(ref.data_only.mean_rho_deg, abs=1e-9)
         for a, b in zip(est.identification.values, ref.identification.values):
             assert a == pytest.approx(b, rel=1e-3)
 
@@ -78,6 +83,32 @@ def test_nan_samples(clean):
     assert_final_unchanged(est, ref)
     v = est.verdict()
     assert v.values["nan_samples"] == 2 and "nan_samples 2" in v.message
+
+
+@pytest.mark.parametrize("hole", [1, 2, 3])
+def test_a_short_hole_keeps_its_revolutions_mean(clean, hole):
+    """Sensor dropouts: up to max_hole_samples (3) missing samples are interpolated over by the
+    cubic stencils on the samples' own times; the revolution keeps its mean, to 1e-6 deg."""
+    values, data, ref = clean
+    i = mid_index(ref, data, 10)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    for t_ns, pos in data[:i] + data[i + hole:]:
+        est.update(t_ns, pos)
+    c = est.counters
+    assert c["gaps"] == 1 and c["missing_samples"] == hole and c["incomplete_revolutions"] == 0
+    m, mref = means(est), means(ref)
+    assert m[10] == pytest.approx(mref[10], abs=1e-6)
+    assert {k: v for k, v in m.items() if k != 10} == {k: v for k, v in mref.items() if k != 10}
+    assert_final_unchanged(est, ref)
+
+
+def test_a_hole_longer_than_the_limit_is_a_gap(clean):
+    values, data, ref = clean
+    i = mid_index(ref, data, 10)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    for t_ns, pos in data[:i] + data[i + 4:]:
+        est.update(t_ns, pos)
+    assert est.counters["incomplete_revolutions"] == 1 and means(est)[10] is None
 
 
 def test_invalid_samples(clean):
@@ -172,7 +203,7 @@ def test_time_jumps_back_resets(clean):
     """A restarted simulator (or a replay) starts at t = dt again: reset, say so, and end up
     with exactly the clean run's estimate."""
     values, data, ref = clean
-    est = EsgEstimator(values, {}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
     for t_ns, pos in data[: 10 * SPR]:
         est.update(t_ns, pos)
     assert est.revolutions == 8

@@ -26,7 +26,7 @@ from gyro_monitor.verdict import LEVEL_NAMES, format_value
 from gyro_sim.cli import ArgumentParser, check_params_files, fail, json_safe, ros_args_split, run
 from gyro_sim.errors import BagError, GyroSimError, ParamsError
 from gyro_sim.model.stepper import sample_period_s
-from gyro_sim.params import SIM_PARAMS
+from gyro_sim.params import SIM_PARAMS, load_yaml
 from gyro_sim.stamps import stamp_ns
 from gyro_sim.topics import CONFIG, GIMBAL
 
@@ -46,7 +46,7 @@ def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]
         if not sep or not name:
             raise ParamsError(f"--set expects NAME=VALUE, got {item!r}")
         try:
-            value = yaml.safe_load(text)
+            value = load_yaml(text)
         except yaml.YAMLError:
             raise ParamsError(f"--set {name}: cannot read the value {text!r}") from None
         if name in _MONITOR:
@@ -105,6 +105,8 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
             session.on_sample(t_ns, msg.name, msg.position)
     if session.values is None:
         raise BagError(f"{path}: {CONFIG.name} has no readable configuration")
+    session.finish()
+    session.close()
     out = session.summary()
     dt_ns = sample_period_s(session.values) * 1e9
     out["samples_recorded"] = recorded

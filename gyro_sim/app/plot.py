@@ -130,6 +130,7 @@ DOCS_PHASE_BAG = Path("bags/gyrocompass_equator_17h")
 _LEVEL_COLOURS = {0: "#1a7f37", 1: "#b35900", 2: "#c62828"}
 _EXACT_COLOUR = "#c62828"
 _DATA_COLOUR = "#6a1b9a"
+_FIT_COLOUR = "#00897b"
 _FIELD_COLOUR = "#4f8fc7"
 
 
@@ -398,6 +399,7 @@ class _Trace:
         self.positions: List[Tuple[float, ...]] = []
         self.instantaneous_deg: List[float] = []
         self.estimator: Any = None
+        self.bag: Optional[Path] = None
 
     def __call__(self, t_ns: int, positions: Tuple[float, ...], est: Any) -> None:
         self.t_ns.append(t_ns)
@@ -413,6 +415,7 @@ def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], _Trace]:
     from gyro_sim.app.monitor import analyse_bag  # the offline monitor: one bag analysis for every front end
 
     trace = _Trace()
+    trace.bag = Path(bag_dir)
     summary = analyse_bag(Path(bag_dir), observe=trace)
     if trace.estimator is None:
         raise GyroSimError(f"{bag_dir}: no gimbal sample the monitor could use")
@@ -437,8 +440,47 @@ def _esg_predictions(ax: Axes, summary: Mapping[str, Any], values: Mapping[str, 
                f"full model's {'stable' if c['stable'] else 'unstable'} cycle, mean ρ", color=_EXACT_COLOUR,
                lw=1.4, ls="-" if c["stable"] else ":")
     data = summary.get("data_only") or {}
-    _hline(ax, data.get("mean_rho_deg"), "data_only", "data only (return-map fit)", color=_DATA_COLOUR,
+    _hline(ax, data.get("mean_rho_deg"), "data_only", "data only (revolution map)", color=_DATA_COLOUR,
            lw=1.2, ls=(0, (6, 4)), zorder=3)
+    _band(ax, data.get("mean_rho_ci95_deg"), "data_only_band", "data only, 95%", _DATA_COLOUR)
+    fit = summary.get("fitted_cycle") or {}
+    if fit.get("status") == "ok":
+        _hline(ax, fit.get("mean_rho_deg"), "fitted", "fitted cycle (full model)", color=_FIT_COLOUR, lw=1.2,
+               zorder=3)
+        _band(ax, fit.get("ci95_deg"), "fitted_band", "fitted cycle, 95%", _FIT_COLOUR)
+
+
+def _band(ax: Axes, interval: Optional[Sequence[float]], gid: str, label: str, colour: str) -> None:
+    """A 95% interval as a band across the plot (drawn at least a hair wide, so that it shows)."""
+    if not interval or any(v is None or not math.isfinite(v) for v in interval):
+        return
+    lo, hi = float(interval[0]), float(interval[1])
+    band = ax.axhspan(lo, hi, color=colour, alpha=0.25, lw=0.0, zorder=2,
+                      label=f"{label} [{lo:.3f}, {hi:.3f}]°")
+    band.set_gid(gid)
+
+
+def _truth_rho_deg(bag_dir: _PathLike, values: Mapping[str, Any]) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """(t_ns, rho deg) of the bag's noise-free truth (/gyro/gimbal_truth), if it was recorded."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
+    from gyro_sim.recording.reader import open_bag
+    from gyro_sim.stamps import stamp_ns
+    from gyro_sim.topics import GIMBAL_TRUTH
+
+    with open_bag(Path(bag_dir), salvage=True) as bag:
+        if GIMBAL_TRUTH.name not in bag.topics:
+            return None
+        s = base_matrix(values["base"], values["base_rpy_deg"])
+        t_ns, rho = [], []
+        for m in bag.messages([GIMBAL_TRUTH.name]):
+            msg = deserialize_message(m.data, JointState)
+            k = mat_t_vec(s, k_from_alpha(msg.position[0], msg.position[1]))
+            t_ns.append(stamp_ns(msg.header.stamp))
+            rho.append(math.degrees(math.atan2(math.hypot(k[0], k[1]), k[2])))
+    return np.asarray(t_ns, dtype=float), np.asarray(rho)
 
 
 def _revolution_means(ax: Axes, history: Sequence[Any], earth_rate: float) -> None:
@@ -466,6 +508,11 @@ def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: 
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     (line,) = top.plot(t, rho, color="C0", lw=0.8, label="ρ(t), instantaneous")
     line.set_gid("rho")
+    truth = _truth_rho_deg(trace.bag, values) if trace.bag is not None else None
+    if truth is not None:
+        (tline,) = top.plot(truth[0] * 1e-9 * rate / (2.0 * math.pi), truth[1], color="k", lw=0.6,
+                            label="ρ(t) of the truth (/gyro/gimbal_truth)", zorder=6)
+        tline.set_gid("truth")
     for ax in (top, bottom):
         _revolution_means(ax, est.history, rate)
         _esg_predictions(ax, summary, values)

@@ -32,8 +32,9 @@ DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
 #: how often the run loop looks at the verdict, wall s
 VERDICT_PERIOD_S = 0.05
-#: verdicts that end a run once held (CONVERGED holds by itself)
-SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK")
+#: verdicts that end a run once held (CONVERGED holds by itself); INCONCLUSIVE: the noise is
+#: larger than the tolerance, which more revolutions do not change
+SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK", "INCONCLUSIVE")
 
 
 def _parser() -> ArgumentParser:
@@ -119,8 +120,8 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
 
     from gyro_sim.ros.local import LocalBus
     from gyro_sim.ros.monitor_node import GyroMonitorNode
-    from gyro_sim.topics import CONE_ANGLE_MEAN, GIMBAL
     from gyro_sim.ros.sim_node import GyroSimNode
+    from gyro_sim.topics import CONE_ANGLE_MEAN, GIMBAL
 
     nodes: List[Any] = []
     bus = LocalBus()
@@ -188,6 +189,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         wall_s = time.monotonic() - t0
         if monitor.estimator is None:
             raise GyroSimError("the monitor never received the simulator's configuration")
+        monitor.session.finish()  # a last fit of every sample
         summary = monitor.estimator.summary()
         if progress is not None:
             rho = summary.get("rho_mean_deg")
@@ -206,6 +208,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             "message": summary.get("message"),
             "level": summary.get("level"),
             "data_only": summary.get("data_only"),
+            "fitted_cycle": summary.get("fitted_cycle"),
             "identified": summary.get("identified"),
             "values": monitor.estimator.verdict().values,
             "samples_monitored": monitor.samples_received,
@@ -232,6 +235,14 @@ def _fmt_deg(x: Any) -> str:
     return "--" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4f} deg"
 
 
+def _interval_text(d: Dict[str, Any], rho_ci: str, q_ci: str) -> str:
+    """``38.3466 deg [38.3440, 38.3492], multiplier 0.774 [0.772, 0.776]`` (95% intervals)."""
+    lo, hi = d.get(rho_ci) or (math.nan, math.nan)
+    qlo, qhi = d.get(q_ci) or (math.nan, math.nan)
+    return (f"{_fmt_deg(d.get('mean_rho_deg'))} [{lo:.4f}, {hi:.4f}], multiplier {d.get('multiplier', math.nan):.4f} "
+            f"[{qlo:.4f}, {qhi:.4f}] (95%)")
+
+
 def format_table(r: StackResult) -> str:
     pred = r.get("predicted") or {}
     rows = [("verdict", f"{r['verdict']}  {r.get('message') or ''}".strip())]
@@ -247,10 +258,23 @@ def format_table(r: StackResult) -> str:
         rows.append(("exact cycles (mean rho)", ", ".join(
             f"{c['mean_rho_deg']:.3f} deg ({'stable' if c['stable'] else 'unstable'}, "
             f"multiplier {c['multiplier']:.3f})" for c in ex) or "none"))
+    fit = r.get("fitted_cycle") or {}
+    if fit:
+        rows.append(("fitted cycle (full model)", _interval_text(fit, "ci95_deg", "multiplier_ci95")
+                     if fit.get("status") == "ok" else f"{fit.get('status')}: {fit.get('message')}"))
+        if fit.get("status") in ("ok", "no_cycle") and fit.get("noise_rad") is not None:
+            torques = ", ".join(f"{k} = {v:.5f} ± {1.96 * fit['torques_sd'].get(k, 0.0):.5f}"
+                                for k, v in fit.get("torques", {}).items())
+            rows.append(("fitted torques (95%)", torques))
+            rows.append(("fitted noise, bias", f"{fit['noise_rad']:.3g} rad; "
+                                               + ", ".join(f"{b:.3g}" for b in fit.get("bias_rad") or []) + " rad"))
     d = r.get("data_only") or {}
     if d:
-        rows.append(("data-only prediction", f"{_fmt_deg(d.get('mean_rho_deg'))}, multiplier "
-                                             f"{d.get('multiplier', float('nan')):.3f}"))
+        rows.append(("data-only prediction", _interval_text(d, "mean_rho_ci95_deg", "multiplier_ci95")
+                     if d.get("status") == "ok" else f"{d.get('status')}: {d.get('message')}"))
+    eta = (r.get("values") or {}).get("eta_revolutions")
+    if eta is not None and r.get("verdict") != "CONVERGED":
+        rows.append(("within tolerance in", f"about {math.ceil(eta)} more revolutions (fitted multiplier)"))
     rows.append(("mean distance to the attractor" if compass else "measured mean rho",
                  _fmt_deg(r.get("rho_mean_deg"))))
     ident = r.get("identified") or {}

@@ -79,7 +79,7 @@ class GyroMonitorNode(Node, Outputs):
         options = {s.name: s.coerce(self.get_parameter(s.name).value) for s in MONITOR_PARAMS}
         # simulator parameters given to this node override the configuration's (ParamsError names a bad one)
         own = {name: p.value for name, p in overrides.items() if name in _SIM_NAMES}
-        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH)
+        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH, background_ok=True)
 
         publisher = publisher_factory(self, bus)
         self._pub_cone = publisher(Float64, topics.CONE_ANGLE.name, profile(topics.CONE_ANGLE))
@@ -101,6 +101,10 @@ class GyroMonitorNode(Node, Outputs):
         else:  # last: a latched configuration already on the bus comes at once
             bus.subscribe(self, topics.CONFIG.name, self._on_config)
             bus.subscribe(self, topics.GIMBAL.name, self._on_gimbal)
+
+    def destroy_node(self) -> None:
+        self.session.close()  # the fitted cycle's worker process, if any
+        super().destroy_node()
 
     # -- what the session holds ---------------------------------------------
     @property
