@@ -16,6 +16,14 @@ they arrive, and keeps
   a revolution's mean once per revolution, the verdict after every
   revolution and configuration (and whenever the caller asks), log lines.
 
+Gaps (samples missing between two that arrived, the estimator's ``gaps``
+and ``missing_samples``) mean different things live and offline.  Live
+(``gaps_are_errors``), the stack promises that nothing is lost, so a gap is
+a fault: the verdict's level becomes ERROR and its message says so, whatever
+the state.  Offline, a bag salvaged after a crash may have gaps by
+construction; the estimator already skips revolutions with gaps, and the
+verdict keeps its own level (the gaps are in its key/values and message).
+
 The node turns these outputs into messages; the offline analysis collects
 them.  Because both run this one class, a live run and its bag give the
 same verdict.
@@ -26,6 +34,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from dataclasses import replace
 from typing import Any, Callable, Deque, Dict, Mapping, Optional, Sequence, Tuple
 
 import yaml
@@ -35,7 +44,7 @@ from gyro_sim.params import SIM_NODE, SIM_PARAMS, node_section, resolve
 
 from .estimators import JOINTS, make_estimator
 from .params import resolve_options
-from .verdict import Estimator, Verdict
+from .verdict import ERROR, Estimator, Verdict
 
 __all__ = ["MonitorSession", "Outputs", "parse_config", "positions_of", "sim_overrides"]
 
@@ -105,17 +114,19 @@ class MonitorSession:
     def __init__(self, options: Mapping[str, Any], own_values: Optional[Mapping[str, Any]] = None,
                  outputs: Optional[Outputs] = None, pending_limit: Optional[int] = None,
                  observe: Optional[Callable[[int, Tuple[float, ...], Estimator], None]] = None,
-                 strict: bool = False):
+                 strict: bool = False, gaps_are_errors: bool = False):
         """``options``: the monitor's parameters; ``own_values``: simulator parameters that
         override the configuration's; ``observe(t_ns, positions, estimator)``: called after
         every sample the estimator took; ``strict``: a configuration that cannot be used
         raises (GyroSimError) instead of being logged and ignored (offline, it is the bag's
-        fault; live, the next one may be good)."""
+        fault; live, the next one may be good); ``gaps_are_errors``: a gap makes the verdict
+        ERROR (live; see the module)."""
         self.options: Dict[str, Any] = resolve_options(options)
         self.own_values: Dict[str, Any] = sim_overrides(own_values or {})
         self.outputs = outputs or Outputs()
         self.observe = observe
         self.strict = strict
+        self.gaps_are_errors = gaps_are_errors
         self.estimator: Optional[Estimator] = None
         self.values: Optional[Dict[str, Any]] = None
         self.samples_received = 0
@@ -216,12 +227,21 @@ class MonitorSession:
         est = self.estimator
         if est is None:
             return None
-        verdict = est.verdict()
+        verdict = self._judged(est.verdict())
         if verdict.converged != self._converged:
             self._converged = verdict.converged
             self.outputs.converged(verdict.converged, verdict)
         self.outputs.verdict(verdict, est, self.last_ns)
         return verdict
+
+    def _judged(self, verdict: Verdict) -> Verdict:
+        """Live, a gap is an error whatever the state (see the module)."""
+        gaps = int(verdict.values.get("gaps", 0) or 0)
+        if not self.gaps_are_errors or gaps == 0:
+            return verdict
+        missing = int(verdict.values.get("missing_samples", 0) or 0)
+        return replace(verdict, level=ERROR,
+                       message=f"samples lost: {missing} missing in {gaps} gap(s); {verdict.message}")
 
     def summary(self) -> Dict[str, Any]:
         """The estimator's summary and its verdict's key/values (GyroSimError before a configuration)."""

@@ -170,6 +170,11 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               1, MAX_ACK_WINDOW, read_only=True),
     ParamSpec("wait_for_ackers", 0, "do not start before this many acknowledging subscribers "
               "(monitor, recorder) are on the graph", 0, 100, read_only=True),
+    ParamSpec("ack_timeout_s", 30.0, "flow control: an acknowledging subscriber that holds the simulator "
+              "back this long (wall s) without a new acknowledgement is dropped: the run goes on without it, "
+              "it is reported at the end, and its next acknowledgement takes it back; 0 = wait for it "
+              "as long as it is on the graph (a monitor building its predictions on a loaded machine "
+              "acknowledges nothing for 10 s and more)", 0.0, 1e6, read_only=True),
     # -- the sensor (gyro_sim/model/sensor.py); every term 0: the bare model's numbers ----------
     ParamSpec("noise_sigma_rad", [0.0, 0.0], "sensor: standard deviation of the white noise on each measured "
               "angle (alpha1, alpha2; gyrocompass alpha, beta), rad; independent between samples and angles",

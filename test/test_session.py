@@ -162,3 +162,33 @@ def test_joint_order_comes_from_the_names():
     s.on_sample(10**9, ["alpha2", "alpha1"], [0.2, 0.1])
     s.on_sample(2 * 10**9, [], [0.1, 0.2])
     assert s.estimator.counters["samples_used"] == 2
+
+
+def test_a_gap_is_an_error_live_and_keeps_the_verdict_level_offline():
+    """Live, nothing may be lost: one sample missing makes /diagnostics ERROR; offline (a salvaged
+    bag) the same gap is counted and the verdict keeps the estimator's level."""
+    from gyro_monitor.verdict import ERROR
+    from gyro_sim.params import load_params_file
+    from gyro_sim.resources import scenario_file
+
+    values = resolve(dict(load_params_file(scenario_file("moscow_stable")), samples_per_revolution=40))
+    data = samples(values, 30)
+    judged = {}
+    for live in (True, False):
+        s = MonitorSession({}, gaps_are_errors=live)
+        s.on_config(config_text(values))
+        for i, sample in enumerate(data):
+            if i != 9:  # sample 10 lost
+                s.on_sample(*sample)
+        judged[live] = s.publish_verdict()
+        assert judged[live].values["gaps"] == 1 and judged[live].values["missing_samples"] == 1
+    assert judged[True].level == ERROR
+    assert judged[True].message.startswith("samples lost: 1 missing in 1 gap(s); ")
+    assert judged[False].level != ERROR and "samples lost" not in judged[False].message
+    assert judged[True].state == judged[False].state  # the state machine is not touched
+
+    whole = MonitorSession({}, gaps_are_errors=True)
+    whole.on_config(config_text(values))
+    for sample in data:
+        whole.on_sample(*sample)
+    assert whole.publish_verdict().level != ERROR  # no gap, no error

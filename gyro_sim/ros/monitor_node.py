@@ -79,7 +79,8 @@ class GyroMonitorNode(Node, Outputs):
         options = {s.name: s.coerce(self.get_parameter(s.name).value) for s in MONITOR_PARAMS}
         # simulator parameters given to this node override the configuration's (ParamsError names a bad one)
         own = {name: p.value for name, p in overrides.items() if name in _SIM_NAMES}
-        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH)
+        # live: nothing may be lost, so a gap is an ERROR on /diagnostics (MonitorSession)
+        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH, gaps_are_errors=True)
 
         publisher = publisher_factory(self, bus)
         self._pub_cone = publisher(Float64, topics.CONE_ANGLE.name, profile(topics.CONE_ANGLE))
@@ -87,7 +88,10 @@ class GyroMonitorNode(Node, Outputs):
         self._pub_conv = publisher(Bool, topics.CONVERGED.name, profile(topics.CONVERGED))
         self._pub_diag = publisher(DiagnosticArray, topics.DIAGNOSTICS.name, profile(topics.DIAGNOSTICS))
         self._pub_markers = publisher(MarkerArray, topics.MARKERS.name, profile(topics.MARKERS))
-        self.acker = Acker(self) if bus is None else None
+        self._gimbal_sub = None
+        # ready to be waited for once /gyro/gimbal has matched a publisher (gyro_sim.ros.flow)
+        self.acker = Acker(self, ready=lambda: [self._gimbal_sub.get_publisher_count() if self._gimbal_sub else 0]) \
+            if bus is None else None
         # Wall-clock timers: diagnostics must flow while sim time stands still.
         self._t_start = time.monotonic()
         self._diag_timer = self._make_timer(options["diagnostics_period_s"])
@@ -96,8 +100,8 @@ class GyroMonitorNode(Node, Outputs):
                                + (f" (own overrides: {own_text})" if own_text else ""))
         if bus is None:
             self.create_subscription(String, topics.CONFIG.name, self._on_config, profile(topics.CONFIG))
-            subscribe_draining(self, JointState, topics.GIMBAL.name, lambda msg, _info: self._on_gimbal(msg),
-                               profile(topics.GIMBAL))
+            self._gimbal_sub = subscribe_draining(self, JointState, topics.GIMBAL.name,
+                                                  lambda msg, _info: self._on_gimbal(msg), profile(topics.GIMBAL))
         else:  # last: a latched configuration already on the bus comes at once
             bus.subscribe(self, topics.CONFIG.name, self._on_config)
             bus.subscribe(self, topics.GIMBAL.name, self._on_gimbal)

@@ -126,6 +126,8 @@ def _make_node_class():
             self._reliable: Dict[str, bool] = {}
             self._stamped: Dict[str, bool] = {}
             self._last_ns: Dict[str, int] = {}
+            #: per-sample messages written per topic in this run (from 1 again when its stamps go back)
+            self._sample_counts: Dict[str, int] = {}
             self._acking: Set[str] = set()
             self._added: Set[str] = set()
             self._skipped: Set[str] = set()
@@ -134,7 +136,10 @@ def _make_node_class():
             for name, type_name in table.PRESUBSCRIBED.items():
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
-            self._acker = Acker(self) if bus is None else None
+            # ready to be waited for once its per-sample subscriptions have matched a publisher
+            self._acker = None if bus is not None else Acker(
+                self, ready=lambda: [s.get_publisher_count() for t in PER_SAMPLE_TOPICS
+                                     if (s := self._subs.get(t)) is not None])
             self._diag = publisher_factory(self, bus)(DiagnosticArray, table.DIAGNOSTICS.name, profile(table.DIAGNOSTICS))
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
@@ -252,6 +257,8 @@ def _make_node_class():
                 return
             self._received += 1
             if name in PER_SAMPLE_TOPICS:
+                back = pub_ns < self._last_ns.get(name, 0)  # a restarted simulator: a new run
+                self._sample_counts[name] = 1 if back else self._sample_counts.get(name, 0) + 1
                 self._last_ns[name] = pub_ns
                 self._ack()
 
@@ -265,7 +272,8 @@ def _make_node_class():
                     return  # a sample topic with a publisher has nothing yet: nothing fully recorded
                 least = t_ns if least is None else min(least, t_ns)
             if least is not None:
-                self._acker.processed(least)
+                # the count of the topic with the fewest: a sample lost on any of them shows
+                self._acker.processed(least, min(self._sample_counts[t] for t in self._acking))
 
         def _flush(self) -> None:
             if self.error is None:

@@ -13,6 +13,7 @@ and stamp), and a dropped sample is published everywhere but on ``/gyro/gimbal``
 
 from __future__ import annotations
 
+import bisect
 import sys
 import time
 from typing import Any, Dict, List, Optional, Sequence
@@ -59,6 +60,9 @@ DRAIN_TIMEOUT_S = 2.0
 #: How long the samples wait, at most, for a new /gyro/gimbal_truth publisher to match the
 #: subscriptions the graph lists for it (one that never matches, e.g. transient local, does not hold the run), s.
 TRUTH_MATCH_TIMEOUT_S = 2.0
+#: Exit status of a run after which an acknowledging subscriber had not processed every sample
+#: it was sent (named in the log; :meth:`GyroSimNode.short_acknowledgers`).
+EXIT_SHORT = 3
 
 
 def config_yaml(values: Dict[str, Any]) -> str:
@@ -101,6 +105,8 @@ class GyroSimNode(Node):
         self.published = 0
         #: the last sample published on /gyro/gimbal (dropped ones are not): what acknowledgements can reach
         self.last_measured = 0
+        #: the samples dropped from /gyro/gimbal (ascending): what no acknowledger is short of
+        self._dropped: List[int] = []
         #: why the run ended early, if it did
         self.error: Optional[str] = None
         self.finished = Future()
@@ -115,7 +121,9 @@ class GyroSimNode(Node):
         self._truth_since: Optional[float] = None
         self._pub_axis = publisher(Vector3Stamped, topics.SPIN_AXIS.name, profile(topics.SPIN_AXIS))
         self._pub_config = publisher(String, topics.CONFIG.name, profile(topics.CONFIG))
-        self._acks = AckTracker(self)
+        self._acks = AckTracker(self, dt_ns=self.dt_s * 1e9, timeout_s=float(self.values["ack_timeout_s"]))
+        #: acknowledgers that fell short or were dropped, by name (set when the run is done; AckTracker.short)
+        self.short: Dict[str, Dict[str, Any]] = {}
 
         self._msg_clock = ClockMsg()
         self._msg_gimbal = JointState()
@@ -207,13 +215,18 @@ class GyroSimNode(Node):
         more than ``DATA_DEPTH - ack_window`` drops (at drop_probability <= 0.5: 2**-100 or less).
         """
         window = int(self.values["ack_window"])
-        slowest = self._acks.slowest_ns(self._stamp_ns(self.published))
+        published_ns = self._stamp_ns(self.published)
+        slowest = self._acks.slowest_ns(published_ns)
         if slowest is None:
             return BATCH
-        acked = int(round(slowest / (self.dt_s * 1e9)))
+        acked = self._acks.index(slowest)
         if acked >= self.last_measured:
             acked = self.published
-        return max(0, min(BATCH, acked + window - self.published))
+        allowed = max(0, min(BATCH, acked + window - self.published))
+        if allowed == 0:  # held back: name whom it waits for (once), drop a frozen one (ack_timeout_s)
+            need = min(self.published - window + 1, self.last_measured)
+            self._acks.hold(self._stamp_ns(need), published_ns)
+        return allowed
 
     def _stamp_ns(self, i: int) -> int:
         return sample_stamp_ns(i, self.dt_s)
@@ -253,7 +266,9 @@ class GyroSimNode(Node):
         matched to /gyro/gimbal, so that none of them misses the start."""
         need = int(self.values["wait_for_ackers"])
         ackers = len(self._acks.ackers())
-        if ackers >= need and self._pub_gimbal.get_subscription_count() >= ackers:
+        per_sample = {topics.CLOCK.name: self._pub_clock, topics.GIMBAL.name: self._pub_gimbal,
+                      topics.SPIN_AXIS.name: self._pub_axis}
+        if ackers >= need and self._acks.ready(per_sample):
             self._acks.begin()
             return True
         if not self._waiting_logged:
@@ -285,6 +300,8 @@ class GyroSimNode(Node):
             gimbal.velocity = velocities if self.values["publish_velocity"] else []
             self._pub_gimbal.publish(gimbal)
             self.last_measured = self.published
+        else:
+            self._dropped.append(self.published)
         if self._pub_truth is not None:
             truth = self._msg_truth
             to_time(t_ns, truth.header.stamp)
@@ -296,18 +313,33 @@ class GyroSimNode(Node):
     def _drain(self) -> None:
         """After the last sample: finish once every acknowledging subscriber has the last one
         measured (acknowledgements cannot name a sample dropped from /gyro/gimbal)."""
-        slowest = self._acks.slowest_ns(self._stamp_ns(self.published))
-        if slowest is None or slowest >= self._stamp_ns(self.last_measured):
-            # What the acks do not cover (the other topics' last samples, and
-            # non-acknowledging subscribers) must at least reach the readers'
-            # caches before this process and its writers go away.
-            deadline = time.monotonic() + DRAIN_TIMEOUT_S
-            pubs = (self._pub_clock, self._pub_gimbal, self._pub_truth, self._pub_axis, self._pub_config)
-            for pub in (p for p in pubs if p is not None):
-                pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
-            self.get_logger().info(
-                f"done: {self.published} samples ({self.published / self.samples_per_revolution:g} revolutions)")
-            self.finished.set_result(self.published)
+        published_ns = self._stamp_ns(self.published)
+        slowest = self._acks.slowest_ns(published_ns)
+        measured_ns = self._stamp_ns(self.last_measured)
+        if slowest is not None and slowest < measured_ns:
+            self._acks.hold(measured_ns, published_ns)
+            return
+        # What the acks do not cover (the other topics' last samples, and
+        # non-acknowledging subscribers) must at least reach the readers'
+        # caches before this process and its writers go away.
+        deadline = time.monotonic() + DRAIN_TIMEOUT_S
+        pubs = (self._pub_clock, self._pub_gimbal, self._pub_truth, self._pub_axis, self._pub_config)
+        for pub in (p for p in pubs if p is not None):
+            pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
+        self.get_logger().info(
+            f"done: {self.published} samples ({self.published / self.samples_per_revolution:g} revolutions)")
+        # a sample dropped by the sensor model never went out on /gyro/gimbal: nobody lacks it
+        self.short = self._acks.short(self.published, measured=self._measured_upto)
+        for name, gap in self.short.items():
+            if gap["short"]:
+                self.get_logger().error(self._acks.describe(name, gap))
+            else:  # dropped, then caught up from its queue
+                self.get_logger().warning(self._acks.describe(name, gap))
+        self.finished.set_result(self.published)
+
+    def _measured_upto(self, i: int) -> int:
+        """How many of samples 1..i went out on /gyro/gimbal (the sensor model drops some)."""
+        return i - bisect.bisect_right(self._dropped, i)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
@@ -348,6 +380,11 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     if node is not None and node.error:
         print(f"{parser.prog}: error: {node.error}", file=sys.stderr)
         raise SystemExit(1)
+    short = {name: gap for name, gap in (node.short if node is not None else {}).items() if gap["short"]}
+    if short:
+        print(f"{parser.prog}: error: acknowledging subscribers short: " + ", ".join(
+            f"{name} ({gap['short']} of {gap['expected']} samples)" for name, gap in short.items()), file=sys.stderr)
+        raise SystemExit(EXIT_SHORT)
 
 
 if __name__ == "__main__":

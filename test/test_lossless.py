@@ -1,0 +1,202 @@
+"""The lossless promise, tested where it broke: the start gate, the gap report, a frozen
+subscriber, a full disk.
+
+Real processes on this session's domain; the acknowledgers that misbehave on purpose are real
+rclpy nodes in the test process using the real :class:`gyro_sim.ros.flow.Acker`.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+from support import Collector, spin_until
+
+from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
+from gyro_sim.params import load_params_file, resolve
+from gyro_sim.resources import scenario_file
+from gyro_sim.ros.flow import Acker
+from gyro_sim.ros.qos import DATA_QOS
+from gyro_sim.ros.sim_node import EXIT_SHORT
+from gyro_sim.stamps import stamp_ns
+
+SIM = "gyro_sim.ros.sim_node"
+SPR = 90
+
+
+def _dt_s() -> float:
+    return sample_period_s(resolve(dict(load_params_file(scenario_file("moscow_stable")), samples_per_revolution=SPR)))
+
+
+def _sim(procs, ros_env, *params: str, name: str = "sim"):
+    args = ["--scenario", "moscow_stable", "--ros-args", "-p", f"samples_per_revolution:={SPR}"]
+    for p in params:
+        args += ["-p", p]
+    return procs.python(SIM, *args, name=name, env=ros_env)
+
+
+class ProbeAcker:
+    """An acknowledging subscriber in the test process: acks every sample except those in ``skip``."""
+
+    def __init__(self, node, subscribe: bool = True, skip=()):
+        self.node = node
+        self.acker = Acker(node)
+        self.stamps = []
+        self.skip = set(skip)
+        self.sub = None
+        if subscribe:
+            self.subscribe()
+
+    def subscribe(self) -> None:
+        from sensor_msgs.msg import JointState
+
+        self.sub = self.node.create_subscription(JointState, "/gyro/gimbal", self._on, DATA_QOS)
+
+    def _on(self, msg) -> None:
+        t = stamp_ns(msg.header.stamp)
+        self.stamps.append(t)
+        if len(self.stamps) not in self.skip:
+            self.acker.processed(t)
+
+
+def _spin_all(nodes, predicate, timeout: float, what: str) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor()
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+
+
+def test_the_run_waits_for_an_acknowledgers_reader_not_for_a_probes(rclpy_node, procs, ros_env):
+    """The 899-of-900: the start gate counted matched /gyro/gimbal readers, and a probe's reader
+    (here a plain collector in this process, in test_faults' stale-SHM test the test's own) stood
+    in for an acknowledger's that was not there yet.  The acknowledger then missed the first
+    samples and still acked the last one.  Here its reader comes 3 s after its ack publisher:
+    before the fix the run had started (and ended) by then; now it waits and loses nothing."""
+    import rclpy
+
+    probe = Collector(rclpy_node, __import__("sensor_msgs.msg", fromlist=["JointState"]).JointState,
+                      "/gyro/gimbal", DATA_QOS).messages
+    late_node = rclpy.create_node("lossless_late_reader")
+    try:
+        late = ProbeAcker(late_node, subscribe=False)
+        sim = _sim(procs, ros_env, "revolutions:=1", "wait_for_ackers:=1")
+        spin_until(rclpy_node, lambda: "acknowledging subscribers: /lossless_late_reader" in procs.log(sim), 40,
+                   "the simulator to see the late reader's acknowledgements")
+        # 3 s with the ack publisher up and the reader missing: the run must not start
+        end = time.monotonic() + 3.0
+        _spin_all([rclpy_node, late_node], lambda: time.monotonic() > end or bool(probe), 10, "3 s")
+        started_early = len(probe)
+        late.subscribe()
+        _spin_all([rclpy_node, late_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
+        assert started_early == 0, f"the run started without the acknowledger's reader ({started_early} samples)"
+        assert sim.returncode == 0, procs.log(sim)[-2000:]
+        assert late.stamps == [sample_stamp_ns(i, _dt_s()) for i in range(1, SPR + 1)]
+    finally:
+        late_node.destroy_node()
+
+
+def test_an_acknowledger_one_sample_short_is_named_with_its_count(rclpy_node, procs, ros_env):
+    """A subscriber that processed all but sample 17 acks the last stamp all the same; its count
+    gives it away: the simulator names it, with how many it lacks, and exits EXIT_SHORT.  The
+    other acknowledger of the same run, complete, is not named."""
+    import rclpy
+
+    full_node = rclpy.create_node("lossless_full")
+    skip_node = rclpy.create_node("lossless_skipper")
+    try:
+        full, skipper = ProbeAcker(full_node), ProbeAcker(skip_node, skip={17})
+        sim = _sim(procs, ros_env, "revolutions:=2", "wait_for_ackers:=2")
+        _spin_all([rclpy_node, full_node, skip_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
+        err = procs.log(sim)
+        assert sim.returncode == EXIT_SHORT, err[-2000:]
+        assert len(full.stamps) == len(skipper.stamps) == 2 * SPR  # both got everything; one did not process it
+        assert f"/lossless_skipper is short by 1 of {2 * SPR} samples (processed {2 * SPR - 1}" in err
+        assert "/lossless_full is short" not in err
+        assert f"gyro_sim: error: acknowledging subscribers short: /lossless_skipper (1 of {2 * SPR} samples)" in err
+    finally:
+        full_node.destroy_node()
+        skip_node.destroy_node()
+
+
+def _monitor_level(status_arrays) -> int:
+    for array in reversed(status_arrays):
+        for st in array.status:
+            if st.name == "gyro_monitor":
+                return st.level[0] if isinstance(st.level, bytes) else int(st.level)
+    return -1
+
+
+def _monitor_value(status_arrays, key: str) -> int:
+    for array in reversed(status_arrays):
+        for st in array.status:
+            if st.name == "gyro_monitor":
+                return int({kv.key: kv.value for kv in st.values}.get(key, 0))
+    return 0
+
+
+@pytest.mark.parametrize("timeout_s", [5.0, 0.0])
+def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, procs, ros_env, timeout_s):
+    """SIGSTOP on the monitor: the simulator says once whom it waits for.  With ack_timeout_s 5 it
+    drops the monitor after 5 s and goes on; SIGCONT takes it back from its next ack, and the
+    final report marks it dropped and short (it stayed frozen while more samples went out than
+    its queue keeps), as does the monitor's own /diagnostics (ERROR: a gap).  With 0 the simulator
+    waits as long as the monitor is frozen (6 s here, below the 20 s DDS lease after which the
+    monitor would leave the graph) and nothing is lost."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from support import keep_all_qos
+
+    diags = Collector(rclpy_node, DiagnosticArray, "/diagnostics", keep_all_qos()).messages
+    monitor = procs.python("gyro_sim.app.monitor", name="monitor", env=ros_env)
+    revs = 60
+    # paced at about 400 samples per wall second, so that the run outlasts the freeze
+    rtf = 400 * 86164.0905 / SPR
+    sim = _sim(procs, ros_env, f"revolutions:={revs}", "wait_for_ackers:=1", f"real_time_factor:={rtf}",
+               f"ack_timeout_s:={timeout_s}")
+    # under way: the estimator has taken samples (not only queued them before its configuration)
+    spin_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") > SPR, 60, "the monitor under way")
+    mark = len(procs.log(sim))
+    monitor.send_signal(signal.SIGSTOP)
+    try:
+        if timeout_s:
+            spin_until(rclpy_node, lambda: "dropping /gyro_monitor" in procs.log(sim)[mark:], 30, "the drop")
+            # it goes on without the monitor: 3.5 s more, about 1400 samples, more than the
+            # monitor's queue keeps, so the monitor will be short when it is taken back
+            end = time.monotonic() + 3.5
+        else:
+            spin_until(rclpy_node, lambda: "waiting for acknowledgements" in procs.log(sim)[mark:], 30,
+                       "the simulator to say whom it waits for")
+            end = time.monotonic() + 6.0
+        spin_until(rclpy_node, lambda: time.monotonic() > end, 10, "the freeze")
+        assert sim.poll() is None, "the run ended while the monitor was frozen: make it longer"
+        during = procs.log(sim)[mark:]
+    finally:
+        monitor.send_signal(signal.SIGCONT)
+    assert during.count("waiting for acknowledgements") == 1, during
+    assert "waiting for acknowledgements at sample" in during and "from: /gyro_monitor (acked sample" in during
+    spin_until(rclpy_node, lambda: sim.poll() is not None, 120, "the simulator to finish")
+    err = procs.log(sim)
+    total = revs * SPR
+    if timeout_s:
+        assert during.count("dropping /gyro_monitor") == 1, during
+        assert "/gyro_monitor acknowledges again" in err[mark:], err[-3000:]
+        assert sim.returncode == EXIT_SHORT, err[-3000:]
+        assert "/gyro_monitor is short by" in err and "dropped: no acknowledgement for 5 s" in err, err[-3000:]
+        # and the monitor itself says so: a gap in a live run is an ERROR on /diagnostics
+        spin_until(rclpy_node, lambda: _monitor_level(diags) == 2, 20, "the monitor's ERROR for the gap")
+        assert _monitor_value(diags, "missing_samples") > 0
+    else:
+        assert "dropping" not in during
+        assert sim.returncode == 0, err[-3000:]
+        spin_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") == total, 30,
+                   f"all {total} samples at the monitor")
+        assert "is short" not in err and "dropping" not in err
