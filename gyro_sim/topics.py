@@ -87,7 +87,8 @@ SPIN_AXIS = Topic("/gyro/spin_axis", "geometry_msgs/msg/Vector3Stamped", DATA, (
 CONFIG = Topic("/gyro/config", "std_msgs/msg/String", LATCHED, ("gyro_sim",),
                "YAML of the full parameter set, itself a ROS params file")
 ACK = Topic("/gyro/ack", "std_msgs/msg/Header", ACK_KIND, ("gyro_monitor", "gyro_record"),
-            "flow control: last sample fully handled (frame_id = node)")
+            "flow control: stamp = last sample fully handled, frame_id = `node|count` (samples processed "
+            "this run; `node|0` at stamp 0: ready)")
 CONE_ANGLE = Topic("/gyro/cone_angle", "std_msgs/msg/Float64", DATA, ("gyro_monitor",),
                    "instantaneous rho, rad (gyrocompass: distance to the attractor)")
 CONE_ANGLE_MEAN = Topic("/gyro/cone_angle_mean", "std_msgs/msg/Float64", DATA, ("gyro_monitor",),

@@ -33,6 +33,7 @@ from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.params import load_params_file, resolve
 from gyro_sim.recording import BagReader
 from gyro_sim.resources import scenario_file
+from gyro_sim.ros.sim_node import EXIT_SHORT
 
 RECORD = "gyro_sim.ros.record_node"
 MONITOR = "gyro_sim.app.monitor"
@@ -176,9 +177,16 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
         monitored, recorded = status.monitored(), status.recorded()
     else:
         # the simulator goes on without the victim, finishes and drains to the survivor
-        # (after SIGKILL once the victim's lease has expired: short_lease_env)
-        assert procs.wait(sim, 90) == 0, procs.log(sim)[-3000:]
-        assert f"done: {total} samples" in procs.log(sim), procs.log(sim)[-2000:]
+        # (after SIGKILL once the victim's lease has expired: short_lease_env), and names the
+        # victim short (exit EXIT_SHORT), unless the signal came after its last sample
+        code = procs.wait(sim, 90)
+        log = procs.log(sim)
+        assert f"done: {total} samples" in log, log[-2000:]
+        victim_name, survivor_name = (("/gyro_record", "/gyro_monitor") if victim == "record"
+                                      else ("/gyro_monitor", "/gyro_record"))
+        assert code in (0, EXIT_SHORT), log[-3000:]
+        assert (code == EXIT_SHORT) == (f"{victim_name} is short by" in log), log[-3000:]
+        assert f"{survivor_name} is short" not in log, log[-3000:]
         survivor = monitor if victim == "record" else recorder
         assert survivor.poll() is None
         if victim == "record":
@@ -191,7 +199,8 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
     for proc in others:
-        assert procs.wait(proc, 20) == 0, f"{proc.log_name} (seed {seed}):\n{procs.log(proc)[-3000:]}"
+        if proc is not sim:  # the simulator's exit status was checked above
+            assert procs.wait(proc, 20) == 0, f"{proc.log_name} (seed {seed}):\n{procs.log(proc)[-3000:]}"
         _no_traceback(procs, proc)
 
     if victim == "record" and sig == signal.SIGKILL:

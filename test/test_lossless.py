@@ -7,7 +7,10 @@ rclpy nodes in the test process using the real :class:`gyro_sim.ros.flow.Acker`.
 
 from __future__ import annotations
 
+import shutil
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -200,3 +203,57 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
         spin_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") == total, 30,
                    f"all {total} samples at the monitor")
         assert "is short" not in err and "dropping" not in err
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 1 MiB tmpfs at tmp_path/disk (we run as root here), unmounted afterwards."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    out = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], capture_output=True,
+                         text=True)
+    if out.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs: {out.stderr.strip() or out.returncode}")
+    try:
+        yield disk
+    finally:
+        if subprocess.run(["umount", str(disk)], capture_output=True).returncode != 0:
+            subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_full_disk_stops_the_recorder_cleanly_and_not_the_simulator(rclpy_node, procs, ros_env, tmp_path,
+                                                                       small_disk):
+    """The recorder writes to a 1 MiB tmpfs until it is full: one error line and a non-zero exit;
+    the simulator goes on once the recorder has left (it is not waited for any more), finishes,
+    and names the recorder short; the bag up to the last complete chunk is read by rosbags
+    (after gyro_record --recover on a copy, when the full disk left no metadata.yaml)."""
+    from rosbags.highlevel import AnyReader
+
+    bag = small_disk / "full"
+    recorder = procs.python("gyro_sim.ros.record_node", "-o", str(bag), "--compression", "none", name="record",
+                            env=ros_env)
+    revs = 100  # 9000 samples, about 3 MB uncompressed: three times the disk
+    sim = _sim(procs, ros_env, f"revolutions:={revs}", "wait_for_ackers:=1")
+    code = procs.wait(recorder, 120)
+    err = procs.log(recorder)
+    assert code == 1, err[-3000:]
+    errors = [line for line in err.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and errors[0].startswith("gyro_record: error: cannot write "), err[-3000:]
+    assert "No space left on device" in err, err[-3000:]
+    assert "Traceback" not in err
+    assert procs.wait(sim, 120) == EXIT_SHORT, procs.log(sim)[-3000:]
+    log = procs.log(sim)
+    assert f"done: {revs * SPR} samples" in log and "/gyro_record is short by" in log, log[-3000:]
+
+    copy = tmp_path / "copy" / "full"  # off the full disk, same name (metadata.yaml names the file)
+    shutil.copytree(bag, copy)
+    if not (copy / "metadata.yaml").exists():
+        out = subprocess.run([sys.executable, "-m", "gyro_sim.ros.record_node", "--recover", str(copy)],
+                             capture_output=True, text=True, timeout=60, env=ros_env)
+        assert out.returncode == 0, out.stderr
+    with AnyReader([copy]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/gyro/gimbal"]
+        stamps = [reader.deserialize(raw, c.msgtype).header.stamp for c, _t, raw in reader.messages(connections=conns)]
+    got = [s.sec * 1_000_000_000 + s.nanosec for s in stamps]
+    assert len(got) > SPR, len(got)
+    assert got == [sample_stamp_ns(i, _dt_s()) for i in range(1, len(got) + 1)]  # a gap-free prefix

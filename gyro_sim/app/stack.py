@@ -201,6 +201,9 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             "predicted": summary.get("predicted"),
             "samples_published": sim.published,
             "simulator_error": sim.error,
+            # acknowledgers in other processes (a gyro_monitor or gyro_record over DDS) that missed
+            # samples or were dropped (ack_timeout_s), by name; the in-process nodes need no acks
+            "short_acknowledgers": dict(sim.short),
             "samples_recorded": 0,
             "bag": None,
             "message": summary.get("message"),
@@ -262,6 +265,9 @@ def format_table(r: StackResult) -> str:
     rows.append(("revolutions", str(r["revolutions"])))
     rows.append(("samples published / monitored / recorded",
                  f"{r['samples_published']} / {r.get('samples_monitored', '--')} / {r['samples_recorded']}"))
+    for name, gap in (r.get("short_acknowledgers") or {}).items():
+        rows.append((f"short: {name}", f"{gap['short']} of {gap['expected']} samples"
+                     + (f" (dropped: {gap['dropped']})" if gap.get("dropped") else "")))
     rows.append(("bag", r.get("bag") or "(not recorded)"))
     if r.get("figure"):
         rows.append(("figure", r["figure"]))
@@ -321,6 +327,12 @@ def _main_body(args, ros: Sequence[str]) -> int:
         print(json.dumps(json_safe(result), indent=2, allow_nan=False))
     else:
         print(format_table(result))
+    from gyro_sim.ros.sim_node import EXIT_SHORT, short_error
+
+    error = short_error(result["short_acknowledgers"])
+    if error:
+        print(f"gyro_stack: error: {error}", file=sys.stderr)
+        return EXIT_SHORT
     return 0
 
 

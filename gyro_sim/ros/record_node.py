@@ -252,8 +252,8 @@ def _make_node_class():
             try:
                 self.writer.write(name, data, log_ns, pub_ns)
             except BagError as exc:
+                # ends the recording; whoever runs the recorder prints it, once (gyro_record: error: ...)
                 self.error = str(exc)
-                self.get_logger().error(self.error)
                 return
             self._received += 1
             if name in PER_SAMPLE_TOPICS:
@@ -280,8 +280,7 @@ def _make_node_class():
                 try:
                     self.writer.flush_due()
                 except BagError as exc:
-                    self.error = str(exc)
-                    self.get_logger().error(self.error)
+                    self.error = str(exc)  # printed once by whoever runs the recorder
 
         def _publish_diagnostics(self) -> None:
             DiagnosticArray, DiagnosticStatus, KeyValue = self._diag_types

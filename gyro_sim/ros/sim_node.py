@@ -47,7 +47,7 @@ from gyro_sim.ros.qos import profile
 from gyro_sim.ros.spinning import spin_until_done, teardown
 from gyro_sim.stamps import to_time
 
-__all__ = ["GyroSimNode", "main", "config_yaml"]
+__all__ = ["GyroSimNode", "main", "config_yaml", "short_error", "EXIT_SHORT"]
 
 
 #: Samples published per timer callback at most, so that acknowledgements
@@ -342,6 +342,17 @@ class GyroSimNode(Node):
         return i - bisect.bisect_right(self._dropped, i)
 
 
+def short_error(short: Dict[str, Dict[str, Any]]) -> Optional[str]:
+    """The one-line error for a run after which acknowledgers were short (None if none was):
+    what the simulator and gyro_stack print before exiting :data:`EXIT_SHORT`.  One that was
+    dropped but caught up from its queue is in the report, not in the error."""
+    short = {name: gap for name, gap in short.items() if gap["short"]}
+    if not short:
+        return None
+    return "acknowledging subscribers short: " + ", ".join(
+        f"{name} ({gap['short']} of {gap['expected']} samples)" for name, gap in short.items())
+
+
 def main(argv: Optional[Sequence[str]] = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     own, ros = ros_args_split(argv)
@@ -380,10 +391,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     if node is not None and node.error:
         print(f"{parser.prog}: error: {node.error}", file=sys.stderr)
         raise SystemExit(1)
-    short = {name: gap for name, gap in (node.short if node is not None else {}).items() if gap["short"]}
-    if short:
-        print(f"{parser.prog}: error: acknowledging subscribers short: " + ", ".join(
-            f"{name} ({gap['short']} of {gap['expected']} samples)" for name, gap in short.items()), file=sys.stderr)
+    error = short_error(node.short) if node is not None else None
+    if error:
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
         raise SystemExit(EXIT_SHORT)
 
 
