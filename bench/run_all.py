@@ -37,6 +37,8 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_data_only.py": ([], ["--revolutions", "20", "100"], "table"),
 }
 TIMEOUT_S = 1200
+#: run only when named with --only: bench_soak.py starts CPU hogs of its own and takes minutes
+OPT_IN = frozenset({"bench_soak.py"})
 
 _NUMBER = re.compile(r"^-?[\d,]*\.?\d+(?:[eE][+-]?\d+)?x?%?$")
 
@@ -121,6 +123,8 @@ def main() -> None:
     scripts = sorted(p for p in BENCH.glob("bench_*.py"))
     if args.only:
         scripts = [p for p in scripts if p.stem.replace("bench_", "") in args.only or p.name in args.only]
+    else:
+        scripts = [p for p in scripts if p.name not in OPT_IN]
     rows: List[Dict] = []
     failed = []
     for script in scripts:
