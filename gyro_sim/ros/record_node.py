@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Set
+from typing import Callable, Deque, Dict, List, Optional, Sequence, Set
 
 from gyro_sim import topics as table
 from gyro_sim.cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
@@ -128,6 +129,8 @@ def _make_node_class():
             self._last_ns: Dict[str, int] = {}
             #: per-sample messages written per topic in this run (from 1 again when its stamps go back)
             self._sample_counts: Dict[str, int] = {}
+            #: per topic, the stamps written that are later than the last acknowledged one
+            self._unacked: Dict[str, Deque[int]] = {}
             self._acking: Set[str] = set()
             self._added: Set[str] = set()
             self._skipped: Set[str] = set()
@@ -259,6 +262,10 @@ def _make_node_class():
             if name in PER_SAMPLE_TOPICS:
                 back = pub_ns < self._last_ns.get(name, 0)  # a restarted simulator: a new run
                 self._sample_counts[name] = 1 if back else self._sample_counts.get(name, 0) + 1
+                unacked = self._unacked.setdefault(name, deque())
+                if back:
+                    unacked.clear()
+                unacked.append(pub_ns)
                 self._last_ns[name] = pub_ns
                 self._ack()
 
@@ -272,8 +279,16 @@ def _make_node_class():
                     return  # a sample topic with a publisher has nothing yet: nothing fully recorded
                 least = t_ns if least is None else min(least, t_ns)
             if least is not None:
-                # the count of the topic with the fewest: a sample lost on any of them shows
-                self._acker.processed(least, min(self._sample_counts[t] for t in self._acking))
+                # Per topic, the messages up to the acknowledged stamp; the least of these counts
+                # goes with it, so that a sample lost on any topic shows, and the count matches the
+                # stamp even when the topics are at different samples (or started at different ones)
+                counts = []
+                for t in self._acking:
+                    unacked = self._unacked[t]
+                    while unacked and unacked[0] <= least:
+                        unacked.popleft()
+                    counts.append(self._sample_counts[t] - len(unacked))
+                self._acker.processed(least, min(counts))
 
         def _flush(self) -> None:
             if self.error is None:
