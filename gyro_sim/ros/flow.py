@@ -244,8 +244,11 @@ class AckTracker:
         now = time.monotonic_ns()
         self._last_seen_ns[name] = now
         st = self._state.setdefault(name, AckerState())
-        if t_ns == 0:  # "ready": nothing of this run yet
-            st.acked_ns, st.count, st.ready, st.progress_ns = None, 0, True, now
+        if t_ns == 0:  # "ready": its readers have matched a (new) publisher
+            # Its acks, not this, say how far it is: a recorder says it again mid-run when a topic
+            # gains a publisher (/gyro/gimbal_truth); an ack from an earlier run counts as nothing
+            # anyway (later than what was published, see slowest_ns).
+            st.ready, st.progress_ns = True, now
             return
         if st.acked_ns is None and self._dt_ns and self._founding is not None and name not in self._founding:
             # a late joiner is judged from its first ack on (it was not waited for before)

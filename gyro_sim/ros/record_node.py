@@ -139,10 +139,10 @@ def _make_node_class():
             for name, type_name in table.PRESUBSCRIBED.items():
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
-            # ready to be waited for once its per-sample subscriptions have matched a publisher
+            # ready to be waited for once the per-sample topics it acknowledges over (those with a
+            # publisher on the graph) have matched one in each of its subscriptions
             self._acker = None if bus is not None else Acker(
-                self, ready=lambda: [s.get_publisher_count() for t in PER_SAMPLE_TOPICS
-                                     if (s := self._subs.get(t)) is not None])
+                self, ready=lambda: [self._subs[t].get_publisher_count() for t in self._acking] or [0])
             self._diag = publisher_factory(self, bus)(DiagnosticArray, table.DIAGNOSTICS.name, profile(table.DIAGNOSTICS))
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
