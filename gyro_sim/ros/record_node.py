@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence, Set
+from typing import Callable, Deque, Dict, List, Optional, Sequence, Set
 
 from gyro_sim import topics as table
 from gyro_sim.cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
@@ -126,6 +127,10 @@ def _make_node_class():
             self._reliable: Dict[str, bool] = {}
             self._stamped: Dict[str, bool] = {}
             self._last_ns: Dict[str, int] = {}
+            #: per-sample messages written per topic in this run (from 1 again when its stamps go back)
+            self._sample_counts: Dict[str, int] = {}
+            #: per topic, the stamps written that are later than the last acknowledged one
+            self._unacked: Dict[str, Deque[int]] = {}
             self._acking: Set[str] = set()
             self._added: Set[str] = set()
             self._skipped: Set[str] = set()
@@ -134,7 +139,10 @@ def _make_node_class():
             for name, type_name in table.PRESUBSCRIBED.items():
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
-            self._acker = Acker(self) if bus is None else None
+            # ready to be waited for once the per-sample topics it acknowledges over (those with a
+            # publisher on the graph) have matched one in each of its subscriptions
+            self._acker = None if bus is not None else Acker(
+                self, ready=lambda: [self._subs[t].get_publisher_count() for t in self._acking] or [0])
             self._diag = publisher_factory(self, bus)(DiagnosticArray, table.DIAGNOSTICS.name, profile(table.DIAGNOSTICS))
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
@@ -247,11 +255,17 @@ def _make_node_class():
             try:
                 self.writer.write(name, data, log_ns, pub_ns)
             except BagError as exc:
+                # ends the recording; whoever runs the recorder prints it, once (gyro_record: error: ...)
                 self.error = str(exc)
-                self.get_logger().error(self.error)
                 return
             self._received += 1
             if name in PER_SAMPLE_TOPICS:
+                back = pub_ns < self._last_ns.get(name, 0)  # a restarted simulator: a new run
+                self._sample_counts[name] = 1 if back else self._sample_counts.get(name, 0) + 1
+                unacked = self._unacked.setdefault(name, deque())
+                if back:
+                    unacked.clear()
+                unacked.append(pub_ns)
                 self._last_ns[name] = pub_ns
                 self._ack()
 
@@ -265,15 +279,23 @@ def _make_node_class():
                     return  # a sample topic with a publisher has nothing yet: nothing fully recorded
                 least = t_ns if least is None else min(least, t_ns)
             if least is not None:
-                self._acker.processed(least)
+                # Per topic, the messages up to the acknowledged stamp; the least of these counts
+                # goes with it, so that a sample lost on any topic shows, and the count matches the
+                # stamp even when the topics are at different samples (or started at different ones)
+                counts = []
+                for t in self._acking:
+                    unacked = self._unacked[t]
+                    while unacked and unacked[0] <= least:
+                        unacked.popleft()
+                    counts.append(self._sample_counts[t] - len(unacked))
+                self._acker.processed(least, min(counts))
 
         def _flush(self) -> None:
             if self.error is None:
                 try:
                     self.writer.flush_due()
                 except BagError as exc:
-                    self.error = str(exc)
-                    self.get_logger().error(self.error)
+                    self.error = str(exc)  # printed once by whoever runs the recorder
 
         def _publish_diagnostics(self) -> None:
             DiagnosticArray, DiagnosticStatus, KeyValue = self._diag_types
