@@ -17,7 +17,8 @@ import numpy as np
 
 from gyro_sim.theory import FirstOrderCycle
 
-__all__ = ["ReturnMapFit", "fit_return_map", "identify_drift_rows", "Identification", "LeastSquares", "SpiralFit", "fit_spiral", "FLAT_MU"]
+__all__ = ["ReturnMapFit", "fit_return_map", "identify_drift_rows", "Identification", "LeastSquares", "SpiralFit",
+           "fit_spiral", "FLAT_MU"]
 
 TWO_PI = 2.0 * math.pi
 #: Below this spread of the section values the return map is flat noise:

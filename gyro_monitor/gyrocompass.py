@@ -220,7 +220,8 @@ class GyrocompassEstimator:
             assert att is not None
             where = f"{att.name} ({att.alpha_deg:.3f}, {att.beta_deg:.3f}) deg"
             if state == "CONVERGED":
-                message = f"converged to {where}: within {self.tolerance_deg:g} deg for {self._held_revolutions():.2f} revolutions"
+                message = (f"converged to {where}: within {self.tolerance_deg:g} deg for "
+                           f"{self._held_revolutions():.2f} revolutions")
             elif state == "HOLDING":
                 message = (f"within {self.tolerance_deg:g} deg of {where} for {self._held_revolutions():.2f} "
                            f"of {self.hold_revolutions:g} revolutions")

@@ -20,7 +20,8 @@ from .errors import GyroSimError
 from .params import SIM_NODE, USE_SIM_TIME, ParamSpec, load_params_file
 from .resources import scenario_file
 
-__all__ = ["json_safe", "check_params_files", "stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values", "params_path", "run", "fail", "ros_args_split"]
+__all__ = ["json_safe", "check_params_files", "stop_signals", "ArgumentParser", "add_scenario_args", "scenario_values",
+           "params_path", "run", "fail", "ros_args_split"]
 
 EXIT_USAGE = 2
 

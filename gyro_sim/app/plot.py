@@ -701,7 +701,8 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
     """
     values = resolve(dict(values))
     if values["model"] != "gyrocompass":
-        raise ParamsError(f"the phase portrait is of the gyrocompass (model gyrocompass), not model {values['model']!r}")
+        raise ParamsError(f"the phase portrait is of the gyrocompass (model gyrocompass), "
+                          f"not model {values['model']!r}")
     p = compass_params(values)
     recorded = None
     if bag_dir is not None:

@@ -131,7 +131,8 @@ def format_esg(params: EsgParams, earth_rate: float) -> str:
         lines.append("  no cycle in (-1, 1)")
     lines += ["", "Full model: fixed points of the return map on the section sigma = 0"]
     if ex:
-        lines.append(f"  {'section rho':>11} {'mean rho':>9} {'period':>9} {'period':>8} {'P_(mu)':>9}".replace("_", "'"))
+        header = f"  {'section rho':>11} {'mean rho':>9} {'period':>9} {'period':>8} {'P_(mu)':>9}"
+        lines.append(header.replace("_", "'"))
         lines.append(f"  {'[deg]':>11} {'[deg]':>9} {'[tau]':>9} {'[h]':>8}")
         for c in ex:
             hours = c.period_tau / earth_rate / 3600.0
@@ -144,7 +145,8 @@ def format_esg(params: EsgParams, earth_rate: float) -> str:
         for c in ex:
             mate = _pair(c, fo)
             if mate is None:
-                lines.append(f"  {_stability(c.stable):>8} cycle at {c.mean_rho_deg:.4f} deg: no first-order counterpart")
+                lines.append(f"  {_stability(c.stable):>8} cycle at {c.mean_rho_deg:.4f} deg: "
+                             "no first-order counterpart")
             else:
                 lines.append(f"  {_stability(c.stable):>8} cycle: {c.mean_rho_deg:.4f} - {mate.rho_deg:.4f} "
                              f"= {c.mean_rho_deg - mate.rho_deg:+.4f} deg")

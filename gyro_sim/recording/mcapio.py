@@ -196,7 +196,8 @@ def summary_tail(
     # The summary CRC covers the summary and the footer's fields before the CRC itself.
     footer_prefix = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
     summary_crc = zlib.crc32(footer_prefix, zlib.crc32(summary)) if crc else 0
-    footer = record_bytes(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=summary_crc))
+    footer = record_bytes(Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+                                 summary_crc=summary_crc))
     return data_end + summary + footer + MAGIC
 
 

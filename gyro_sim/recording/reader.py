@@ -138,7 +138,8 @@ class BagReader:
                 if isinstance(item, _Loose):
                     if item.channel_id in keep:
                         topic, type_name = names[item.channel_id]
-                        yield BagMessage(topic, type_name, bytes(f.view[item.start : item.end]), item.log_ns, item.pub_ns)
+                        data = bytes(f.view[item.start : item.end])
+                        yield BagMessage(topic, type_name, data, item.log_ns, item.pub_ns)
                     yielded += 1
                     continue
                 try:
@@ -210,9 +211,11 @@ class BagReader:
             return paths
         self.metadata = load_metadata(self.path)
         if self.metadata.storage_identifier != "mcap":
-            raise BagError(f"{meta}: storage_identifier is {self.metadata.storage_identifier!r}; only mcap is supported")
+            raise BagError(f"{meta}: storage_identifier is {self.metadata.storage_identifier!r}; "
+                           "only mcap is supported")
         if self.metadata.compression_mode not in ("", "none", "NONE"):
-            raise BagError(f"{meta}: compression_mode {self.metadata.compression_mode!r} (whole-file compression) is not supported")
+            raise BagError(f"{meta}: compression_mode {self.metadata.compression_mode!r} "
+                           "(whole-file compression) is not supported")
         if not self.metadata.relative_file_paths:
             raise BagError(f"{meta}: relative_file_paths is empty")
         paths = [self.path / Path(p).name for p in self.metadata.relative_file_paths]
@@ -290,7 +293,8 @@ class BagReader:
         f.counts = dict(f.statistics.channel_message_counts)
         for ci in sorted(parts.chunks, key=lambda c: c.chunk_start_offset):
             if not (8 <= ci.chunk_start_offset and ci.chunk_start_offset + ci.chunk_length <= de):
-                raise BagError(f"{path}: a chunk index points outside the data section (offset {ci.chunk_start_offset})")
+                raise BagError(f"{path}: a chunk index points outside the data section "
+                               f"(offset {ci.chunk_start_offset})")
             if ci.uncompressed_size > mcapio.MAX_CHUNK_BYTES:
                 raise BagError(f"{path}: chunk at offset {ci.chunk_start_offset} claims {ci.uncompressed_size} bytes")
             f.items.append(ci.chunk_start_offset)
@@ -343,7 +347,9 @@ class BagReader:
             body = pos + 9
             if length > n - body:
                 what = "cut off" if opcode in _KNOWN_OPCODES else "corrupt record framing"
-                self.problems.append(f"{path}: {what} at offset {pos} ({Opcode(opcode).name if opcode in _KNOWN_OPCODES else f'opcode {opcode}'} record of {length} bytes; {n - body} left)")
+                kind = Opcode(opcode).name if opcode in _KNOWN_OPCODES else f"opcode {opcode}"
+                self.problems.append(f"{path}: {what} at offset {pos} "
+                                     f"({kind} record of {length} bytes; {n - body} left)")
                 if strict:
                     raise BagError(self.problems[-1])
                 break
@@ -492,7 +498,8 @@ class BagReader:
             for t in meta.topics:
                 have = counts.get(t.name, 0)
                 if t.name in found and found[t.name].type != t.type:
-                    raise BagError(f"{where}: {t.name} is {t.type} but {self._files[0].path.name} records {found[t.name].type}")
+                    raise BagError(f"{where}: {t.name} is {t.type} but {self._files[0].path.name} "
+                                   f"records {found[t.name].type}")
                 if have != t.message_count:
                     raise BagError(
                         f"{where}: says {t.message_count} messages on {t.name}, the storage file has {have}"

@@ -304,7 +304,8 @@ class BagWriter:
                 os.close(self._fd)
                 self._fd = None
         if self._error is not None:
-            raise BagError(f"{self._error}; the file keeps {info.message_count} messages (gyro_record --recover {self.path})")
+            raise BagError(f"{self._error}; the file keeps {info.message_count} messages "
+                           f"(gyro_record --recover {self.path})")
         return info
 
     # --- internals ----------------------------------------------------------------------------
@@ -438,7 +439,8 @@ def closing_bytes(
     ``serialized_metadata``), DataEnd, summary, footer.  ``offset``/``data_crc``: where
     the data section stands so far."""
     meta_offset = offset + len(prefix)
-    meta = mcapio.record_bytes(Metadata(name="rosbag2", metadata={"serialized_metadata": dump_serialized_metadata(info)}))
+    meta = mcapio.record_bytes(Metadata(name="rosbag2",
+                                        metadata={"serialized_metadata": dump_serialized_metadata(info)}))
     head = prefix + meta
     stats = Statistics(
         message_count=info.message_count,

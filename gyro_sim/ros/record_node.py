@@ -40,7 +40,8 @@ from gyro_sim.recording.writer import BagWriter
 from gyro_sim.ros.messages import message_class, type_name_of
 from gyro_sim.ros.spinning import teardown
 
-__all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]
+# Recorder comes from the module's __getattr__ (built on first use: it needs rclpy)
+__all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]  # noqa: F822
 
 PROG = "gyro_record"
 DEFAULT_TOPICS = (table.CLOCK.name, table.DIAGNOSTICS.name)
@@ -135,7 +136,8 @@ def _make_node_class():
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
             self._acker = Acker(self) if bus is None else None
-            self._diag = publisher_factory(self, bus)(DiagnosticArray, table.DIAGNOSTICS.name, profile(table.DIAGNOSTICS))
+            self._diag = publisher_factory(self, bus)(DiagnosticArray, table.DIAGNOSTICS.name,
+                                                      profile(table.DIAGNOSTICS))
             self._diag_types = (DiagnosticArray, DiagnosticStatus, KeyValue)
             self.create_timer(GRAPH_PERIOD_S, self._poll_graph, clock=steady)
             self.create_timer(FLUSH_PERIOD_S, self._flush, clock=steady)

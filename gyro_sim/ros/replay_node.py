@@ -79,10 +79,11 @@ def _open(args) -> BagReader:
         if args.topics:
             missing = [t for t in args.topics if t not in reader.topics]
             if missing:
-                raise BagError(f"{args.bag}: no topic {', '.join(missing)} in the bag (it has {', '.join(reader.topics)})")
+                raise BagError(f"{args.bag}: no topic {', '.join(missing)} in the bag "
+                               f"(it has {', '.join(reader.topics)})")
         if args.salvage and reader.problems:
-            print(f"{PROG}: salvaging {args.bag}: {reader.message_count} intact messages; " + "; ".join(reader.problems),
-                  file=sys.stderr)
+            print(f"{PROG}: salvaging {args.bag}: {reader.message_count} intact messages; "
+                  + "; ".join(reader.problems), file=sys.stderr)
     except BaseException:
         reader.close()
         raise

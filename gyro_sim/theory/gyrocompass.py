@@ -340,7 +340,8 @@ def equator_saddles(p: CompassParams) -> List[Tuple[float, float]]:
 
 
 def period_north_s(p: CompassParams) -> float:
-    """Undamped period about north, s (seed 002 after (7)): ``2 pi / sqrt((Gamma w' + k) w' / Gamma)``; inf at the pole."""
+    """Undamped period about north, s (seed 002 after (7)): ``2 pi / sqrt((Gamma w' + k) w' / Gamma)``;
+    inf at the pole."""
     x = (p.gamma * p.omega_h + p.k) * p.omega_h / p.gamma
     return 2.0 * math.pi / math.sqrt(x) if x > 0.0 else math.inf
 
