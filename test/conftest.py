@@ -1,14 +1,23 @@
-"""Test isolation for everything that talks DDS.
+"""Test isolation for everything that talks DDS, and the tiers of the suite.
 
 Each pytest process claims a ROS domain of its own (an flock on a file per
 domain id, so two copies of the suite on one machine never share one),
 discovers on localhost only, and at the end removes the Fast DDS
 shared-memory files that it created and that no live process holds.
+
+Tiers (pytest.ini): a test that starts DDS or any subprocess carries the
+``ros`` marker, so ``pytest -m "not ros"`` is the quick tier.  Tests using
+the fixtures that start DDS or processes (:data:`ROS_FIXTURES`) are marked
+here; a test that starts either without the marker fails loudly (the guard
+below), so a new test cannot slip into the quick tier by mistake.  The one
+subprocess the quick tier allows is ruff, in tests marked ``lint``.
 """
 
 from __future__ import annotations
 
 import os
+import random
+import subprocess
 import sys
 from pathlib import Path
 
@@ -22,13 +31,105 @@ DOMAIN = support.claim_domain()
 os.environ.update(support.ros_env(DOMAIN))
 _SHM_BEFORE = support.shm_files()
 
+# The fixtures (below) that start DDS in this process or hand out processes and their environment.
+ROS_FIXTURES = frozenset({"ros_env", "rclpy_node", "procs"})
+
 
 def pytest_report_header(config):
     return f"ROS_DOMAIN_ID={DOMAIN} (claimed), discovery LOCALHOST, rmw {os.environ['RMW_IMPLEMENTATION']}"
 
 
+def pytest_collection_modifyitems(config, items):
+    """Mark ``ros`` every test that uses a fixture of :data:`ROS_FIXTURES` (directly or through another fixture)."""
+    for item in items:
+        if ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.ros)
+
+
 def pytest_sessionfinish(session, exitstatus):
     support.remove_stale_shm(created_after=_SHM_BEFORE)
+
+
+class TierError(AssertionError):
+    """A test outside the ``ros`` tier started DDS or a subprocess."""
+
+
+def _is_ruff(args) -> bool:
+    argv = [args] if isinstance(args, (str, bytes, os.PathLike)) else list(args)
+    return bool(argv) and Path(os.fsdecode(argv[0])).name == "ruff"
+
+
+class _TierGuard:
+    """While installed, starting a process or initialising an rclpy context raises :class:`TierError`.
+
+    Installed around a whole test outside the ``ros`` tier, its setup and teardown included, so that
+    module- and session-scoped fixtures the test is the first to need are caught as well.
+    """
+
+    _OS_CALLS = ("system", "fork", "forkpty", "posix_spawn", "posix_spawnp")
+
+    def __init__(self, item: pytest.Item):
+        self.nodeid = item.nodeid
+        self.allow_ruff = item.get_closest_marker("lint") is not None
+        self.saved: list = []
+
+    def refuse(self, what: str):
+        raise TierError(f"{self.nodeid} {what} but is not marked 'ros': mark it @pytest.mark.ros (pytest.ini, "
+                        f"test/conftest.py) so that `pytest -m \"not ros\"` stays free of DDS and subprocesses")
+
+    def _patch(self, owner, name: str, replacement) -> None:
+        self.saved.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, replacement)
+
+    def install(self) -> None:
+        guard = self
+        execute_child = subprocess.Popen._execute_child
+
+        def guarded_execute_child(popen, args, *rest, **kw):
+            if not (guard.allow_ruff and _is_ruff(args)):
+                guard.refuse(f"started a subprocess {args!r}")
+            return execute_child(popen, args, *rest, **kw)
+
+        self._patch(subprocess.Popen, "_execute_child", guarded_execute_child)
+        for name in self._OS_CALLS:
+            if hasattr(os, name):
+                self._patch(os, name, lambda *a, _n=name, **k: guard.refuse(f"called os.{_n}"))
+        try:
+            from rclpy.context import Context
+        except ImportError:  # no rclpy here: nothing to initialise
+            return
+        self._patch(Context, "init", lambda context, *a, **k: guard.refuse("initialised an rclpy context"))
+
+    def uninstall(self) -> None:
+        while self.saved:
+            owner, name, original = self.saved.pop()
+            setattr(owner, name, original)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if item.get_closest_marker("ros") is not None:
+        return (yield)
+    guard = _TierGuard(item)
+    guard.install()
+    try:
+        return (yield)
+    finally:
+        guard.uninstall()
+
+
+@pytest.fixture
+def rng(request) -> random.Random:
+    """A random generator for a test's random moments, seeded from ``$GYRO_TEST_SEED`` if set, else afresh.
+
+    The seed is in ``rng.seed_value`` (for the test's own messages) and in the report of a failure
+    ("Captured seed"), with the environment setting that replays it.
+    """
+    seed = support.random_seed()
+    request.node.add_report_section("setup", "seed", f"{support.SEED_ENV}={seed}  (set it to replay this test)")
+    generator = random.Random(seed)
+    generator.seed_value = seed  # type: ignore[attr-defined]
+    return generator
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 REPO = Path(__file__).resolve().parent.parent
 _LOCK_DIR = Path("/tmp/gyro_sim_test_domains")
@@ -132,12 +132,13 @@ class ProcessGroup:
                 proc.wait()
 
 
-def keep_all_qos():
-    """Reliable, keep-all, volatile: a probe that must see every message of a stream."""
+def keep_all_qos(latched: bool = False):
+    """Reliable, keep-all: a probe that must see every message of a stream; ``latched``
+    (transient local) for one that must also get every change of a latched topic, not only the last."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
 class Collector:
@@ -157,6 +158,58 @@ def spin_until(node, predicate: Callable[[], bool], timeout: float, what: str = 
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         rclpy.spin_once(node, timeout_sec=0.05)
+
+
+#: the environment variable that fixes the seed of the tests' random moments (conftest's ``rng``)
+SEED_ENV = "GYRO_TEST_SEED"
+
+
+def random_seed() -> int:
+    """``$GYRO_TEST_SEED`` if set (to replay a failure), else a fresh 32-bit seed."""
+    text = os.environ.get(SEED_ENV, "").strip()
+    if not text:
+        return int.from_bytes(os.urandom(4), "little")
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise ValueError(f"{SEED_ENV} must be an integer, got {text!r}") from None
+
+
+def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
+    """The simulator's full parameter set for scenario file ``name`` (and ``overrides``), as the node resolves it."""
+    from gyro_sim.params import load_params_file, resolve
+    from gyro_sim.resources import scenario_file
+
+    values = dict(load_params_file(scenario_file(name)))
+    values.update(overrides)
+    return resolve(values)
+
+
+def poll_until(predicate: Callable[[], bool], timeout: float, what: str = "condition", interval: float = 0.02) -> None:
+    """Poll ``predicate()`` (no ROS spinning) until it holds; fail with ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(interval)
+
+
+def set_parameters(node, client, **params: Any) -> list:
+    """``ros2 param set`` through an rclpy AsyncParameterClient: the SetParametersResult of each, in order."""
+    from rclpy.parameter import Parameter
+
+    future = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
+    spin_until(node, future.done, 10, f"set_parameters {params}")
+    return list(future.result().results)
+
+
+def get_parameters(node, client, *names: str) -> list:
+    """``ros2 param get`` through an rclpy AsyncParameterClient: the Python values, in order."""
+    from rclpy.parameter import parameter_value_to_python
+
+    future = client.get_parameters(list(names))
+    spin_until(node, future.done, 10, f"get_parameters {names}")
+    return [parameter_value_to_python(v) for v in future.result().values]
 
 
 def write_unsettled_params(path: Path, spr: int) -> Path:

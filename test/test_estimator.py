@@ -1,6 +1,6 @@
-"""The monitor's estimator on data from the real model, against MODEL.md's reference numbers.
+"""The monitor's estimator on data from the real model, against the reference numbers.
 
-Reference numbers (MODEL.md section 2, full-model cycles at phi = 55.8 deg):
+Reference numbers (test/reference.py, full-model cycles at phi = 55.8 deg):
 moscow_stable 38.347 deg (multiplier 0.774), moscow_body_torque 33.149 deg
 (first order 38.181), equatorial Fig. 2 curve 4 36.386 deg.  They are quoted
 to 3 decimals, so comparisons with them carry +-0.0005 deg on top of the
@@ -13,8 +13,10 @@ import math
 
 import numpy as np
 import pytest
+from estimator_support import cached_predict, run_estimator, samples
+from reference import EQUATORIAL_FIG2_4, MOSCOW_BODY_TORQUE, MOSCOW_REALISTIC, MOSCOW_STABLE
 from scipy.integrate import solve_ivp
-from test_estimator_support import cached_predict, run_estimator, samples, scenario
+from support import scenario
 
 from gyro_monitor.esg import EsgEstimator
 from gyro_monitor.estimators import make_estimator
@@ -150,7 +152,7 @@ def _linear_means(values, data):
 
 # -- acceptance on the scenarios ---------------------------------------------
 def test_moscow_stable_converges_to_the_exact_cycle():
-    """From rho0 = 60 deg: CONVERGED at MODEL.md's 38.347 deg, flagged within 3 revolutions
+    """From rho0 = 60 deg: CONVERGED at the reference's 38.347 deg, flagged within 3 revolutions
     of the first revolution mean inside the tolerance."""
     values = scenario("moscow_stable")
     est = EsgEstimator(values, {}, predictor=cached_predict)
@@ -161,23 +163,23 @@ def test_moscow_stable_converges_to_the_exact_cycle():
             first_converged = est.revolutions
     v = est.verdict()
     assert v.state == "CONVERGED" and v.converged and v.level == OK
-    assert v.values["rho_mean_deg"] == pytest.approx(38.347, abs=0.05)
+    assert v.values["rho_mean_deg"] == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=0.05)
     tol = est.options["tolerance_deg"]
     entered = next(r.index for r in est.history if abs(r.mean_rho_deg - v.values["exact_rho_deg"]) <= tol)
     assert first_converged is not None and first_converged <= entered + 3
-    # every later revolution stays converged; the exact theory agrees with MODEL.md
-    assert v.values["exact_rho_deg"] == pytest.approx(38.347, abs=5e-4)
-    assert v.values["first_order_rho_deg"] == pytest.approx(38.181, abs=5e-4)
-    assert v.values["first_order_gap_deg"] == pytest.approx(38.181 - 38.347, abs=1e-3)
-    # data-only multiplier against MODEL.md's return-map multiplier
-    assert v.values["data_only_multiplier"] == pytest.approx(0.774, abs=0.005)
+    # every later revolution stays converged; the exact theory agrees with the reference
+    assert v.values["exact_rho_deg"] == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
+    assert v.values["first_order_rho_deg"] == pytest.approx(MOSCOW_STABLE.first_order_rho_deg, abs=5e-4)
+    assert v.values["first_order_gap_deg"] == pytest.approx(MOSCOW_STABLE.first_order_gap_deg, abs=1e-3)
+    # data-only multiplier against the return map's
+    assert v.values["data_only_multiplier"] == pytest.approx(MOSCOW_STABLE.multiplier, abs=0.005)
     # the default configuration fits the full model too: on clean data it finds the nominal cycle
     fit = est.fitted
     assert fit.status == "ok" and fit.ci95_deg[0] - 1e-6 <= 38.34662 <= fit.ci95_deg[1] + 1e-6
     assert fit.multiplier == pytest.approx(0.7737, abs=1e-4) and fit.torques["m21"] == pytest.approx(0.1, abs=1e-6)
     assert v.values["judged_against"] == "nominal" and v.values["eta_revolutions"] == 0.0
-    # revolutions last longer than 2 pi: MODEL.md's period 6.2976 (approached from above)
-    assert v.values["revolution_period_tau"] == pytest.approx(6.2976, abs=2e-4)
+    # revolutions last longer than 2 pi: the cycle's period 6.2976 (approached from above)
+    assert v.values["revolution_period_tau"] == pytest.approx(MOSCOW_STABLE.period_tau, abs=2e-4)
 
 
 def test_moscow_stable_data_only_prediction_from_the_first_revolutions():
@@ -205,9 +207,9 @@ def test_body_torque_cycle_is_far_from_first_order():
     est = run_estimator(values, samples(values, 50))
     v = est.verdict()
     assert v.state == "CONVERGED"
-    assert v.values["rho_mean_deg"] == pytest.approx(33.149, abs=0.05)
-    assert v.values["first_order_rho_deg"] == pytest.approx(38.181, abs=5e-4)
-    assert v.values["first_order_gap_deg"] == pytest.approx(38.181 - 33.149, abs=2e-3)
+    assert v.values["rho_mean_deg"] == pytest.approx(MOSCOW_BODY_TORQUE.mean_rho_deg, abs=0.05)
+    assert v.values["first_order_rho_deg"] == pytest.approx(MOSCOW_BODY_TORQUE.first_order_rho_deg, abs=5e-4)
+    assert v.values["first_order_gap_deg"] == pytest.approx(MOSCOW_BODY_TORQUE.first_order_gap_deg, abs=2e-3)
     assert "first order 38.181 deg is +5.032 deg off the exact cycle" in v.message
 
 
@@ -261,10 +263,10 @@ def test_equatorial_fig2_4_converges_to_exact_stable_cycle():
     est = run_estimator(values, samples(values, 16))
     v = est.verdict()
     assert v.state == "CONVERGED"
-    assert v.values["exact_rho_deg"] == pytest.approx(36.386, abs=5e-4)
-    assert v.values["rho_mean_deg"] == pytest.approx(36.386, abs=0.05)
-    assert v.values["first_order_gap_deg"] == pytest.approx(36.792 - 36.386, abs=2e-3)
-    assert v.values["data_only_rho_deg"] == pytest.approx(36.386, abs=0.01)
+    assert v.values["exact_rho_deg"] == pytest.approx(EQUATORIAL_FIG2_4.mean_rho_deg, abs=5e-4)
+    assert v.values["rho_mean_deg"] == pytest.approx(EQUATORIAL_FIG2_4.mean_rho_deg, abs=0.05)
+    assert v.values["first_order_gap_deg"] == pytest.approx(EQUATORIAL_FIG2_4.first_order_gap_deg, abs=2e-3)
+    assert v.values["data_only_rho_deg"] == pytest.approx(EQUATORIAL_FIG2_4.mean_rho_deg, abs=0.01)
 
 
 def test_identification_on_realistic_drift():
@@ -278,13 +280,13 @@ def test_identification_on_realistic_drift():
     assert m22 == pytest.approx(0.01, rel=0.05)
     # the cycle the identified torques predict: first order, 38.181 deg for the true ones
     stable = [c for c in ident.cycles if c.stable]
-    assert stable and stable[0].rho_deg == pytest.approx(38.181, abs=0.5)
+    assert stable and stable[0].rho_deg == pytest.approx(MOSCOW_REALISTIC.first_order_rho_deg, abs=0.5)
     v = est.verdict()
     assert v.values["identified_m21"] == m21 and "identified_residual" in v.values
 
 
 def test_polar_focus_fit_against_section_8():
-    """polar_focus: spiral fit vs MODEL.md section 8 (first order, with the erratum's alpha2c)."""
+    """polar_focus: spiral fit vs seed 000's polar focus (first order, with the corrected alpha2c)."""
     values = scenario("polar_focus")
     est = run_estimator(values, samples(values, 3))
     v = est.verdict()
@@ -334,14 +336,15 @@ def test_torque_change_mid_run_moves_the_target():
 
     run(8)
     assert est.state == "CONVERGED"
-    assert est.verdict().values["exact_rho_deg"] == pytest.approx(38.347, abs=5e-4)
+    assert est.verdict().values["exact_rho_deg"] == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
     stepper.set_values({"mc2": -0.03})
     est.set_values({"mc2": -0.03})
     assert est.state == "CONVERGING"
-    assert est.verdict().values["exact_rho_deg"] == pytest.approx(33.149, abs=5e-4)
+    assert est.verdict().values["exact_rho_deg"] == pytest.approx(MOSCOW_BODY_TORQUE.mean_rho_deg, abs=5e-4)
     run(45)
     v = est.verdict()
-    assert v.state == "CONVERGED" and v.values["rho_mean_deg"] == pytest.approx(33.149, abs=0.05)
+    assert v.state == "CONVERGED"
+    assert v.values["rho_mean_deg"] == pytest.approx(MOSCOW_BODY_TORQUE.mean_rho_deg, abs=0.05)
 
 
 def test_make_estimator_and_summary_keys():
@@ -356,10 +359,23 @@ def test_make_estimator_and_summary_keys():
         assert key in s
     # the first crossing is about 2 pi in, and the period exceeds 2 pi: 3 full revolutions
     assert s["verdict"] == "CONVERGING" and s["revolutions"] == 3 == len(est.history)
-    assert s["predicted"]["exact"]["cycles"][0]["mean_rho_deg"] == pytest.approx(38.347, abs=5e-4)
-    assert s["predicted"]["first_order"]["cycles"][0]["rho_deg"] == pytest.approx(38.181, abs=5e-4)
+    assert s["predicted"]["exact"]["cycles"][0]["mean_rho_deg"] == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
+    assert (s["predicted"]["first_order"]["cycles"][0]["rho_deg"]
+            == pytest.approx(MOSCOW_STABLE.first_order_rho_deg, abs=5e-4))
     v = est.verdict()
     assert v.level == WARN and est.instantaneous_deg() == pytest.approx(v.values["rho_deg"])
     import json
 
     json.dumps(s)  # JSON-ready
+
+
+def test_grid_is_the_simulators():
+    """First sample at t = dt, sample i at i * dt (gyro_sim/sim_node.py's stamps)."""
+    values = scenario("moscow_stable")
+    data = samples(values, 1)
+    dt_ns = sample_period_s(values) * 1e9
+    assert len(data) == 360
+    assert data[0][0] == round(dt_ns)
+    assert data[-1][0] == round(360 * dt_ns)
+    # one sidereal day per revolution: 2 pi / U seconds
+    assert data[-1][0] * 1e-9 == pytest.approx(2 * math.pi / 7.292115e-5, rel=1e-12)

@@ -10,25 +10,13 @@ equatorial base takes tens of seconds.
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any, Dict, List, Tuple
-
-import pytest
 
 from gyro_monitor.esg import EsgEstimator
 from gyro_monitor.predictions import Predictions, predict
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
-from gyro_sim.params import load_params_file, resolve
-from gyro_sim.resources import scenario_file
 
 Sample = Tuple[int, Tuple[float, float]]
-
-
-def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
-    """The simulator's full parameter set for a scenario file, as the node resolves it."""
-    values = dict(load_params_file(scenario_file(name)))
-    values.update(overrides)
-    return resolve(values)
 
 
 def _key(values: Dict[str, Any]) -> Tuple:
@@ -73,15 +61,3 @@ def run_estimator(values: Dict[str, Any], data, options=None, every_revolution=N
             last = est.revolutions
             every_revolution(est)
     return est
-
-
-def test_grid_is_the_simulators():
-    """First sample at t = dt, sample i at i * dt (gyro_sim/sim_node.py's stamps)."""
-    values = scenario("moscow_stable")
-    data = samples(values, 1)
-    dt_ns = sample_period_s(values) * 1e9
-    assert len(data) == 360
-    assert data[0][0] == round(dt_ns)
-    assert data[-1][0] == round(360 * dt_ns)
-    # one sidereal day per revolution: 2 pi / U seconds
-    assert data[-1][0] * 1e-9 == pytest.approx(2 * math.pi / 7.292115e-5, rel=1e-12)
