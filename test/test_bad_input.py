@@ -29,13 +29,12 @@ from typing import Any, Dict, List, Optional, Sequence
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from support import REPO, Collector, ProcessGroup, spin_until
+from support import REPO, Collector, ProcessGroup, get_parameters, keep_all_qos, scenario, set_parameters, spin_until
 
 from gyro_sim.errors import GyroSimError
 from gyro_sim.model.stepper import EsgStepper, make_stepper, sample_period_s, sample_stamp_ns
-from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS, load_params_file, resolve
+from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
 from gyro_sim.recording import BagReader, BagWriter
-from gyro_sim.resources import scenario_file
 
 SPECS = {s.name: s for s in SIM_PARAMS}
 #: process start (~1 s here) plus reading a small bag; only catches hangs and runaway work
@@ -81,7 +80,6 @@ class Live:
 def live(tmp_path_factory):
     import rclpy
     from rclpy.parameter_client import AsyncParameterClient
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
@@ -96,9 +94,7 @@ def live(tmp_path_factory):
         client = AsyncParameterClient(node, SIM_NODE)
         assert client.wait_for_services(30.0), group.log(sim)
         gimbal = Collector(node, JointState, "/gyro/gimbal", DATA_QOS)
-        every = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        configs = Collector(node, String, "/gyro/config", every)
+        configs = Collector(node, String, "/gyro/config", keep_all_qos(latched=True))
         spin_until(node, lambda: configs.messages and len(gimbal.messages) > 5, 30, "the simulator's first samples")
         yield Live(node, sim, client, gimbal, configs)
         assert sim.poll() is None, "the simulator died:\n" + group.log(sim)[-3000:]
@@ -109,22 +105,13 @@ def live(tmp_path_factory):
         rclpy.try_shutdown()
 
 
-def _call(live: Live, future, what: str):
-    spin_until(live.node, future.done, 10, what)
-    return future.result()
-
-
 def _get(live: Live, name: str) -> Any:
-    from rclpy.parameter import parameter_value_to_python
-
-    (value,) = _call(live, live.client.get_parameters([name]), f"get {name}").values
-    return parameter_value_to_python(value)
+    (value,) = get_parameters(live.node, live.client, name)
+    return value
 
 
 def _set(live: Live, name: str, value: Any):
-    from rclpy.parameter import Parameter
-
-    (result,) = _call(live, live.client.set_parameters([Parameter(name, value=value)]), f"set {name}").results
+    (result,) = set_parameters(live.node, live.client, **{name: value})
     return result
 
 
@@ -182,10 +169,11 @@ NAMES = st.one_of(st.sampled_from(sorted(SPECS)), st.sampled_from(RUNTIME),
                   st.sampled_from(["m99", "latitude", "M21", "gyro_sim.m21"]))
 
 
+@pytest.mark.ros
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(changes=st.lists(st.tuples(NAMES, VALUES), min_size=1, max_size=3))
 def test_random_parameters_through_the_live_parameter_service(live, changes):
-    state = resolve(load_params_file(scenario_file("moscow_stable")))
+    state = scenario("moscow_stable")
     state["real_time_factor"] = RTF
     current = {name: _get(live, name) for name in {n for n, _ in changes if n in SPECS}}
     touched = []
@@ -209,13 +197,14 @@ def test_random_parameters_through_the_live_parameter_service(live, changes):
                    f"/gyro/config with {touched}")
     # back to the scenario's runtime values, so that every example starts alike
     for name in set(touched):
-        base = resolve(load_params_file(scenario_file("moscow_stable")))[name] if name != "real_time_factor" else RTF
+        base = scenario("moscow_stable")[name] if name != "real_time_factor" else RTF
         assert _set(live, name, base).successful
     assert live.sim.poll() is None
     seen = len(live.gimbal.messages)
     spin_until(live.node, lambda: len(live.gimbal.messages) > seen, 10, "samples after the changes")
 
 
+@pytest.mark.ros
 def test_refusal_reasons_name_the_parameter(live):
     """The refusal reasons people read (examples; the property above covers the rest)."""
     for name, value, words in [
@@ -255,7 +244,8 @@ def small_bag(tmp_path_factory) -> Path:
 def _executables(bag: Path, out: Path):
     """Each executable: (prog, node whose section it reads, a typed key and a wrong value for it, argv(file))."""
     return [
-        ("gyro_sim", "gyro_sim", "m21", "fast", lambda f: ["-m", "gyro_sim.ros.sim_node", "--ros-args", "--params-file", f]),
+        ("gyro_sim", "gyro_sim", "m21", "fast",
+         lambda f: ["-m", "gyro_sim.ros.sim_node", "--ros-args", "--params-file", f]),
         ("gyro_monitor", "gyro_monitor", "tolerance_deg", "wide",
          lambda f: ["-m", "gyro_sim.app.monitor", "--ros-args", "--params-file", f]),
         ("gyro_record", "gyro_record", "use_sim_time", "maybe",
@@ -309,7 +299,7 @@ def _write_real_bag(path: Path, revolutions: int, spr: int, chunk_bytes: int = 4
     from gyro_sim.ros.sim_node import config_yaml
     from gyro_sim.stamps import to_time
 
-    values = resolve(dict(load_params_file(scenario_file("moscow_stable")), samples_per_revolution=spr))
+    values = scenario("moscow_stable", samples_per_revolution=spr)
     stepper = EsgStepper(values)
     dt = sample_period_s(values)
     t_wall = 1_700_000_000_000_000_000

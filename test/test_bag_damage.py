@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import List, Tuple
 
 import pytest
+from bag_support import sample_stream, write_bag
 from mcap.reader import make_reader
-from test_bag_support import sample_stream, write_bag
 
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagReader, recover

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import yaml
-from test_bag_support import DT_NS, TOPICS, sample_stream, write_bag
+from bag_support import DT_NS, TOPICS, sample_stream, write_bag
 
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagReader, BagWriter, QosProfile, load_metadata, message_definition, qos_to_yaml
@@ -74,7 +74,7 @@ def test_layout_is_rosbag2s(bag):
                          "liveliness_lease_duration", "avoid_ros_namespace_conventions"]
     assert qos["deadline"] == {"sec": 9223372036, "nsec": 854775807}  # RMW_DURATION_INFINITE
     # RIHS01 of sensor_msgs/msg/JointState as rosidl generated it (and rosbags computes it).
-    from test_bag_support import TYPESTORE
+    from bag_support import TYPESTORE
 
     assert topic["topic_metadata"]["type_description_hash"] == TYPESTORE.hash_rihs01("sensor_msgs/msg/JointState")
     assert info["duration"]["nanoseconds"] == (N * 1_000_000 + 1000)
@@ -93,13 +93,15 @@ def test_mcap_records_as_rosbag2_storage_mcap_writes_them(bag):
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
         gimbal = next(c for c in summary.channels.values() if c.topic == "/gyro/gimbal")
         assert set(gimbal.metadata) == {"offered_qos_profiles", "topic_type_hash"}
-        assert gimbal.metadata["offered_qos_profiles"].startswith("- history: unknown\n  depth: 0\n  reliability: reliable")
+        assert gimbal.metadata["offered_qos_profiles"].startswith(
+            "- history: unknown\n  depth: 0\n  reliability: reliable")
         assert summary.statistics.message_count == 2 * N + 1
         assert sum(1 for _ in reader.iter_messages()) == 2 * N + 1
         meta = list(reader.iter_metadata())
         assert [m.name for m in meta] == ["rosbag2"]
         inner = parse_metadata("rosbag2_bagfile_information:\n"
-                               + "".join("  " + l + "\n" for l in meta[0].metadata["serialized_metadata"].splitlines()))
+                               + "".join("  " + line + "\n"
+                                         for line in meta[0].metadata["serialized_metadata"].splitlines()))
         assert inner == load_metadata(path)
 
 
@@ -110,7 +112,8 @@ def test_rosbags_anyreader_reads_and_decodes(bag):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with AnyReader([path]) as reader:
-            assert {c.topic: c.msgcount for c in reader.connections} == {"/clock": N, "/gyro/gimbal": N, "/gyro/config": 1}
+            counts = {c.topic: c.msgcount for c in reader.connections}
+            assert counts == {"/clock": N, "/gyro/gimbal": N, "/gyro/config": 1}
             gimbals = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
                        if c.topic == "/gyro/gimbal"]
     assert len(gimbals) == N
@@ -155,7 +158,8 @@ def test_metadata_text_round_trips():
 
     info = BagInfo(
         duration_ns=5, starting_time_ns=7, message_count=3,
-        topics=(TopicInfo("/a", "std_msgs/msg/String", "cdr", (QosProfile(history="keep_last", depth=10),), "RIHS01_x", 3),
+        topics=(TopicInfo("/a", "std_msgs/msg/String", "cdr", (QosProfile(history="keep_last", depth=10),),
+                          "RIHS01_x", 3),
                 TopicInfo("/b: odd", "std_msgs/msg/Bool", "cdr", (), "", 0)),
         relative_file_paths=("x_0.mcap",), files=(FileInfo("x_0.mcap", 7, 5, 3),),
         custom_data={"note": "two words: yes", "n": "1"},
@@ -188,7 +192,13 @@ def test_message_definition_follows_rosbag2():
     assert fields == ["header", "name", "position", "velocity", "effort"]
 
 
-def test_chunk_closed_by_age_is_on_disk_before_finish(tmp_path):
+def test_chunk_closed_by_age_is_on_disk_before_finish(tmp_path, monkeypatch):
+    """The writer closes a chunk once its data is ``max_chunk_age_s`` old: by the flush timer's
+    ``flush_due()`` or by the next write.  Its clock is the test's (no sleeping, no race with load)."""
+    from gyro_sim.recording import writer as writer_module
+
+    now = [1000.0]
+    monkeypatch.setattr(writer_module, "time", SimpleNamespace(monotonic=lambda: now[0]))
     path = tmp_path / "aged"
     records = sample_stream(3)
     w = BagWriter(path, max_chunk_age_s=0.05)
@@ -196,20 +206,25 @@ def test_chunk_closed_by_age_is_on_disk_before_finish(tmp_path):
         w.add_topic(name, type_name, qos)
     for rec in records[:3]:
         w.write(*rec)
+    now[0] += 0.049
     assert not w.flush_due()  # younger than 0.05 s
-    time.sleep(0.06)
+    now[0] += 0.002
     assert w.flush_due()
     # Not finished: no footer, but the salvage reader sees the flushed chunk.
     with BagReader(path / "aged_0.mcap", salvage=True) as r:
         assert [m.data for m in r.messages()] == [rec[1] for rec in records[:3]]
     with pytest.raises(BagError, match="truncated"):
         BagReader(path / "aged_0.mcap")
-    time.sleep(0.06)
-    w.write(*records[3])  # a write into a chunk that is already old closes it too
+    w.write(*records[3])  # a new chunk, its age counted from here
+    now[0] += 0.06
+    w.write(*records[4])  # a write into a chunk that is already old closes it too
+    with BagReader(path / "aged_0.mcap", salvage=True) as r:
+        assert [m.data for m in r.messages()] == [rec[1] for rec in records[:5]]
+    assert not w.flush_due()  # nothing left open
     assert w.counts["/clock"] == 2
     info = w.finish()
     assert w.finish() is info  # safe twice
-    assert info.message_count == 4
+    assert info.message_count == 5
 
 
 def test_refusals(tmp_path):
@@ -234,6 +249,7 @@ def test_refusals(tmp_path):
         w.write("/a", b"\0\1\0\0", 1)
 
 
+@pytest.mark.ros
 def test_write_error_keeps_what_was_written(tmp_path):
     """A full disk, for real: RLIMIT_FSIZE makes write() fail with EFBIG past 64 KiB."""
     script = f"""
@@ -241,7 +257,7 @@ import resource, signal, sys
 sys.path.insert(0, {str(Path(__file__).parent)!r}); sys.path.insert(0, {str(Path(__file__).parent.parent)!r})
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536))
-from test_bag_support import TOPICS, sample_stream
+from bag_support import TOPICS, sample_stream
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagWriter
 w = BagWriter({str(tmp_path / 'full')!r}, compression='none', chunk_bytes=8000)

@@ -48,7 +48,8 @@ def test_colcon_build_installs_executables_and_the_ament_index_entry(tmp_path, r
     predicted = json.loads((tmp_path / "predict.json").read_text())
     assert [round(c["mu"], 3) for c in predicted["first_order"]["cycles"]] == [0.18, 0.801]
     # the installed copy was used, not the source tree
-    where = subprocess.run(["bash", "-c", f". {install}/setup.sh && python3 -c 'import gyro_sim; print(gyro_sim.__file__)'"],
+    where = subprocess.run(["bash", "-c",
+                            f". {install}/setup.sh && python3 -c 'import gyro_sim; print(gyro_sim.__file__)'"],
                            cwd=tmp_path, env=dict(ros_env, PATH=f"{Path(sys.executable).parent}:{ros_env['PATH']}"),
                            capture_output=True, text=True, timeout=60)
     assert where.stdout.strip().startswith(str(install)), where.stdout + where.stderr

@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 
 import pytest
-from test_estimator_support import cached_predict, samples, scenario
+from estimator_support import cached_predict, samples
+from support import scenario
 
 from gyro_monitor.esg import EsgEstimator
 

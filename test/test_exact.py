@@ -1,7 +1,7 @@
 """Closed orbits of the full model: the return map on sigma = 0 and its fixed points.
 
-Reference numbers: the table of shared/MODEL.md section 2 (mean rho within
-0.005 deg, multiplier within 0.005, period within 1e-4).  The map itself is
+Reference numbers: test/reference.py's CYCLES (mean rho within 0.005 deg,
+multiplier within 0.005, period within 1e-4).  The map itself is
 checked against an independent integration (the numpy vector form in tau,
 solve_ivp with event location) and the closed orbit against the
 simulator's own integrator.
@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from reference import CYCLES, MOSCOW_LATITUDE_DEG
 from scipy.integrate import solve_ivp
 
 from gyro_sim.model.esg import EsgParams, alpha_from_k, k_from_rho_sigma, mat_t_vec, mat_vec, vector_rhs_numpy
@@ -20,20 +21,15 @@ from gyro_sim.model.integrator import AlphaIntegrator
 from gyro_sim.theory import exact
 from gyro_sim.theory import first_order as fo
 
-PHI = 55.8
+PHI = MOSCOW_LATITUDE_DEG
 
-# MODEL.md section 2: (params, first-order rho*, mean rho, period, multiplier)
-TABLE = [
-    pytest.param(dict(base="polar", m21=0.1, m22=0.1), 38.181, 38.347, 6.2976, 0.774, id="polar-0.1"),
-    pytest.param(dict(base="polar", m21=0.01, m22=0.01), 38.181, 38.183, 6.2833, 0.975, id="polar-0.01"),
-    pytest.param(dict(base="polar", m21=0.1, m22=0.1, mc2=-0.03), 38.181, 33.149, 6.2965, 0.831, id="polar-mc2"),
-    pytest.param(dict(base="equatorial", m21=0.1, m22=-0.1, mc1=-0.1), 36.792, 36.386, 6.3520, 0.540,
-                 id="equatorial"),
-]
+# (params, first-order rho*, mean rho, period, multiplier)
+TABLE = [pytest.param(c.torques, c.first_order_rho_deg, c.mean_rho_deg, c.period_tau, c.multiplier, id=c.scenario)
+         for c in CYCLES]
 
 
 @pytest.mark.parametrize("torques, rho_first_deg, mean_rho_deg, period_tau, multiplier", TABLE)
-def test_model_md_table(torques, rho_first_deg, mean_rho_deg, period_tau, multiplier):
+def test_reference_cycles(torques, rho_first_deg, mean_rho_deg, period_tau, multiplier):
     p = EsgParams(latitude_deg=PHI, **torques)
     stable_first = [c for c in fo.cycles(p) if c.stable]
     assert len(stable_first) == 1 and stable_first[0].rho_deg == pytest.approx(rho_first_deg, abs=0.001)
@@ -71,9 +67,11 @@ def _reference_map(p: EsgParams, mu: float):
     return y[2], tau, math.degrees(y[3] / tau)
 
 
-@pytest.mark.parametrize("torques", [t.values[0] for t in TABLE] + [dict(base="custom", base_rpy_deg=(20.0, -35.0, 50.0),
-                                                                          m11=0.03, m12=-0.02, m21=0.05, m22=0.04,
-                                                                          mc1=-0.03, mc2=0.02)])
+CUSTOM = dict(base="custom", base_rpy_deg=(20.0, -35.0, 50.0), m11=0.03, m12=-0.02, m21=0.05, m22=0.04, mc1=-0.03,
+              mc2=0.02)
+
+
+@pytest.mark.parametrize("torques", [t.values[0] for t in TABLE] + [CUSTOM])
 def test_return_map_against_an_independent_integration(torques):
     p = EsgParams(latitude_deg=PHI, **torques)
     for mu in (-0.6, 0.2, 0.8):
@@ -108,14 +106,16 @@ def test_unstable_cycles_are_found_too():
     assert c.period_tau == pytest.approx(mirror.period_tau, abs=1e-10)
 
 
-@pytest.mark.parametrize("curve, torques", [(3, dict(m21=0.1, m22=0.1, mc1=-0.1)), (4, dict(m21=0.1, m22=-0.1, mc1=-0.1))])
+@pytest.mark.parametrize("curve, torques", [(3, dict(m21=0.1, m22=0.1, mc1=-0.1)),
+                                            (4, dict(m21=0.1, m22=-0.1, mc1=-0.1))])
 def test_equatorial_pairs_follow_first_order(curve, torques):
     p = EsgParams(base="equatorial", **torques)
     first, full = fo.cycles(p), exact.cycles(p)
     assert len(full) == len(first) == 2
     for a, b in zip(sorted(first, key=lambda c: c.rho_deg), sorted(full, key=lambda c: c.mean_rho_deg)):
         assert a.stable is b.stable
-        assert abs(a.rho_deg - b.mean_rho_deg) < 1.0  # O(eps) apart at eps = 0.1 (MODEL.md: 0.41 deg)
+        # O(eps) apart at eps = 0.1 (0.41 deg: reference.EQUATORIAL_FIG2_4)
+        assert abs(a.rho_deg - b.mean_rho_deg) < 1.0
         assert (abs(b.multiplier) < 1.0) is b.stable
 
 
@@ -151,6 +151,7 @@ def test_near_the_poles_no_nan_and_no_map():
             assert out is None or all(math.isfinite(v) for v in out)
         assert exact.return_map(p, 1.0) is None and exact.return_map(p, -1.0) is None
     # the equatorial gimbal locks at the poles: body torque drives the axis into one within a turn
-    assert exact.return_map(EsgParams(base="equatorial", m21=0.1, m22=0.1, mc1=0.1), math.cos(math.radians(3.0))) is None
+    curve1 = EsgParams(base="equatorial", m21=0.1, m22=0.1, mc1=0.1)
+    assert exact.return_map(curve1, math.cos(math.radians(3.0))) is None
     for c in exact.cycles(EsgParams(base="polar", m21=0.3, m22=0.1, mc1=0.05)):
         assert all(math.isfinite(v) for v in (c.mean_rho_deg, c.multiplier, c.period_tau))

@@ -8,12 +8,13 @@ import sys
 import warnings
 
 import pytest
+from reference import EQUATORIAL_FIG2_4, MOSCOW_STABLE
 from support import REPO
 
 BAGS = {
     # bag: (verdict, expected mean, tolerance, source of the number)
-    "moscow_stable": ("CONVERGED", 38.347, 0.05, "MODEL.md section 2, polar m21 = m22 = 0.1"),
-    "equatorial_fig2_4": ("CONVERGED", 36.386, 0.05, "MODEL.md section 2, equatorial curve 4"),
+    "moscow_stable": ("CONVERGED", MOSCOW_STABLE.mean_rho_deg, 0.05, "reference.MOSCOW_STABLE"),
+    "equatorial_fig2_4": ("CONVERGED", EQUATORIAL_FIG2_4.mean_rho_deg, 0.05, "reference.EQUATORIAL_FIG2_4"),
     "gyrocompass_equator_17h": ("CONVERGED", 0.0, 0.05, "distance to the south equilibrium"),
 }
 

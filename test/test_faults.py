@@ -13,12 +13,13 @@ hold a gap-free prefix ``1..n`` of the simulator's sample grid (stamps
 fall between the three publish calls of one sample); survivors of a fault
 hold *every* sample the simulator published (it finishes by itself and
 drains to them), and a victim holds a prefix of what the survivors hold.
+
+The random moments come from the ``rng`` fixture (test/conftest.py): a seed
+that a failure prints and ``GYRO_TEST_SEED`` sets, to replay a failure.
 """
 
 from __future__ import annotations
 
-import os
-import random
 import signal
 import subprocess
 import sys
@@ -27,12 +28,11 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 import pytest
-from support import Collector, keep_all_qos, remove_stale_shm, shm_files, spin_until
+from reference import EQUATORIAL_FIG2_4, MOSCOW_STABLE
+from support import Collector, keep_all_qos, poll_until, remove_stale_shm, scenario, shm_files, spin_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
-from gyro_sim.params import load_params_file, resolve
 from gyro_sim.recording import BagReader
-from gyro_sim.resources import scenario_file
 
 RECORD = "gyro_sim.ros.record_node"
 MONITOR = "gyro_sim.app.monitor"
@@ -45,12 +45,6 @@ ACK_WINDOW = 200  # the simulator's default ack_window (gyro_sim/params.py)
 PACED_RATE = 700
 PACED_RTF = PACED_RATE * 86164.0905 / SPR  # sidereal day / SPR = one sample period
 SIGNALS = {"SIGTERM": signal.SIGTERM, "SIGINT": signal.SIGINT, "SIGKILL": signal.SIGKILL}
-
-
-def _values(scenario: str = "moscow_stable", **overrides) -> Dict:
-    v = load_params_file(scenario_file(scenario))
-    v.update(overrides)
-    return resolve(v)
 
 
 class Status:
@@ -75,6 +69,17 @@ class Status:
     def recorded(self, topic: str = "/gyro/gimbal") -> int:
         v = self.values("gyro_record")
         return int(v.get(topic, 0)) if v else 0
+
+    def mark(self) -> int:
+        """Where the reports received so far end (for :meth:`settled`)."""
+        return len(self.arrays)
+
+    def settled(self, name: str, key: str, since: int) -> bool:
+        """Two reports of ``name`` received after ``since`` give the same ``key``: that count has stopped
+        (each node reports every wall second, idle or not)."""
+        seen = [kv.value for array in self.arrays[since:] for status in array.status if status.name == name
+                for kv in status.values if kv.key == key]
+        return len(seen) >= 2 and seen[-1] == seen[-2]
 
 
 def _spin_for(node, seconds: float) -> None:
@@ -142,9 +147,8 @@ def _start_stack(procs, ros_env, bag: Path, *sim_args: str, revolutions: int = R
 
 @pytest.mark.parametrize("signame", list(SIGNALS))
 @pytest.mark.parametrize("victim", ["sim", "monitor", "record"])
-def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_path, victim, signame):
-    seed = int.from_bytes(os.urandom(4), "little")
-    rng = random.Random(seed)
+def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_path, rng, victim, signame):
+    seed = rng.seed_value
     sig = SIGNALS[signame]
     status = Status(rclpy_node)
     bag = tmp_path / "bag"
@@ -152,15 +156,17 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
     # paced, so that the run lasts long enough for a signal "in the middle" however loaded the
     # machine is (at rate 0 a quiet machine would finish in about a second)
     sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}", envs=envs)
-    dt_s = sample_period_s(_values(samples_per_revolution=SPR))
+    dt_s = sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR))
     total = REVS * SPR
     # under way (the monitor reports each revolution; the simulator starts only once both ack)
     spin_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
-    _spin_for(rclpy_node, rng.uniform(0.0, 1.2))  # the run lasts REVS * SPR / PACED_RATE = 2.6 s
+    # the random moment of the fault (not a synchronisation): the run lasts REVS * SPR / PACED_RATE = 2.6 s
+    _spin_for(rclpy_node, rng.uniform(0.0, 1.2))
     target = {"sim": sim, "monitor": monitor, "record": recorder}[victim]
     others = [p for p in (sim, monitor, recorder) if p is not target]
     assert sim.poll() is None, f"the run ended before the fault (seed {seed}): make it longer"
     target.send_signal(sig)
+    signalled = status.mark()
     code = procs.wait(target, 20)
     if sig == signal.SIGKILL:
         assert code == -signal.SIGKILL
@@ -169,10 +175,12 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
         _no_traceback(procs, target)
 
     if victim == "sim":
-        _spin_for(rclpy_node, 1.5)
+        # the survivors reported their final counts (the same in two reports after the signal)
+        spin_until(rclpy_node, lambda: status.settled("gyro_monitor", "samples_used", signalled)
+                   and status.settled("gyro_record", "/gyro/gimbal", signalled), 20,
+                   f"the survivors' final counts (seed {seed})")
         assert monitor.poll() is None and recorder.poll() is None, "monitor or recorder died with the simulator"
-        # the survivors reported their final counts (no new samples since)
-        spin_until(rclpy_node, lambda: status.recorded() > 0, 5, "recorder counts")
+        assert status.recorded() > 0
         monitored, recorded = status.monitored(), status.recorded()
     else:
         # the simulator goes on without the victim, finishes and drains to the survivor
@@ -211,11 +219,10 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
 
 
 @pytest.mark.parametrize("signame", list(SIGNALS))
-def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, signame):
+def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, rng, signame):
     """The in-process main job: SIGINT/SIGTERM finish the bag and exit without a traceback;
     after SIGKILL the bag is recoverable."""
-    seed = int.from_bytes(os.urandom(4), "little")
-    rng = random.Random(seed)
+    seed = rng.seed_value
     sig = SIGNALS[signame]
     bag = tmp_path / "stack_bag"
     # many revolutions and a verdict that never settles: the run is under way when the signal
@@ -225,16 +232,17 @@ def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, signa
                          "--quiet", "-o", str(bag), "--set", "rho0_deg=120", "--set", f"samples_per_revolution={SPR}",
                          "--set", "hold_revolutions=1000000", name="stack", env=ros_env)
     mcap = bag / f"{bag.name}_0.mcap"
-    deadline = time.monotonic() + 40
-    while not (mcap.is_file() and mcap.stat().st_size > 20_000):
+
+    def wrote_a_chunk() -> bool:
         assert stack.poll() is None, procs.log(stack)[-3000:]
-        assert time.monotonic() < deadline, "gyro_stack wrote no chunk"
-        time.sleep(0.05)
-    time.sleep(rng.uniform(0.0, 1.0))
+        return mcap.is_file() and mcap.stat().st_size > 20_000
+
+    poll_until(wrote_a_chunk, 40, "gyro_stack's first chunk")
+    time.sleep(rng.uniform(0.0, 1.0))  # the random moment of the signal (not a synchronisation)
     assert stack.poll() is None, f"gyro_stack ended before the signal (seed {seed})"
     stack.send_signal(sig)
     code = procs.wait(stack, 30)
-    dt_s = sample_period_s(_values(samples_per_revolution=SPR))
+    dt_s = sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR))
     if sig == signal.SIGKILL:
         assert code == -signal.SIGKILL
         _recover(bag, ros_env)
@@ -251,15 +259,12 @@ def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, signa
 def test_simulator_restarted_mid_run_the_monitor_resets_and_converges_again(rclpy_node, procs, ros_env):
     """Run 1 is stopped half way; run 2 starts again at sample 1 (time jumps back by the whole run):
     the monitor counts one reset, starts afresh and converges to the exact cycle again
-    (MODEL.md: 38.347 deg for moscow_stable)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    (reference.MOSCOW_STABLE)."""
     from std_msgs.msg import Bool
 
     status = Status(rclpy_node)
     # keep every change (the latched topic's depth 1 would keep only the last)
-    every_change = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    converged = Collector(rclpy_node, Bool, "/gyro/converged", every_change).messages
+    converged = Collector(rclpy_node, Bool, "/gyro/converged", keep_all_qos(latched=True)).messages
     monitor = procs.python(MONITOR, name="monitor", env=ros_env)
     # start on the cycle: convergence is a matter of hold_revolutions (3), not of the slow approach
     args = ["--scenario", "moscow_stable", "--ros-args", "-p", "rho0_deg:=38.35", "-p", "wait_for_ackers:=1",
@@ -270,7 +275,9 @@ def test_simulator_restarted_mid_run_the_monitor_resets_and_converges_again(rclp
     before = int(status.values("gyro_monitor")["resets"])
     first.send_signal(signal.SIGINT)
     assert procs.wait(first, 20) == 0
-    _spin_for(rclpy_node, 1.2)  # a diagnostics period: the count after the first run
+    stopped = status.mark()
+    spin_until(rclpy_node, lambda: status.settled("gyro_monitor", "samples_used", stopped), 20,
+               "the monitor's count after the first run")
     used = status.monitored()  # the counters run on across resets
     second = procs.python(SIM, *args, "-p", "revolutions:=8", name="sim2", env=ros_env)
     spin_until(rclpy_node, lambda: second.poll() is not None, 60, "the second run to finish")
@@ -280,7 +287,7 @@ def test_simulator_restarted_mid_run_the_monitor_resets_and_converges_again(rclp
     assert int(values["resets"]) == before + 1
     assert "time jumped back" in values["last_reset"]
     assert values["state"] == "CONVERGED"
-    assert abs(float(values["rho_mean_deg"]) - 38.347) <= 0.05
+    assert abs(float(values["rho_mean_deg"]) - MOSCOW_STABLE.mean_rho_deg) <= 0.05
     # /gyro/converged (on change): true, false at the reset, true again
     assert [m.data for m in converged][-3:] == [True, False, True]
     assert monitor.poll() is None
@@ -309,7 +316,7 @@ def test_late_monitor_or_recorder_still_receives_the_configuration(rclpy_node, p
         v = status.values("gyro_monitor")
         assert "no /gyro/config" not in procs.log(monitor)
         # the equatorial base's cycle, not the defaults' polar one (38.181 deg first order)
-        assert abs(float(v["first_order_rho_deg"]) - 36.792) < 0.01, v
+        assert abs(float(v["first_order_rho_deg"]) - EQUATORIAL_FIG2_4.first_order_rho_deg) < 0.01, v
         sim.send_signal(signal.SIGINT)
         assert procs.wait(sim, 20) == 0
     else:
@@ -328,6 +335,7 @@ def test_late_monitor_or_recorder_still_receives_the_configuration(rclpy_node, p
         doc = yaml.safe_load(deserialize_message(configs[0].data, String).data)
         assert doc["gyro_sim"]["ros__parameters"]["base"] == "equatorial"
         assert doc["gyro_sim"]["ros__parameters"]["mc1"] == -0.1
+    assert early.poll() is None, procs.log(early)[-3000:]
 
 
 def _stale_shm_after_sigkill(procs, ros_env, rclpy_node) -> List[str]:
@@ -385,7 +393,7 @@ def test_stale_shared_memory_from_a_crash_does_not_break_a_new_run(rclpy_node, p
             for stream in ("err", "out"):
                 assert "open_and_lock_file failed" not in procs.log(proc, stream)
                 assert "RTPS_TRANSPORT_SHM" not in procs.log(proc, stream), procs.log(proc, stream)[-2000:]
-        assert check_bag(bag, sample_period_s(_values(samples_per_revolution=SPR))) == total
+        assert check_bag(bag, sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR))) == total
     finally:
         # only what this test created and nobody holds any more
         remove_stale_shm(created_after=before)

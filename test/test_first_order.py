@@ -1,7 +1,7 @@
 """Seed 000's first-order averaging: f(mu), its zeros and their stability.
 
-Reference numbers: the seed's Fig. 1 and Fig. 2 as listed in
-shared/MODEL.md section 2 (mu to 1e-3), and the closed forms (5.1), (6.2),
+Reference numbers: the seed's Fig. 1 and Fig. 2 as test/reference.py
+lists them (mu to 1e-3), and the closed forms (5.1), (6.2),
 (7.7).  The numerical average over the generating solution, which a custom
 base needs, must reproduce the closed forms to 1e-10.
 """
@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference import FIG1_MU, FIG1_UNSTABLE_RHO_DEG, FIG2_INNER_MU, FIG2_OUTER_MU, MOSCOW_LATITUDE_DEG
 
 from gyro_sim.model.esg import EsgParams, base_matrix, rpy_matrix
 from gyro_sim.theory import first_order as fo
 
-PHI = 55.8
+PHI = MOSCOW_LATITUDE_DEG
 # Roll, pitch, yaw that turn a custom base into the seed's two schemes, so
 # that the same torques go through the numerical path.
 RPY = {"polar": (0.0, 0.0, 0.0), "equatorial": (180.0, -90.0, 0.0)}
@@ -35,7 +36,8 @@ def test_custom_rpy_reproduces_the_schemes():
 
 # -- Fig. 1 (polar base, Moscow) ------------------------------------------------
 
-@pytest.mark.parametrize("m22, mu, rho_deg, stable", [(0.1, 0.786, 38.2, True), (-0.1, -0.786, 141.8, False)])
+@pytest.mark.parametrize("m22, mu, rho_deg, stable", [(0.1, FIG1_MU, 38.2, True),
+                                                       (-0.1, -FIG1_MU, FIG1_UNSTABLE_RHO_DEG, False)])
 def test_fig1(m22, mu, rho_deg, stable):
     p = EsgParams(latitude_deg=PHI, base="polar", m21=0.1, m22=m22)
     (c,) = fo.cycles(p)
@@ -71,9 +73,9 @@ def test_no_nonconservative_torque_means_no_isolated_cycle():
 FIG2 = {
     1: (dict(m21=0.1, m22=0.1, mc1=0.1), []),
     2: (dict(m21=0.1, m22=-0.1, mc1=0.1), []),
-    # MODEL.md: the roots themselves give rho 143.21 / 36.79 deg
-    3: (dict(m21=0.1, m22=0.1, mc1=-0.1), [(-0.801, 143.21, False), (-0.180, 100.37, True)]),
-    4: (dict(m21=0.1, m22=-0.1, mc1=-0.1), [(0.180, 79.63, False), (0.801, 36.79, True)]),
+    # the roots themselves give rho 143.21 / 36.79 deg (the seed's 143.13 / 36.87 are arccos of the rounded 0.8)
+    3: (dict(m21=0.1, m22=0.1, mc1=-0.1), [(-FIG2_OUTER_MU, 143.21, False), (-FIG2_INNER_MU, 100.37, True)]),
+    4: (dict(m21=0.1, m22=-0.1, mc1=-0.1), [(FIG2_INNER_MU, 79.63, False), (FIG2_OUTER_MU, 36.79, True)]),
 }
 
 

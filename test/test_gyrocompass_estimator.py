@@ -11,14 +11,15 @@ import json
 import math
 
 import pytest
+from support import scenario
 
-from gyro_monitor.gyrocompass import GyrocompassEstimator
 from gyro_monitor.estimators import make_estimator
+from gyro_monitor.gyrocompass import GyrocompassEstimator
 from gyro_monitor.verdict import OK, WARN
 from gyro_sim.errors import ParamsError
 from gyro_sim.model.gyrocompass import GyrocompassStepper
 from gyro_sim.model.stepper import make_stepper, sample_period_s
-from gyro_sim.params import load_params_file, resolve
+from gyro_sim.params import resolve
 from gyro_sim.resources import scenario_file
 from gyro_sim.theory.gyrocompass import period_north_s, prediction_dict
 
@@ -197,7 +198,7 @@ SCENARIOS = {
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_scenario_runs_to_its_predicted_end(name):
     n_eq, end, level = SCENARIOS[name]
-    values = resolve(load_params_file(scenario_file(name)))
+    values = scenario(name)
     assert values["model"] == "gyrocompass"
     pred = prediction_dict(values)
     assert len(pred["equilibria"]) == n_eq and pred["end_state"]["name"] == end
@@ -216,11 +217,11 @@ def test_scenario_headers_state_the_numbers():
     text = scenario_file("gyrocompass_equator_17h").read_text()
     assert "T about north = 19 h 32.5 min" in text and "T' = sqrt(2) pi / w = 16 h 55.5 min" in text
     text = scenario_file("gyrocompass_latitude_15").read_text()
-    pred = prediction_dict(resolve(load_params_file(scenario_file("gyrocompass_latitude_15"))))
+    pred = prediction_dict(scenario("gyrocompass_latitude_15"))
     for e in pred["equilibria"]:
         assert f"({e['alpha_deg']:.2f}, {e['beta_deg']:.2f})" in text
     text = scenario_file("gyrocompass_normal").read_text()
-    north = prediction_dict(resolve(load_params_file(scenario_file("gyrocompass_normal"))))["equilibria"][0]
+    north = prediction_dict(scenario("gyrocompass_normal"))["equilibria"][0]
     assert f"NORTH at ({north['alpha_deg']:.3f}, {north['beta_deg']:.3f}) deg" in text
 
 

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+from support import scenario
 
 from gyro_sim.errors import ModelError, ParamsError
 from gyro_sim.model.gyrocompass import (
@@ -28,8 +29,7 @@ from gyro_sim.model.gyrocompass import (
 )
 from gyro_sim.model.integrator import STAGES
 from gyro_sim.model.stepper import make_stepper, sample_period_s
-from gyro_sim.params import load_params_file, resolve
-from gyro_sim.resources import scenario_file
+from gyro_sim.params import resolve
 from gyro_sim.theory.gyrocompass import period_north_s
 
 W = 7.292115e-5
@@ -112,7 +112,7 @@ def _reference(rhs, y0, times):
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_stepper_matches_solve_ivp_on_the_scenarios(name):
     """Fixed-step RK8 on the sample grid vs DOP853 at rtol 1e-13: within 1e-9 rad over the whole run."""
-    values = resolve(load_params_file(scenario_file(name)))
+    values = scenario(name)
     stepper = make_stepper(values)
     assert isinstance(stepper, GyrocompassStepper)
     dt = sample_period_s(values)

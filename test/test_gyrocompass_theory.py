@@ -1,6 +1,6 @@
 """Seed 002's theory: equilibria (4)/(9), kinds (11), closed forms (5), (8), (10)-(12), periods, basins.
 
-Reference numbers: MODEL.md section 3 (checked case k = 0.5 Gamma w,
+Reference numbers: seed 002 (Tokar)'s equations worked by hand (checked case k = 0.5 Gamma w,
 h = Gamma w at the equator: north and south stable, saddles at (120, -60)
 and (-120, 60) deg); the seed's T' ~ 17 h (16 h 58.3 min printed for
 w = 7.27e-5; sqrt(2) pi / w gives 16 h 58.5 min); and, everywhere else, an
@@ -56,7 +56,7 @@ def by_name(eqs):
 # -- the seed's reference case --------------------------------------------
 
 def test_model_md_checked_case():
-    """k = 0.5 Gamma w, h = Gamma w, equator: four equilibria (MODEL.md section 3), to 1e-9 rad."""
+    """k = 0.5 Gamma w, h = Gamma w, equator: four equilibria (seed 002 (4), worked by hand), to 1e-9 rad."""
     eqs = equilibria(params(0.5, 1.0))
     got = sorted((round(e.alpha_deg, 6), round(e.beta_deg, 6), e.kind) for e in eqs)
     assert got == [(-120.0, 60.0, "saddle"), (0.0, 0.0, "stable"), (120.0, -60.0, "saddle"), (180.0, 0.0, "stable")]
@@ -161,7 +161,7 @@ def test_north_and_south_char_equations():
 
 def test_critical_period_values():
     """T' = sqrt(2) pi / w: 16 h 55.5 min for w = 7.2921e-5; 16 h 58.5 min for the seed's 7.27e-5
-    (the seed prints 58.3 min, MODEL.md's note)."""
+    (the seed prints 58.3 min: a slip in its arithmetic)."""
     t1 = critical_period_s(CompassParams(1.0, 0.0, 0.0, 0.0, 7.2921e-5))
     t2 = critical_period_s(CompassParams(1.0, 0.0, 0.0, 0.0, 7.27e-5))
     assert t1 // 3600 == 16 and (t1 % 3600) / 60 == pytest.approx(55.5, abs=0.05)

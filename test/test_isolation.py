@@ -19,7 +19,10 @@ import subprocess
 import sys
 import time
 
+import pytest
 from support import REPO
+
+pytestmark = pytest.mark.ros  # it runs two suites as subprocesses
 
 PROBE = "test/isolation_probe.py"
 SECONDS = 2.0

@@ -123,7 +123,7 @@ def test_zero_torque_is_a_rigid_cone():
 
 
 def test_alpha_rate_is_the_projection_of_the_vector_rate():
-    """alpha2' = w . x1, alpha1' = -w . x2 / cos(alpha2) (MODEL.md section 1), checked by finite differences."""
+    """alpha2' = w . x1, alpha1' = -w . x2 / cos(alpha2) (seed 000's kinematics), checked by finite differences."""
     params = CASES[2][0]
     rhs = EsgRhs(params)
     w = rhs.spin_rate_fn()

@@ -15,14 +15,17 @@ import subprocess
 import sys
 
 import pytest
+from estimator_support import run_estimator, samples
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from test_estimator_support import run_estimator, samples, scenario
+from support import scenario
 
 from gyro_sim.recording.writer import BagWriter
 from gyro_sim.ros.sim_node import config_yaml
 from gyro_sim.stamps import to_time
+
+pytestmark = pytest.mark.ros  # every test runs gyro_monitor --bag as a subprocess
 
 REVS = 30
 

@@ -15,6 +15,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from reference import MOSCOW_STABLE
 from std_msgs.msg import Bool, Float64
 from support import Collector, keep_all_qos, spin_until
 from visualization_msgs.msg import Marker, MarkerArray
@@ -90,9 +91,9 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     status, values = diag_values(diag.messages[-1])
     assert status.level == b"\x00" and values["state"] == "CONVERGED"
     assert status.message.startswith("converged: mean rho 38.3")
-    assert float(values["rho_mean_deg"]) == pytest.approx(38.347, abs=0.05)
-    assert float(values["exact_rho_deg"]) == pytest.approx(38.347, abs=5e-4)
-    assert float(values["first_order_gap_deg"]) == pytest.approx(-0.166, abs=2e-3)
+    assert float(values["rho_mean_deg"]) == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=0.05)
+    assert float(values["exact_rho_deg"]) == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
+    assert float(values["first_order_gap_deg"]) == pytest.approx(MOSCOW_STABLE.first_order_gap_deg, abs=2e-3)
     assert values["samples_used"] == str(published) and values["revolutions"] == "28"
     assert all(a.header.stamp.sec > 0 for a in diag.messages)  # sim time, never zero
 
@@ -108,7 +109,7 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     kinds = [m.type for m in last if m.action == Marker.ADD]
     assert kinds.count(Marker.ARROW) == 2 and Marker.LINE_STRIP in kinds
     circle = next(m for m in last if m.type == Marker.LINE_STRIP)
-    assert math.degrees(math.acos(circle.points[0].z)) == pytest.approx(38.347, abs=5e-4)
+    assert math.degrees(math.acos(circle.points[0].z)) == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
 
 
 def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy_node, procs, ros_env):

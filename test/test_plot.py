@@ -6,13 +6,13 @@ compared with the theory modules:
 
 * f(mu) cycle markers sit at the zeros of f (seed 000, eqs. 5.1, 7.7) to
   1e-3 in mu; the seed's Fig. 1 roots +-0.786 and Fig. 2 roots -0.801,
-  -0.180, 0.180, 0.801 (MODEL.md section 2) to 1e-3;
+  -0.180, 0.180, 0.801 (test/reference.py) to 1e-3;
 * the bag figure's per-revolution means are the estimator's (the offline
-  monitor over the same bag), its prediction lines the theory's (MODEL.md:
+  monitor over the same bag), its prediction lines the theory's (reference:
   exact mean rho 38.347 deg, first order 38.181 deg for moscow_stable);
 * the phase portrait's equilibria are those of seed 002's (4), its
   separatrices at the equator alpha = +-arccos(-k / Gamma w) = +-120 deg
-  for the scenario k = 0.5 Gamma w (MODEL.md section 3).
+  for the scenario k = 0.5 Gamma w (seed 002 (Tokar)'s checked case).
 
 Bags: the example bags under ``bags/`` if present, else recorded here with
 the project's BagWriter from the real model's samples on the simulator's
@@ -27,27 +27,23 @@ import struct
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any, Dict
+from typing import Any
 
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
+from reference import FIG1_MU, FIG2_INNER_MU, FIG2_OUTER_MU, MOSCOW_STABLE
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from support import scenario
 
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
-from gyro_sim.params import load_params_file, resolve
 from gyro_sim.recording.writer import BagWriter
-from gyro_sim.resources import scenario_file
 from gyro_sim.ros.sim_node import config_yaml
 from gyro_sim.stamps import to_time
 
 REPO = Path(__file__).resolve().parent.parent
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def scenario(name: str) -> Dict[str, Any]:
-    return resolve(load_params_file(scenario_file(name)))
 
 
 def record_bag(path: Path, name: str, revolutions: float) -> Path:
@@ -132,6 +128,7 @@ def _closed_form_f(mu, latitude_deg, m21, m22, mc1=0.0):
     return (1 - mu ** 2) * (m21 * s + m22 * (1 - 3 * s * s) * mu) + mc1 * np.sqrt(1 - mu ** 2)
 
 
+@pytest.mark.ros
 def test_fmu_subprocess_and_the_cycles_it_draws(tmp_path):
     from gyro_sim.app.plot import plot_fmu
     from gyro_sim.model.stepper import esg_params
@@ -148,13 +145,13 @@ def test_fmu_subprocess_and_the_cycles_it_draws(tmp_path):
     s = math.sin(math.radians(55.8))
     mu_star = 0.1 * s / (0.1 * (3 * s * s - 1))
     assert xs_of(fig, "first_order_stable") == pytest.approx([mu_star], abs=1e-3)
-    assert mu_star == pytest.approx(0.786, abs=1e-3)
+    assert mu_star == pytest.approx(FIG1_MU, abs=1e-3)
     assert by_gid(fig, "first_order_unstable") == []
     assert all(filled(line) for line in by_gid(fig, "first_order_stable"))
-    # the full model's cycle: section mu of the return map's fixed point (MODEL.md: mean rho 38.347 deg)
+    # the full model's cycle: section mu of the return map's fixed point (mean rho: reference.MOSCOW_STABLE)
     params = esg_params(values)
     ref = exact.cycles(params)
-    assert len(ref) == 1 and ref[0].mean_rho_deg == pytest.approx(38.347, abs=1e-3)
+    assert len(ref) == 1 and ref[0].mean_rho_deg == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=1e-3)
     assert xs_of(fig, "exact_stable") == pytest.approx([ref[0].section_mu], abs=1e-3)
     # the curve is eq. (5.1) at the drawn points
     (curve,) = by_gid(fig, "f")
@@ -168,11 +165,11 @@ def test_fmu_equatorial_marks_both_cycles_of_each_kind():
     from gyro_sim.app.plot import plot_fmu
 
     fig = plot_fmu(scenario("equatorial_fig2_4"))
-    # MODEL.md section 2, Fig. 2 curve 4: unstable mu ~ 0.180, stable mu ~ 0.801
-    assert xs_of(fig, "first_order_unstable") == pytest.approx([0.180], abs=1e-3)
-    assert xs_of(fig, "first_order_stable") == pytest.approx([0.801], abs=1e-3)
+    # the seed's Fig. 2 curve 4: unstable mu ~ 0.180, stable mu ~ 0.801
+    assert xs_of(fig, "first_order_unstable") == pytest.approx([FIG2_INNER_MU], abs=1e-3)
+    assert xs_of(fig, "first_order_stable") == pytest.approx([FIG2_OUTER_MU], abs=1e-3)
     assert not any(filled(line) for line in by_gid(fig, "first_order_unstable"))
-    # the full model (MODEL.md: stable mean rho 36.386 deg) has the same pair, shifted
+    # the full model (stable mean rho 36.386 deg, reference.EQUATORIAL_FIG2_4) has the same pair, shifted
     (stable,) = xs_of(fig, "exact_stable")
     (unstable,) = xs_of(fig, "exact_unstable")
     assert unstable < stable
@@ -180,6 +177,7 @@ def test_fmu_equatorial_marks_both_cycles_of_each_kind():
 
 
 # -- the seed's figures --------------------------------------------------------------
+@pytest.mark.ros
 def test_fig1_reproduces_the_seed(tmp_path):
     from gyro_sim.app.plot import plot_seed_figure
 
@@ -187,10 +185,10 @@ def test_fig1_reproduces_the_seed(tmp_path):
     gyro_plot("fig1", "-o", out)
     check_png(out)
     fig = plot_seed_figure(1)
-    # seed 000 after (6.4), MODEL.md: m21 = m22 = 0.1 stable mu ~ 0.786; m21 = -m22 = 0.1 unstable mu ~ -0.786
-    assert xs_of(fig, "curve1_stable") == pytest.approx([0.786], abs=1e-3)
+    # seed 000 after (6.4): m21 = m22 = 0.1 stable mu ~ 0.786; m21 = -m22 = 0.1 unstable mu ~ -0.786
+    assert xs_of(fig, "curve1_stable") == pytest.approx([FIG1_MU], abs=1e-3)
     assert xs_of(fig, "curve1_unstable") == []
-    assert xs_of(fig, "curve2_unstable") == pytest.approx([-0.786], abs=1e-3)
+    assert xs_of(fig, "curve2_unstable") == pytest.approx([-FIG1_MU], abs=1e-3)
     assert xs_of(fig, "curve2_stable") == []
     for i, (m21, m22) in enumerate(((0.1, 0.1), (0.1, -0.1)), start=1):
         (curve,) = by_gid(fig, f"curve{i}")
@@ -198,6 +196,7 @@ def test_fig1_reproduces_the_seed(tmp_path):
         assert np.max(np.abs(np.asarray(curve.get_ydata()) - _closed_form_f(x, 55.8, m21, m22))) < 1e-12
 
 
+@pytest.mark.ros
 def test_fig2_reproduces_the_seed(tmp_path):
     from gyro_sim.app.plot import plot_seed_figure
 
@@ -205,8 +204,9 @@ def test_fig2_reproduces_the_seed(tmp_path):
     gyro_plot("fig2", "-o", out)
     check_png(out)
     fig = plot_seed_figure(2)
-    # MODEL.md section 2: curves 1, 2 no cycle; 3 unstable -0.801, stable -0.180; 4 unstable 0.180, stable 0.801
-    expected = {1: ([], []), 2: ([], []), 3: ([-0.180], [-0.801]), 4: ([0.801], [0.180])}
+    # the seed's Fig. 2: curves 1, 2 no cycle; 3 unstable -0.801, stable -0.180; 4 unstable 0.180, stable 0.801
+    expected = {1: ([], []), 2: ([], []), 3: ([-FIG2_INNER_MU], [-FIG2_OUTER_MU]),
+                4: ([FIG2_OUTER_MU], [FIG2_INNER_MU])}
     torques = {1: (0.1, 0.1, 0.1), 2: (0.1, -0.1, 0.1), 3: (0.1, 0.1, -0.1), 4: (0.1, -0.1, -0.1)}
     for i, (stable, unstable) in expected.items():
         assert xs_of(fig, f"curve{i}_stable") == pytest.approx(stable, abs=1e-3), i
@@ -228,6 +228,7 @@ def _bag_figure(tmp_path: Path, bag: Path):
     return plot_bag(bag)
 
 
+@pytest.mark.ros
 def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
     from gyro_sim.app.monitor import analyse_bag
 
@@ -241,11 +242,11 @@ def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
     means = np.asarray(dots[0].get_ydata())
     assert len(means) == summary["revolutions"]
     assert means[-1] == summary["rho_mean_deg"]
-    # prediction lines (MODEL.md section 2): first order 38.181, full model mean 38.347 deg
+    # prediction lines: first order 38.181, full model mean 38.347 deg
     (fo,) = {line.get_ydata()[0] for line in by_gid(fig, "first_order_stable")}
     (ex,) = {line.get_ydata()[0] for line in by_gid(fig, "exact_stable")}
-    assert fo == pytest.approx(38.181, abs=1e-3)
-    assert ex == pytest.approx(38.347, abs=1e-3)
+    assert fo == pytest.approx(MOSCOW_STABLE.first_order_rho_deg, abs=1e-3)
+    assert ex == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=1e-3)
     (data_only,) = {line.get_ydata()[0] for line in by_gid(fig, "data_only")}
     assert data_only == pytest.approx(ex, abs=0.01)
     # rho(t): every sample, starting near rho0 = 60 deg (first sample one step after the start)
@@ -266,6 +267,7 @@ def _bag_positions(path: Path):
         return np.array([deserialize_message(m.data, JointState).position for m in bag.messages(["/gyro/gimbal"])])
 
 
+@pytest.mark.ros
 def test_bag_figure_of_the_gyrocompass(tmp_path, compass_bag):
     fig = _bag_figure(tmp_path, compass_bag)
     pos = _bag_positions(compass_bag)
@@ -273,7 +275,7 @@ def test_bag_figure_of_the_gyrocompass(tmp_path, compass_bag):
     (beta,) = by_gid(fig, "beta")
     assert np.array_equal(np.asarray(alpha.get_ydata()), np.degrees(pos[:, 0]))
     assert np.array_equal(np.asarray(beta.get_ydata()), np.degrees(pos[:, 1]))
-    # MODEL.md section 3: the start (150, 20) deg is in the south basin; south is (180, 0)
+    # seed 002 (4): the start (150, 20) deg is in the south basin; south is (180, 0)
     (att_a,) = by_gid(fig, "attractor_alpha")
     (att_b,) = by_gid(fig, "attractor_beta")
     assert att_a.get_ydata()[0] == pytest.approx(180.0, abs=1e-9)
@@ -292,6 +294,7 @@ def test_bag_figure_of_the_gyrocompass(tmp_path, compass_bag):
 
 
 # -- the phase portrait ------------------------------------------------------------------
+@pytest.mark.ros
 def test_phase_portrait_at_the_equator(tmp_path, compass_bag):
     from gyro_sim.app.plot import plot_phase
 
@@ -299,7 +302,7 @@ def test_phase_portrait_at_the_equator(tmp_path, compass_bag):
     gyro_plot("phase", "--scenario", "gyrocompass_equator_17h", "--bag", compass_bag, "-o", out)
     check_png(out)
     fig = plot_phase(scenario("gyrocompass_equator_17h"), bag_dir=compass_bag)
-    # MODEL.md section 3 (k = 0.5 Gamma w, h = Gamma w): north (0, 0) and south (180, 0) stable,
+    # seed 002 (4), (11) (k = 0.5 Gamma w, h = Gamma w): north (0, 0) and south (180, 0) stable,
     # south drawn at +180 and -180 as in seed 002's Fig. 5; saddles (120, -60) and (-120, 60)
     (stable,) = by_gid(fig, "equilibria_stable")
     got = sorted(zip(np.round(stable.get_xdata(), 6), np.round(stable.get_ydata(), 6)))
@@ -343,6 +346,7 @@ def test_traced_separatrices_are_the_seeds_great_circles_at_the_equator():
         assert np.max(np.abs(path[:, 1])) > math.radians(85.0)  # traced out to the vertical
 
 
+@pytest.mark.ros
 def test_phase_portrait_off_the_equator_zooms_on_a_short_period_compass(tmp_path):
     from gyro_sim.app.plot import plot_phase
 
@@ -360,6 +364,7 @@ def test_phase_portrait_off_the_equator_zooms_on_a_short_period_compass(tmp_path
 
 
 # -- the README's figures -----------------------------------------------------------------
+@pytest.mark.ros
 def test_docs_command_writes_the_readme_figures(tmp_path, esg_bag):
     from gyro_sim.app.plot import DOCS_FIGURES
 
@@ -383,6 +388,7 @@ def test_docs_command_writes_the_readme_figures(tmp_path, esg_bag):
     ([], "COMMAND"),
     (["docs", "-d", "{tmp}/d", "--bag", "{tmp}/no_bag"], "no such bag"),
 ])
+@pytest.mark.ros
 def test_refusals_are_one_line_and_exit_2(tmp_path, args, message):
     proc = gyro_plot(*[a.format(tmp=tmp_path) for a in args], check=False)
     assert proc.returncode == 2, proc.stderr
@@ -392,12 +398,14 @@ def test_refusals_are_one_line_and_exit_2(tmp_path, args, message):
     assert not list(tmp_path.glob("**/*.png"))
 
 
+@pytest.mark.ros
 def test_a_bag_of_the_wrong_model_for_phase(tmp_path, esg_bag):
     proc = gyro_plot("phase", "--bag", esg_bag, "-o", tmp_path / "x.png", check=False)
     assert proc.returncode == 2
     assert "not of the gyrocompass" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.ros
 def test_help_lists_every_subcommand():
     out = gyro_plot("--help").stdout
     for command in ("fmu", "fig1", "fig2", "bag", "phase", "docs"):

@@ -1,6 +1,6 @@
 """``gyro_predict`` run as a user runs it: a subprocess, table or --json.
 
-Numbers are checked against shared/MODEL.md section 2 (first-order rho*
+Numbers are checked against test/reference.py (first-order rho*
 to 0.001 deg; the full model's mean rho to 0.005 deg, multiplier to 0.005,
 period to 1e-4) and the closed forms of section 8.  Every refusal is one
 line on stderr, exit status 2, no traceback.
@@ -15,6 +15,17 @@ import sys
 from pathlib import Path
 
 import pytest
+from reference import (
+    EQUATORIAL_FIG2_4,
+    FIG1_MU,
+    FIG2_INNER_MU,
+    FIG2_OUTER_MU,
+    MOSCOW_BODY_TORQUE,
+    MOSCOW_REALISTIC,
+    MOSCOW_STABLE,
+)
+
+pytestmark = pytest.mark.ros  # every test runs gyro_predict as a subprocess
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -43,17 +54,17 @@ def _refused(out: subprocess.CompletedProcess, message: str) -> None:
     assert "Traceback" not in out.stderr
 
 
-def test_default_is_moscow_stable_and_matches_model_md():
+def test_default_is_moscow_stable_and_matches_the_reference():
     d = _json()
     assert d["model"] == "esg" and d["params"]["m21"] == 0.1 and d["params"]["base"] == "polar"
     (fo,) = d["first_order"]["cycles"]
-    assert fo["mu"] == pytest.approx(0.786, abs=1e-3)
-    assert fo["rho_deg"] == pytest.approx(38.181, abs=1e-3)
+    assert fo["mu"] == pytest.approx(FIG1_MU, abs=1e-3)
+    assert fo["rho_deg"] == pytest.approx(MOSCOW_STABLE.first_order_rho_deg, abs=1e-3)
     assert fo["stable"] is True
     (ex,) = d["exact"]["cycles"]
-    assert ex["mean_rho_deg"] == pytest.approx(38.347, abs=0.005)
-    assert ex["multiplier"] == pytest.approx(0.774, abs=0.005)
-    assert ex["period_tau"] == pytest.approx(6.2976, abs=1e-4)
+    assert ex["mean_rho_deg"] == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=0.005)
+    assert ex["multiplier"] == pytest.approx(MOSCOW_STABLE.multiplier, abs=0.005)
+    assert ex["period_tau"] == pytest.approx(MOSCOW_STABLE.period_tau, abs=1e-4)
     assert ex["stable"] is True
     assert set(ex) >= {"mean_rho_deg", "section_rho_deg", "period_tau", "multiplier", "stable"}
     assert ex["section_rho_deg"] == pytest.approx(math.degrees(math.acos(ex["section_mu"])), abs=1e-9)
@@ -66,31 +77,28 @@ def test_default_is_moscow_stable_and_matches_model_md():
     assert focus["alpha2c"] == 0.0
 
 
-@pytest.mark.parametrize("scenario, mean_rho_deg, multiplier, period_tau", [
-    ("moscow_realistic", 38.183, 0.975, 6.2833),
-    ("moscow_body_torque", 33.149, 0.831, 6.2965),
-])
-def test_scenarios_match_model_md(scenario, mean_rho_deg, multiplier, period_tau):
-    d = _json("--scenario", scenario)
+@pytest.mark.parametrize("ref", [MOSCOW_REALISTIC, MOSCOW_BODY_TORQUE], ids=lambda c: c.scenario)
+def test_scenarios_match_the_reference(ref):
+    d = _json("--scenario", ref.scenario)
     (ex,) = [c for c in d["exact"]["cycles"] if c["stable"]]
-    assert ex["mean_rho_deg"] == pytest.approx(mean_rho_deg, abs=0.005)
-    assert ex["multiplier"] == pytest.approx(multiplier, abs=0.005)
-    assert ex["period_tau"] == pytest.approx(period_tau, abs=1e-4)
+    assert ex["mean_rho_deg"] == pytest.approx(ref.mean_rho_deg, abs=0.005)
+    assert ex["multiplier"] == pytest.approx(ref.multiplier, abs=0.005)
+    assert ex["period_tau"] == pytest.approx(ref.period_tau, abs=1e-4)
     (fo,) = d["first_order"]["cycles"]
-    assert fo["rho_deg"] == pytest.approx(38.181, abs=1e-3)
+    assert fo["rho_deg"] == pytest.approx(ref.first_order_rho_deg, abs=1e-3)
 
 
 def test_equatorial_scenario_params_file_and_no_polar_focus(tmp_path):
     f = tmp_path / "eq.yaml"
     f.write_text("gyro_sim:\n  ros__parameters:\n    base: equatorial\n    m21: 0.1\n    m22: -0.1\n    mc1: -0.1\n")
     d = _json("--params", str(f))
-    assert [round(c["mu"], 3) for c in d["first_order"]["cycles"]] == [0.18, 0.801]
+    assert [round(c["mu"], 3) for c in d["first_order"]["cycles"]] == [FIG2_INNER_MU, FIG2_OUTER_MU]
     assert [c["stable"] for c in d["first_order"]["cycles"]] == [False, True]
     stable = [c for c in d["exact"]["cycles"] if c["stable"]]
     assert len(d["exact"]["cycles"]) == 2 and len(stable) == 1
-    assert stable[0]["mean_rho_deg"] == pytest.approx(36.386, abs=0.005)
-    assert stable[0]["multiplier"] == pytest.approx(0.540, abs=0.005)
-    assert stable[0]["period_tau"] == pytest.approx(6.3520, abs=1e-4)
+    assert stable[0]["mean_rho_deg"] == pytest.approx(EQUATORIAL_FIG2_4.mean_rho_deg, abs=0.005)
+    assert stable[0]["multiplier"] == pytest.approx(EQUATORIAL_FIG2_4.multiplier, abs=0.005)
+    assert stable[0]["period_tau"] == pytest.approx(EQUATORIAL_FIG2_4.period_tau, abs=1e-4)
     assert d["polar_focus"] is None
     assert d["params"]["base"] == "equatorial" and d["params"]["mc1"] == -0.1
 

@@ -26,6 +26,7 @@ def test_first_two_lines_are_the_main_job_and_the_test_suite():
     assert SECOND in ci, ".ci/run must run the README's test command exactly"
 
 
+@pytest.mark.ros
 def test_generated_tables_are_up_to_date():
     proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.docs", "--check", "README.md"], cwd=REPO,
                           capture_output=True, text=True)
@@ -48,6 +49,7 @@ def fresh_clone(tmp_path_factory):
     return clone, env, proc, elapsed
 
 
+@pytest.mark.ros
 def test_main_job_from_a_fresh_clone(fresh_clone):
     clone, _env, proc, elapsed = fresh_clone
     assert "CONVERGED" in proc.stdout
@@ -57,6 +59,7 @@ def test_main_job_from_a_fresh_clone(fresh_clone):
     print(f"README line 1 (set-up and main job) took {elapsed:.0f} s")
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize("index", range(len(_blocks("bash"))))
 def test_every_bash_block_runs_as_written(fresh_clone, index):
     clone, env, _proc, _elapsed = fresh_clone

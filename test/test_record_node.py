@@ -13,15 +13,18 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Dict
 
 import pytest
-from support import spin_until
-from test_bag_support import TYPESTORE
+from bag_support import TYPESTORE
+from support import Collector, spin_until
 
+from gyro_sim.errors import BagError
 from gyro_sim.recording import BagReader
 
 RECORD = "gyro_sim.ros.record_node"
 DT_NS = 10_000_000
+SAMPLE_TOPICS = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
 
 
 def _publishers(node):
@@ -79,6 +82,26 @@ def _start_recorder(procs, ros_env, bag: Path, rclpy_node, *topics: str):
                                        for t in ("/clock", "/gyro/gimbal", "/gyro/spin_axis"))
                and rclpy_node.count_publishers("/gyro/ack") >= 1, 20, "gyro_record to subscribe")
     return proc
+
+
+def _on_disk(mcap: Path, topic: str) -> int:
+    """Messages of ``topic`` in the closed chunks of a bag still being written (0 before its first chunk)."""
+    if not mcap.is_file():
+        return 0
+    try:
+        with BagReader(mcap, salvage=True) as r:
+            return sum(1 for _ in r.messages([topic]))
+    except BagError:
+        return 0
+
+
+def _recorded(statuses) -> Dict[str, str]:
+    """The per-topic counts in gyro_record's latest /diagnostics status ({} before the first)."""
+    for array in reversed(statuses):
+        for status in array.status:
+            if status.name == "gyro_record":
+                return {kv.key: kv.value for kv in status.values}
+    return {}
 
 
 def _check_bag(bag: Path, n: int) -> None:
@@ -154,8 +177,9 @@ def test_sigkill_then_recover_keeps_the_closed_chunks(tmp_path, ros_env, procs, 
     proc = _start_recorder(procs, ros_env, bag, rclpy_node, "/clock", "/gyro/gimbal", "/gyro/spin_axis")
     _publish_samples(rclpy_node, pubs, tracker, 1, 300)
     spin_until(rclpy_node, lambda: tracker.slowest_ns(300 * DT_NS) == 300 * DT_NS, 20, "acks")
-    # Older than the writer's 1 s chunk age plus its 0.1 s flush timer: the chunk is closed.
-    time.sleep(1.6)
+    # The writer's 1 s chunk age (checked by its 0.1 s flush timer) closes the chunk: on disk before the kill.
+    spin_until(rclpy_node, lambda: _on_disk(bag / "killed_0.mcap", "/gyro/gimbal") >= 300, 20,
+               "the chunk with the first 300 samples to be closed by age")
     _publish_samples(rclpy_node, pubs, tracker, 301, 400)
     proc.kill()
     proc.wait(10)
@@ -175,12 +199,17 @@ def test_sigkill_then_recover_keeps_the_closed_chunks(tmp_path, ros_env, procs, 
 
 def test_real_simulator_is_recorded_losslessly(tmp_path, ros_env, procs, rclpy_node):
     """gyro_sim at real_time_factor 0 runs as fast as the recorder acknowledges; nothing is lost."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
     bag = tmp_path / "sim"
+    statuses = Collector(rclpy_node, DiagnosticArray, "/diagnostics", 10).messages
     proc = _start_recorder(procs, ros_env, bag, rclpy_node)
-    sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "-p", "revolutions:=2", "-p", "samples_per_revolution:=360",
+    sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "-p", "revolutions:=2",
+                       "-p", "samples_per_revolution:=360",
                        "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
     assert procs.wait(sim, 120) == 0, procs.log(sim)
-    time.sleep(0.5)
+    spin_until(rclpy_node, lambda: all(_recorded(statuses).get(t) == "720" for t in SAMPLE_TOPICS), 20,
+               "the recorder's counts of all 720 samples")
     proc.send_signal(signal.SIGINT)
     assert procs.wait(proc, 20) == 0, procs.log(proc)
     with BagReader(bag) as r:

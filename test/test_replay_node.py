@@ -1,7 +1,7 @@
 """gyro_replay as a real process on this session's isolated domain, into subscribers in the test process.
 
 Bags are written with the library from messages serialized by rosbags
-(test_bag_support).  The subscriber acknowledges like the monitor
+(bag_support).  The subscriber acknowledges like the monitor
 (gyro_sim.ros.flow.Acker) and is made slow on purpose, so at --rate 0 only
 the ack window keeps it from losing messages.
 """
@@ -12,8 +12,8 @@ import subprocess
 import sys
 import time
 
+from bag_support import DT_NS, sample_stream, write_bag
 from support import spin_until
-from test_bag_support import DT_NS, sample_stream, write_bag
 
 REPLAY = "gyro_sim.ros.replay_node"
 
@@ -35,7 +35,7 @@ class _Subscriber:
         self._slow_s = slow_s
 
         def on_gimbal(msg):
-            time.sleep(self._slow_s)
+            time.sleep(self._slow_s)  # a deliberately slow consumer (load), not a synchronisation
             t = stamp_ns(msg.header.stamp)
             self.gimbal.append((t, list(msg.position)))
             self.arrival.append(time.monotonic())

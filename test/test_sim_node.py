@@ -8,20 +8,13 @@ import time
 
 import pytest
 import yaml
-from support import Collector, spin_until
+from support import Collector, get_parameters, scenario, set_parameters, spin_until
 
 from gyro_sim.model.stepper import EsgStepper, sample_period_s, sample_stamp_ns
-from gyro_sim.params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
-from gyro_sim.resources import scenario_file
+from gyro_sim.params import SIM_NODE, SIM_PARAMS
 from gyro_sim.ros.flow import Acker
 from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
 from gyro_sim.stamps import stamp_ns
-
-
-def _scenario(name: str, **overrides):
-    values = load_params_file(scenario_file(name))
-    values.update(overrides)
-    return resolve(values)
 
 
 def _sim_args(name: str, *extra: str):
@@ -55,7 +48,7 @@ def test_every_sample_arrives_with_increasing_stamps_and_the_models_angles(rclpy
     revolutions = 3
     sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", f"revolutions:={revolutions}",
                                                         "-p", "wait_for_ackers:=1"))
-    values = _scenario("moscow_stable", revolutions=revolutions, wait_for_ackers=1)
+    values = scenario("moscow_stable", revolutions=revolutions, wait_for_ackers=1)
     n = revolutions * values["samples_per_revolution"]
     # keep spinning: the simulator exits only once our acks say we have every sample
     spin_until(rclpy_node, lambda: sim.poll() is not None, 60, f"the simulator to publish {n} samples and exit")
@@ -88,29 +81,14 @@ def test_a_late_configuration_subscriber_still_gets_it(rclpy_node, procs):
     from std_msgs.msg import String
 
     sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("equatorial_fig2_4", "-p", "real_time_factor:=1.0"))
-    spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/config") > 0, 20, "the simulator")
-    time.sleep(0.5)
+    # "late": subscribed only once the configuration is out (a first subscriber has it)
+    first = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
+    spin_until(rclpy_node, lambda: first.messages, 20, "the simulator's /gyro/config")
     late = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
     spin_until(rclpy_node, lambda: late.messages, 10, "/gyro/config")
     config = yaml.safe_load(late.messages[0].data)[SIM_NODE]["ros__parameters"]
     assert config["base"] == "equatorial" and config["mc1"] == -0.1
     assert sim.poll() is None
-
-
-def _set(node, client, **params):
-    from rclpy.parameter import Parameter
-
-    future = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
-    spin_until(node, future.done, 10, f"set_parameters {params}")
-    return future.result().results
-
-
-def _get(node, client, *names):
-    from rclpy.parameter import parameter_value_to_python
-
-    future = client.get_parameters(list(names))
-    spin_until(node, future.done, 10, f"get_parameters {names}")
-    return [parameter_value_to_python(v) for v in future.result().values]
 
 
 # (values, what the reason must say): rclpy's own range and type checks answer
@@ -137,21 +115,21 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
     gimbal = Collector(rclpy_node, JointState, "/gyro/gimbal", DATA_QOS)
-    before = _get(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor")
+    before = get_parameters(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor")
     for params, reason in REFUSALS:
-        (result,) = _set(rclpy_node, client, **params)
+        (result,) = set_parameters(rclpy_node, client, **params)
         assert not result.successful, params
         assert all(word in result.reason for word in reason), (params, result.reason)
-    assert _get(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor") == before
+    assert get_parameters(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor") == before
 
     # still publishing after every refusal
     seen = len(gimbal.messages)
     spin_until(rclpy_node, lambda: len(gimbal.messages) > seen + 5, 10, "samples after the refusals")
 
     # a valid change is applied, and announced on /gyro/config
-    (result,) = _set(rclpy_node, client, m21=0.05)
+    (result,) = set_parameters(rclpy_node, client, m21=0.05)
     assert result.successful, result.reason
-    assert _get(rclpy_node, client, "m21") == [0.05]
+    assert get_parameters(rclpy_node, client, "m21") == [0.05]
     assert sim.poll() is None
 
 
@@ -190,7 +168,7 @@ def test_bad_params_file_is_one_line_and_exit_2(ros_env, tmp_path, content, mess
 
 def test_real_time_factor_paces_against_the_wall_clock(rclpy_node, procs):
     """At real_time_factor R a run of N samples takes at least N dt / R wall seconds."""
-    values = _scenario("moscow_stable")
+    values = scenario("moscow_stable")
     dt = sample_period_s(values)
     rtf = dt / 0.01  # 100 samples per wall second
     watcher = Watcher(rclpy_node)
@@ -233,7 +211,7 @@ def test_a_torque_change_takes_effect_at_the_next_step(rclpy_node, procs):
 
     from rclpy.parameter_client import AsyncParameterClient
 
-    values = _scenario("moscow_stable", revolutions=2, wait_for_ackers=1)
+    values = scenario("moscow_stable", revolutions=2, wait_for_ackers=1)
     rtf = sample_period_s(values) / 0.004  # 250 samples per wall second
     watcher = Watcher(rclpy_node)
     sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", "revolutions:=2",
@@ -241,7 +219,7 @@ def test_a_torque_change_takes_effect_at_the_next_step(rclpy_node, procs):
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
     spin_until(rclpy_node, lambda: len(watcher.gimbal) >= 100, 30, "100 samples")
-    (result,) = _set(rclpy_node, client, m21=0.05)
+    (result,) = set_parameters(rclpy_node, client, m21=0.05)
     assert result.successful, result.reason
     spin_until(rclpy_node, lambda: sim.poll() is not None, 60, "the simulator to finish")
     assert sim.returncode == 0
@@ -269,7 +247,7 @@ def test_integers_given_for_doubles_are_stored_as_doubles(rclpy_node, procs):
                  name="sim")
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
-    (result,) = _set(rclpy_node, client, m22=1)
+    (result,) = set_parameters(rclpy_node, client, m22=1)
     assert result.successful, result.reason
     raw = rclpy_node.create_client(GetParameters, f"/{SIM_NODE}/get_parameters")
     future = raw.call_async(GetParameters.Request(names=["latitude_deg", "real_time_factor", "m22"]))

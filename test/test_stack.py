@@ -9,10 +9,13 @@ import warnings
 from pathlib import Path
 
 import pytest
+from reference import MOSCOW_STABLE
 from support import keep_all_qos, spin_until
 
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
 from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
+
+pytestmark = pytest.mark.ros  # the module's run is gyro_stack as a subprocess
 
 
 def _stack(ros_env, *args, timeout=180):
@@ -35,12 +38,12 @@ def moscow_run(tmp_path_factory):
 def test_moscow_stable_converges_to_the_exact_cycle(moscow_run):
     bag, result = moscow_run
     assert result["verdict"] == "CONVERGED" and result["converged"] is True
-    # MODEL.md section 2: the full model's cycle has mean rho 38.347 deg
-    assert abs(result["rho_mean_deg"] - 38.347) <= 0.05
+    # the full model's cycle (reference.MOSCOW_STABLE)
+    assert abs(result["rho_mean_deg"] - MOSCOW_STABLE.mean_rho_deg) <= 0.05
     exact = result["predicted"]["exact"]["cycles"]
-    assert len(exact) == 1 and abs(exact[0]["mean_rho_deg"] - 38.347) <= 0.005
+    assert len(exact) == 1 and abs(exact[0]["mean_rho_deg"] - MOSCOW_STABLE.mean_rho_deg) <= 0.005
     first = result["predicted"]["first_order"]["cycles"]
-    assert abs(first[0]["rho_deg"] - 38.181) <= 0.005
+    assert abs(first[0]["rho_deg"] - MOSCOW_STABLE.first_order_rho_deg) <= 0.005
     # nothing lost: every published sample reached the monitor and the bag
     assert result["samples_published"] == result["samples_recorded"] == result["samples_monitored"] > 0
     counts = result["messages_recorded"]

@@ -8,6 +8,10 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.ros  # every test runs a Python subprocess
+
 REPO = Path(__file__).resolve().parent.parent
 
 HANGING = """
@@ -17,7 +21,7 @@ spinning.TEARDOWN_TIMEOUT_S = 1.0
 
 class HangingNode:  # stands in for a node whose DDS participant never finishes going
     def destroy_node(self):
-        time.sleep(60)
+        time.sleep(60)  # the hang itself (the watchdog must end it), not a synchronisation
 
 spinning.teardown([None, HangingNode()])
 """
@@ -36,7 +40,7 @@ def test_a_teardown_that_finishes_leaves_no_watchdog_behind():
     code = ("import time, gyro_sim.ros.spinning as s\n"
             "s.TEARDOWN_TIMEOUT_S = 0.5\n"
             "s.teardown([])\n"
-            "time.sleep(2)\n"
+            "time.sleep(2)\n"  # outlive the 0.5 s timeout: an absence shows only past its deadline
             "print('still here')\n")
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=50)
     assert proc.returncode == 0 and proc.stdout.strip() == "still here", proc.stderr
