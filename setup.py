@@ -29,7 +29,8 @@ setup(
     # The ROS 2 wheels (rclpy, message packages, an RMW) are deliberately not
     # listed: a machine with ROS from its distribution has them already.
     # requirements-ros.txt installs them from PyPI for a plain venv.
-    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap>=1.1", "zstandard", "matplotlib", "foxglove-sdk>=0.30"],
+    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap>=1.1", "zstandard", "matplotlib",
+                      "foxglove-sdk>=0.30"],
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="gyro_sim developers",

@@ -19,7 +19,8 @@ from gyro_sim.model.stepper import EsgStepper, sample_period_s
 Sample = Tuple[int, Tuple[float, float]]
 
 
-def _key(values: Dict[str, Any]) -> Tuple:
+def values_key(values: Dict[str, Any]) -> Tuple:
+    """A parameter set as a hashable key (for memoising per parameter set)."""
     return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in values.items()))
 
 
@@ -37,7 +38,7 @@ def _samples(key: Tuple, revolutions: float) -> Tuple[Sample, ...]:
 
 def samples(values: Dict[str, Any], revolutions: float) -> Tuple[Sample, ...]:
     """``(t_ns, (alpha1, alpha2))`` on the simulator's grid for ``revolutions`` of 2 pi."""
-    return _samples(_key(values), revolutions)
+    return _samples(values_key(values), revolutions)
 
 
 @functools.lru_cache(maxsize=None)
@@ -47,7 +48,7 @@ def _predicted(key: Tuple, exact: bool) -> Predictions:
 
 def cached_predict(values: Dict[str, Any], exact: bool = True) -> Predictions:
     """The real theory (gyro_sim.theory through :func:`predict`), memoised per parameter set."""
-    return _predicted(_key(dict(values)), exact)
+    return _predicted(values_key(dict(values)), exact)
 
 
 def run_estimator(values: Dict[str, Any], data, options=None, every_revolution=None) -> EsgEstimator:

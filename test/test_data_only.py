@@ -17,6 +17,9 @@ from typing import Any, Dict, Tuple
 
 import numpy as np
 import pytest
+from estimator_support import values_key
+from reference import MOSCOW_STABLE
+from support import scenario
 
 from gyro_monitor.data_only import (
     STATUS_NOT_ENOUGH_DATA,
@@ -29,22 +32,10 @@ from gyro_monitor.data_only import (
     summarize_revolutions,
 )
 from gyro_sim.model.stepper import esg_params, make_stepper, sample_period_s
-from gyro_sim.params import load_params_file, resolve
-from gyro_sim.resources import scenario_file
 from gyro_sim.theory import exact
 
 #: all six torques on a polar base (an acceptance case of the fitted cycle too)
 SIX_TORQUES = {"m11": 0.03, "m12": 0.02, "mc1": 0.02, "mc2": -0.02}
-
-
-def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
-    values = dict(load_params_file(scenario_file(name)))
-    values.update(overrides)
-    return resolve(values)
-
-
-def _key(values: Dict[str, Any]) -> Tuple:
-    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in values.items()))
 
 
 @functools.lru_cache(maxsize=None)
@@ -63,7 +54,7 @@ def _trajectory(key: Tuple, revolutions: int) -> Tuple[np.ndarray, np.ndarray]:
 
 def trajectory(values: Dict[str, Any], revolutions: int) -> Tuple[np.ndarray, np.ndarray]:
     """Noise-free ``(tau, alpha[n, 2])`` on the simulator's grid (cached: noise is added per seed)."""
-    return _trajectory(_key(values), revolutions)
+    return _trajectory(values_key(values), revolutions)
 
 
 @functools.lru_cache(maxsize=None)
@@ -73,7 +64,7 @@ def _cycle(key: Tuple):
 
 
 def exact_cycle(values: Dict[str, Any]):
-    return _cycle(_key(values))
+    return _cycle(values_key(values))
 
 
 def noisy(alpha: np.ndarray, sigma: float, seed: int, quantum: float = 0.0) -> np.ndarray:
@@ -93,9 +84,10 @@ def covers(interval, truth: float) -> bool:
 
 # -- acceptance: moscow_stable -------------------------------------------------
 def test_exact_references():
-    """The reference numbers the tests compare with, against MODEL.md's table (3 decimals)."""
+    """The reference numbers the tests compare with, against test/reference.py (3 decimals)."""
     c = exact_cycle(scenario("moscow_stable"))
-    assert c.mean_rho_deg == pytest.approx(38.347, abs=5e-4) and c.multiplier == pytest.approx(0.774, abs=5e-4)
+    assert c.mean_rho_deg == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
+    assert c.multiplier == pytest.approx(MOSCOW_STABLE.multiplier, abs=5e-4)
 
 
 @pytest.mark.parametrize("seed", [11])
