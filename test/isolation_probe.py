@@ -27,6 +27,10 @@ import time
 import uuid
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.ros  # DDS in this process (test/conftest.py's tiers)
+
 TOPIC = "/gyro_isolation_probe"
 RATE_HZ = 50.0
 
