@@ -17,23 +17,17 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 import pytest
+from reference import EQUATORIAL_FIG2_4, MOSCOW_REALISTIC, MOSCOW_STABLE
+from support import scenario
 
 from gyro_monitor import fitted_cycle as fc
 from gyro_sim.model.esg import EsgParams, EsgRhs, k_from_alpha
 from gyro_sim.model.stepper import esg_params, make_stepper, sample_period_s
-from gyro_sim.params import load_params_file, resolve
-from gyro_sim.resources import scenario_file
 from gyro_sim.theory import exact
 
 SIX_TORQUES = dict(m11=0.02, m12=-0.015, m21=0.04, m22=0.05, mc1=0.01, mc2=-0.012)
 EQUATORIAL = dict(base="equatorial", m21=0.1, m22=-0.1, mc1=-0.1)
 CUSTOM_SIX = dict(base="custom", base_rpy_deg=[20.0, 30.0, 40.0], **SIX_TORQUES)
-
-
-def scenario(name: str, **extra: Any) -> Dict[str, Any]:
-    values = load_params_file(scenario_file(name))
-    values.update(extra)
-    return resolve(values)
 
 
 @functools.lru_cache(maxsize=None)
@@ -172,9 +166,11 @@ def test_three_revolutions_find_the_cycle(name, extra, sigma, half_width_max):
 
 def test_reference_cycles():
     """The truths used above are the full-model cycles (not first order)."""
-    assert exact_cycle(scenario("moscow_stable")).mean_rho_deg == pytest.approx(38.347, abs=5e-4)
-    assert exact_cycle(scenario("moscow_realistic")).mean_rho_deg == pytest.approx(38.183, abs=5e-4)
-    assert exact_cycle(scenario("moscow_stable", **EQUATORIAL)).mean_rho_deg == pytest.approx(36.386, abs=5e-4)
+    assert exact_cycle(scenario("moscow_stable")).mean_rho_deg == pytest.approx(MOSCOW_STABLE.mean_rho_deg, abs=5e-4)
+    realistic = exact_cycle(scenario("moscow_realistic"))
+    assert realistic.mean_rho_deg == pytest.approx(MOSCOW_REALISTIC.mean_rho_deg, abs=5e-4)
+    equatorial = exact_cycle(scenario("moscow_stable", **EQUATORIAL))
+    assert equatorial.mean_rho_deg == pytest.approx(EQUATORIAL_FIG2_4.mean_rho_deg, abs=5e-4)
 
 
 def test_interval_is_calibrated_over_20_seeds():
