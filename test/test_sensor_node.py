@@ -19,13 +19,14 @@ from typing import Any, Dict, List, Tuple
 import numpy as np
 import pytest
 import yaml
-from support import REPO
+from support import REPO, scenario
 
 from gyro_sim.model.sensor import SensedStepper
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
-from gyro_sim.params import SIM_NODE, load_params_file, resolve
+from gyro_sim.params import SIM_NODE
 from gyro_sim.recording import BagReader
-from gyro_sim.resources import scenario_file
+
+pytestmark = pytest.mark.ros  # every test runs gyro_stack or nodes as processes
 
 STACK = "gyro_sim.app.stack"
 SIM = "gyro_sim.ros.sim_node"
@@ -100,9 +101,7 @@ def _stamp(msg) -> int:
 
 
 def _values(**settings: Any) -> Dict[str, Any]:
-    values = load_params_file(scenario_file("moscow_stable"))
-    values.update(settings, revolutions=REVOLUTIONS)
-    return resolve(values)
+    return scenario("moscow_stable", **dict(settings, revolutions=REVOLUTIONS))
 
 
 @pytest.fixture(scope="module")
