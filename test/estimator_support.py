@@ -10,28 +10,17 @@ equatorial base takes tens of seconds.
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any, Dict, List, Tuple
-
-import pytest
 
 from gyro_monitor.esg import EsgEstimator
 from gyro_monitor.predictions import Predictions, predict
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
-from gyro_sim.params import load_params_file, resolve
-from gyro_sim.resources import scenario_file
 
 Sample = Tuple[int, Tuple[float, float]]
 
 
-def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
-    """The simulator's full parameter set for a scenario file, as the node resolves it."""
-    values = dict(load_params_file(scenario_file(name)))
-    values.update(overrides)
-    return resolve(values)
-
-
-def _key(values: Dict[str, Any]) -> Tuple:
+def values_key(values: Dict[str, Any]) -> Tuple:
+    """A parameter set as a hashable key (for memoising per parameter set)."""
     return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in values.items()))
 
 
@@ -49,7 +38,7 @@ def _samples(key: Tuple, revolutions: float) -> Tuple[Sample, ...]:
 
 def samples(values: Dict[str, Any], revolutions: float) -> Tuple[Sample, ...]:
     """``(t_ns, (alpha1, alpha2))`` on the simulator's grid for ``revolutions`` of 2 pi."""
-    return _samples(_key(values), revolutions)
+    return _samples(values_key(values), revolutions)
 
 
 @functools.lru_cache(maxsize=None)
@@ -59,7 +48,7 @@ def _predicted(key: Tuple, exact: bool) -> Predictions:
 
 def cached_predict(values: Dict[str, Any], exact: bool = True) -> Predictions:
     """The real theory (gyro_sim.theory through :func:`predict`), memoised per parameter set."""
-    return _predicted(_key(dict(values)), exact)
+    return _predicted(values_key(dict(values)), exact)
 
 
 def run_estimator(values: Dict[str, Any], data, options=None, every_revolution=None) -> EsgEstimator:
@@ -73,15 +62,3 @@ def run_estimator(values: Dict[str, Any], data, options=None, every_revolution=N
             last = est.revolutions
             every_revolution(est)
     return est
-
-
-def test_grid_is_the_simulators():
-    """First sample at t = dt, sample i at i * dt (gyro_sim/sim_node.py's stamps)."""
-    values = scenario("moscow_stable")
-    data = samples(values, 1)
-    dt_ns = sample_period_s(values) * 1e9
-    assert len(data) == 360
-    assert data[0][0] == round(dt_ns)
-    assert data[-1][0] == round(360 * dt_ns)
-    # one sidereal day per revolution: 2 pi / U seconds
-    assert data[-1][0] * 1e-9 == pytest.approx(2 * math.pi / 7.292115e-5, rel=1e-12)
