@@ -143,6 +143,17 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
         assert not result.successful, params
         assert all(word in result.reason for word in reason), (params, result.reason)
     assert _get(rclpy_node, client, "m21", "m22", "mc1", "latitude_deg", "base", "real_time_factor") == before
+    # and every refused parameter keeps its declared type (a dynamically typed descriptor took
+    # the refused value's: `ros2 param describe /gyro_sim m21` said string after m21 := 'strong')
+    from gyro_sim.ros.parameters import declared_type
+
+    names = sorted({name for params, _ in REFUSALS for name in params})
+    future = client.describe_parameters(names)
+    spin_until(rclpy_node, future.done, 10, "describe_parameters")
+    described = {d.name: d for d in future.result().descriptors}
+    specs = {s.name: s for s in SIM_PARAMS}
+    assert {n: described[n].type for n in names} == {n: declared_type(specs[n]).value for n in names}
+    assert not any(described[n].dynamic_typing for n in names)
 
     # still publishing after every refusal
     seen = len(gimbal.messages)

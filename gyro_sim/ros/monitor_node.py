@@ -40,7 +40,7 @@ from gyro_sim.params import SIM_PARAMS
 from gyro_sim.ros import internals
 from gyro_sim.ros.flow import Acker, subscribe_draining
 from gyro_sim.ros.local import LocalBus, publisher_factory
-from gyro_sim.ros.parameters import check_parameters, coerced, descriptor
+from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
 from gyro_sim.ros.qos import profile
 from gyro_sim.stamps import stamp_ns, to_time
 from gyro_sim.topics import DATA_DEPTH
@@ -72,7 +72,7 @@ class GyroMonitorNode(Node, Outputs):
         if "use_sim_time" not in overrides:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         self._specs = {s.name: s for s in MONITOR_PARAMS}
-        self.add_on_set_parameters_callback(lambda params: check_parameters(params, self._specs, role="monitor"))
+        TypedParameters(self, self._specs, lambda params: check_parameters(params, self._specs, role="monitor"))
         self.add_post_set_parameters_callback(self._apply)
         for spec in MONITOR_PARAMS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))

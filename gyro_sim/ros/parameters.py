@@ -1,27 +1,50 @@
 """ROS parameters from :class:`gyro_sim.params.ParamSpec` tables: descriptors and validation.
 
 One code path for both nodes: every spec becomes a declared parameter with a
-descriptor (description, range, read-only), and a set request is checked
-against the spec, so that a refusal names the parameter and the value.
+descriptor (description, range, read-only) and its table type, and a set
+request is checked against the spec, so that a refusal names the parameter
+and the value.
+
+The types are static: a descriptor with ``dynamic_typing`` would take the
+type of every value offered, refused or not (``ros2 param set /gyro_sim m21
+abc`` left ``ros2 param describe`` saying ``Type: string``).  rclpy refuses a
+wrong type before the node's on-set callback runs, with a reason that names
+neither the parameter nor the value, so :class:`TypedParameters` answers
+those requests itself (see there).
 """
 
 from __future__ import annotations
 
-from typing import Dict, List, Mapping
+from typing import Callable, Dict, List, Mapping, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from gyro_sim.errors import ParamsError
 from gyro_sim.params import ParamSpec
+from gyro_sim.ros import internals
 
-__all__ = ["descriptor", "check_parameters", "as_declared_types", "coerced"]
+__all__ = ["descriptor", "declared_type", "check_parameters", "as_declared_type", "TypedParameters", "coerced"]
+
+_TYPES = {
+    "bool": Parameter.Type.BOOL,
+    "integer": Parameter.Type.INTEGER,
+    "double": Parameter.Type.DOUBLE,
+    "string": Parameter.Type.STRING,
+    "double[]": Parameter.Type.DOUBLE_ARRAY,
+}
+
+
+def declared_type(spec: ParamSpec) -> Parameter.Type:
+    """The ROS parameter type of a spec's kind."""
+    return _TYPES[spec.kind]
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """A ROS parameter descriptor (description, ranges, read-only) for one spec."""
-    # Types are checked by the spec (dynamic_typing), so that a refusal names the
-    # parameter and the value, and an integer is accepted where a double is due.
-    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only, dynamic_typing=True)
+    """A ROS parameter descriptor (description, type, ranges, read-only) for one spec."""
+    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
+                            type=declared_type(spec).value)
     when = ("read-only: set it at start-up (-p NAME:=VALUE or a params file)" if spec.read_only
             else "may change at runtime: takes effect at the next integration step")
     if spec.choices:
@@ -59,18 +82,72 @@ def check_parameters(params: List[Parameter], specs: Mapping[str, ParamSpec],
     return result
 
 
-def as_declared_types(params: List[Parameter], specs: Mapping[str, ParamSpec]) -> List[Parameter]:
-    """An integer given for a double parameter (``m21:=1``) becomes a double, and integers for
-    a double array (``bias_rad:=[0, 0]``) doubles, so that tools see the type the table declares."""
-    out = []
-    for p in params:
-        spec = specs.get(p.name)
-        if spec is not None and spec.kind == "double" and p.type_ == Parameter.Type.INTEGER:
-            p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-        elif spec is not None and spec.kind == "double[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
-            p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
-        out.append(p)
-    return out
+def as_declared_type(p: Parameter, spec: ParamSpec) -> Optional[Parameter]:
+    """``p`` in its spec's declared type: itself, or converted where the spec accepts the value
+    (an integer for a double, ``m21:=1``; integers for a double array); None where the value
+    is not of a type the spec accepts (then ``spec.check`` says why)."""
+    want = declared_type(spec)
+    if p.type_ in (want, Parameter.Type.NOT_SET):
+        return p  # NOT_SET: an attempt to undeclare, which rclpy refuses in its own words
+    if spec.check(p.value) is None:
+        return Parameter(p.name, want, spec.coerce(p.value))
+    return None
+
+
+class TypedParameters:
+    """Statically typed parameters whose every refusal is the spec's reason.
+
+    Install before declaring (it converts the start-up overrides too).  The
+    pre-set callback converts a value to the declared type where the spec
+    accepts it; a value of a type the spec refuses is swapped for the
+    parameter's current value, so that rclpy's type check lets the request
+    through to the on-set callback, which then refuses it with the spec's
+    reason (naming the parameter and the value).  rclpy calls the two
+    callbacks in turn for each set request (``Node._set_parameters_atomically``).
+
+    ``validate`` is the node's own on-set check, for requests of the right type.
+    """
+
+    def __init__(self, node: Node, specs: Mapping[str, ParamSpec],
+                 validate: Callable[[List[Parameter]], SetParametersResult]):
+        self._node = node
+        self._specs = specs
+        self._validate = validate
+        #: reasons for the wrongly typed values of the request in progress, by parameter name
+        self._refused: Dict[str, str] = {}
+        node.add_pre_set_parameters_callback(self._pre_set)
+        node.add_on_set_parameters_callback(self._on_set)
+        # Start-up values (-p, params files, parameter_overrides) do not pass the pre-set
+        # callback; rclpy keeps them in this dict until they are declared.
+        overrides = internals.parameter_overrides(node)
+        for name, p in list(overrides.items()):
+            spec = specs.get(name)
+            if spec is None:
+                continue
+            typed = as_declared_type(p, spec)
+            if typed is None:
+                raise ParamsError(spec.check(p.value) or f"{name}: wrong type")
+            overrides[name] = typed
+
+    def _pre_set(self, params: List[Parameter]) -> List[Parameter]:
+        self._refused.clear()
+        out = []
+        for p in params:
+            spec = self._specs.get(p.name)
+            typed = p if spec is None else as_declared_type(p, spec)
+            if typed is None:
+                self._refused[p.name] = spec.check(p.value) or f"{p.name}: wrong type"
+                typed = self._node.get_parameter(p.name)
+            out.append(typed)
+        return out
+
+    def _on_set(self, params: List[Parameter]) -> SetParametersResult:
+        for p in params:
+            reason = self._refused.pop(p.name, None)
+            if reason is not None:
+                self._refused.clear()
+                return SetParametersResult(successful=False, reason=reason)
+        return self._validate(params)
 
 
 def coerced(params: List[Parameter], specs: Mapping[str, ParamSpec]) -> Dict[str, object]:

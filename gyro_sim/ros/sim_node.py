@@ -38,10 +38,9 @@ from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.model.sensor import SensedStepper, sensor_active
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
-from gyro_sim.ros import internals
 from gyro_sim.ros.flow import AckTracker
 from gyro_sim.ros.local import LocalBus, publisher_factory
-from gyro_sim.ros.parameters import as_declared_types, check_parameters, coerced, descriptor
+from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
 from gyro_sim.ros.qos import profile
 from gyro_sim.ros.spinning import spin_until_done, teardown
 from gyro_sim.stamps import to_time
@@ -75,13 +74,9 @@ class GyroSimNode(Node):
         super().__init__(SIM_NODE, **kwargs)
         self._specs = {s.name: s for s in SIM_PARAMS}
         self._starting = True
-        self.add_pre_set_parameters_callback(lambda params: as_declared_types(params, self._specs))
-        self.add_on_set_parameters_callback(self._validate)
-        # Start-up values (-p, params files) do not pass the pre-set callback;
-        # rclpy keeps them in this dict until they are declared.
-        overrides = internals.parameter_overrides(self)
-        for p in as_declared_types(list(overrides.values()), self._specs):
-            overrides[p.name] = p
+        # Declared with their table's types; integers for doubles converted, other
+        # types refused with the spec's reason (gyro_sim.ros.parameters.TypedParameters).
+        TypedParameters(self, self._specs, self._validate)
         self.add_post_set_parameters_callback(self._apply)
         for spec in SIM_PARAMS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
