@@ -209,6 +209,9 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "(same seed and parameters: the same samples, bit for bit)", 0, 1_000_000_000, read_only=True),
     ParamSpec("publish_velocity", True, "publish JointState.velocity on /gyro/gimbal (the true rates, rad/s; "
               "the sensor model adds no rate noise); false: velocity is empty, as from a rig's encoders"),
+    ParamSpec("discovery_wait_s", 1.0, "before the first sample, wait this long (wall s) for discovery to "
+              "find the subscribers already up, so that a monitor or recorder started first sees the whole "
+              "run; ends early once wait_for_ackers > 0 are found", 0.0, 60.0, read_only=True),
     # -- gyrocompass, seed 002 ----------------------------------------------
     ParamSpec("gamma", 1.0, "gyrocompass: kinetic moment of the rotor, N m s", 1e-12, 1e12,
               read_only=True, models=("gyrocompass",)),

@@ -317,6 +317,9 @@ def _main_body(args, ros: Sequence[str]) -> int:
     set_options, set_values = parse_settings(args.set)
     overrides.update(set_values)
     monitor_options.update(set_options)
+    # The stack's monitor and recorder take the samples in this process (LocalBus): there
+    # is nothing to discover before the first one, so no discovery wait unless asked for.
+    overrides.setdefault("discovery_wait_s", 0.0)
     values = resolve(overrides)
     if args.revolutions is not None and args.revolutions <= 0:
         raise ParamsError(f"--revolutions must be a positive number of revolutions, got {args.revolutions}")

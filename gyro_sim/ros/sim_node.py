@@ -58,6 +58,9 @@ DRAIN_TIMEOUT_S = 2.0
 #: How long the samples wait, at most, for a new /gyro/gimbal_truth publisher to match the
 #: subscriptions the graph lists for it (one that never matches, e.g. transient local, does not hold the run), s.
 TRUTH_MATCH_TIMEOUT_S = 2.0
+#: After ``discovery_wait_s``, how much longer the first sample waits for discovered
+#: plain subscribers to be matched, s (acknowledging ones are waited for however long).
+MATCH_GRACE_S = 1.0
 
 
 def config_yaml(values: Dict[str, Any]) -> str:
@@ -128,6 +131,8 @@ class GyroSimNode(Node):
         self._t0_wall: Optional[float] = None
         self._t0_sample = 0
         self._waiting_logged = False
+        #: when the start gate (_ready) was first asked
+        self._gate_t0: Optional[float] = None
         self._timer = self.create_timer(FAST_PERIOD_S, self._tick, clock=self._wall)
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
@@ -244,17 +249,56 @@ class GyroSimNode(Node):
             self.request_stop()
 
     def _ready(self) -> bool:
-        """Before the first sample: the awaited acknowledgers are on the graph and
-        matched to /gyro/gimbal, so that none of them misses the start."""
+        """Before the first sample: let discovery settle, so that no subscriber already up misses the start.
+
+        Discovery takes hundreds of milliseconds: a monitor started before the simulator
+        is not on its graph in its first milliseconds, and a run that starts at once can
+        be over before anyone is matched.  So the first sample waits ``discovery_wait_s``
+        (less once ``wait_for_ackers`` > 0 acknowledgers are found: an exact count needs
+        no guess), then until every acknowledging subscriber found by then is matched on
+        /gyro/gimbal and on each per-sample topic it subscribes to (they are waited for
+        from the first sample on, :meth:`AckTracker.begin`).  Plain subscribers found by
+        then must be matched too, for at most :data:`MATCH_GRACE_S` more: one whose QoS
+        is incompatible never will be.
+        """
+        now = time.monotonic()
+        if self._gate_t0 is None:
+            self._gate_t0 = now
+        waited = now - self._gate_t0
         need = int(self.values["wait_for_ackers"])
-        ackers = len(self._acks.ackers())
-        if ackers >= need and self._pub_gimbal.get_subscription_count() >= ackers:
-            self._acks.begin()
-            return True
+        wait_s = float(self.values["discovery_wait_s"])
+        ackers = self._acks.ackers()
+        settled = waited >= wait_s or (need > 0 and len(ackers) >= need)
+        if settled and len(ackers) >= need:
+            matched = self._matched(ackers, plain=waited < wait_s + MATCH_GRACE_S)
+            if matched is not None:
+                self._acks.begin()
+                self.get_logger().info(
+                    f"first sample after {waited:.2f} s: {len(ackers)} acknowledging subscriber(s); matched "
+                    + ", ".join(f"{topic} {n}" for topic, n in matched.items()))
+                return True
         if not self._waiting_logged:
-            self.get_logger().info(f"waiting for {need} acknowledging subscriber(s) on /gyro/ack")
+            self.get_logger().info(
+                (f"waiting for {need} acknowledging subscriber(s) on /gyro/ack" if need else
+                 f"waiting {wait_s:g} s for discovery") + " before the first sample")
             self._waiting_logged = True
         return False
+
+    def _matched(self, ackers: frozenset, plain: bool) -> Optional[Dict[str, int]]:
+        """The matched subscriptions per per-sample topic, or None while a discovered one is not
+        matched yet: an acknowledger's (at least one per acknowledger on /gyro/gimbal, which
+        every acknowledger reads), or, with ``plain``, anyone's."""
+        if self._pub_gimbal.get_subscription_count() < len(ackers):
+            return None
+        counts = {}
+        for pub in (self._pub_clock, self._pub_gimbal, self._pub_axis):
+            found = self.get_subscriptions_info_by_topic(pub.topic_name)
+            want = len(found) if plain else sum(
+                1 for info in found if f"{info.node_namespace.rstrip('/')}/{info.node_name}" in ackers)
+            counts[pub.topic_name] = pub.get_subscription_count()
+            if counts[pub.topic_name] < want:
+                return None
+        return counts
 
     def request_stop(self) -> None:
         """Publish no further sample; finish once the acknowledging subscribers have them all."""
