@@ -191,6 +191,11 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               1, MAX_ACK_WINDOW, read_only=True),
     ParamSpec("wait_for_ackers", 0, "do not start before this many acknowledging subscribers "
               "(monitor, recorder) are on the graph", 0, 100, read_only=True),
+    ParamSpec("discovery_wait_s", 1.0, "before the first sample, wait this long (wall s from the node's start) "
+              "for discovery to find the subscribers already up, so that a monitor or recorder started first "
+              "sees the whole run; ends early once wait_for_ackers > 0 are found (on a heavily loaded machine "
+              "discovery can take up to DDS's 3 s announcement period: raise it, or give wait_for_ackers)",
+              0.0, 60.0, read_only=True),
     # -- the sensor (gyro_sim/model/sensor.py); every term 0: the bare model's numbers ----------
     ParamSpec("noise_sigma_rad", [0.0, 0.0], "sensor: standard deviation of the white noise on each measured "
               "angle (alpha1, alpha2; gyrocompass alpha, beta), rad; independent between samples and angles",
@@ -209,9 +214,6 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "(same seed and parameters: the same samples, bit for bit)", 0, 1_000_000_000, read_only=True),
     ParamSpec("publish_velocity", True, "publish JointState.velocity on /gyro/gimbal (the true rates, rad/s; "
               "the sensor model adds no rate noise); false: velocity is empty, as from a rig's encoders"),
-    ParamSpec("discovery_wait_s", 1.0, "before the first sample, wait this long (wall s) for discovery to "
-              "find the subscribers already up, so that a monitor or recorder started first sees the whole "
-              "run; ends early once wait_for_ackers > 0 are found", 0.0, 60.0, read_only=True),
     # -- gyrocompass, seed 002 ----------------------------------------------
     ParamSpec("gamma", 1.0, "gyrocompass: kinetic moment of the rotor, N m s", 1e-12, 1e12,
               read_only=True, models=("gyrocompass",)),

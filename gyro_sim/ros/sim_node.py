@@ -38,7 +38,7 @@ from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.model.sensor import SensedStepper, sensor_active
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
-from gyro_sim.ros.flow import AckTracker
+from gyro_sim.ros.flow import ACK_TOPIC, UNKNOWN_NODE, AckTracker
 from gyro_sim.ros.local import LocalBus, publisher_factory
 from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
 from gyro_sim.ros.qos import profile
@@ -74,6 +74,7 @@ class GyroSimNode(Node):
 
     def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
         """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.ros.local`)."""
+        created = time.monotonic()  # discovery starts with the node's participant (see _ready)
         super().__init__(SIM_NODE, **kwargs)
         self._specs = {s.name: s for s in SIM_PARAMS}
         self._starting = True
@@ -131,8 +132,8 @@ class GyroSimNode(Node):
         self._t0_wall: Optional[float] = None
         self._t0_sample = 0
         self._waiting_logged = False
-        #: when the start gate (_ready) was first asked
-        self._gate_t0: Optional[float] = None
+        #: when discovery began: the discovery wait of the start gate (_ready) counts from here
+        self._gate_t0 = created
         self._timer = self.create_timer(FAST_PERIOD_S, self._tick, clock=self._wall)
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
@@ -254,6 +255,7 @@ class GyroSimNode(Node):
         Discovery takes hundreds of milliseconds: a monitor started before the simulator
         is not on its graph in its first milliseconds, and a run that starts at once can
         be over before anyone is matched.  So the first sample waits ``discovery_wait_s``
+        from the node's creation
         (less once ``wait_for_ackers`` > 0 acknowledgers are found: an exact count needs
         no guess), then until every acknowledging subscriber found by then is matched on
         /gyro/gimbal and on each per-sample topic it subscribes to (they are waited for
@@ -261,10 +263,7 @@ class GyroSimNode(Node):
         then must be matched too, for at most :data:`MATCH_GRACE_S` more: one whose QoS
         is incompatible never will be.
         """
-        now = time.monotonic()
-        if self._gate_t0 is None:
-            self._gate_t0 = now
-        waited = now - self._gate_t0
+        waited = time.monotonic() - self._gate_t0
         need = int(self.values["wait_for_ackers"])
         wait_s = float(self.values["discovery_wait_s"])
         ackers = self._acks.ackers()
@@ -287,8 +286,12 @@ class GyroSimNode(Node):
     def _matched(self, ackers: frozenset, plain: bool) -> Optional[Dict[str, int]]:
         """The matched subscriptions per per-sample topic, or None while a discovered one is not
         matched yet: an acknowledger's (at least one per acknowledger on /gyro/gimbal, which
-        every acknowledger reads), or, with ``plain``, anyone's."""
+        every acknowledger reads), or, with ``plain``, anyone's; with ``plain`` also while a
+        publisher on /gyro/ack has no node name yet (discovery tells endpoints before node
+        names: seen here 1.2 s into a run under load, a monitor's ack publisher unnamed at 1.0 s)."""
         if self._pub_gimbal.get_subscription_count() < len(ackers):
+            return None
+        if plain and any(info.node_name == UNKNOWN_NODE for info in self.get_publishers_info_by_topic(ACK_TOPIC)):
             return None
         counts = {}
         for pub in (self._pub_clock, self._pub_gimbal, self._pub_axis):
