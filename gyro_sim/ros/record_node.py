@@ -38,7 +38,7 @@ from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
 from gyro_sim.recording.recover import recover
 from gyro_sim.recording.writer import BagWriter
 from gyro_sim.ros.messages import message_class, type_name_of
-from gyro_sim.ros.spinning import teardown
+from gyro_sim.ros.spinning import Stopping, teardown
 
 __all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]
 
@@ -52,6 +52,8 @@ PER_SAMPLE_TOPICS = table.PER_SAMPLE
 GRAPH_PERIOD_S = 0.25
 FLUSH_PERIOD_S = 0.1  # below the writer's 1 s chunk age, so no chunk stays open much longer
 DIAGNOSTICS_PERIOD_S = 1.0
+#: After a stop signal, recording goes on until nothing has arrived for this long (at most GRACE_S), s.
+QUIET_S = 0.5
 
 
 def parse_args(argv: Sequence[str]):
@@ -319,6 +321,15 @@ def _record(args, ros_args: List[str]) -> int:
             executor.add_node(node)
             while not stop and node.error is None:
                 executor.spin_once(timeout_sec=0.1)
+            # Stopped: what is already on its way is still recorded.  A Ctrl-C stops the simulator
+            # too (ros2 launch, a terminal's process group), up to ack_window samples ahead of us.
+            stopping = Stopping(stop)
+            stopping.started()
+            received, quiet_since = node._received, time.monotonic()
+            while node.error is None and not stopping.over() and time.monotonic() - quiet_since < QUIET_S:
+                executor.spin_once(timeout_sec=0.05)
+                if node._received != received:
+                    received, quiet_since = node._received, time.monotonic()
         finally:
             error = node.error if node is not None else None
             try:

@@ -134,6 +134,7 @@ class GyroSimNode(Node):
         self._waiting_logged = False
         #: when discovery began: the discovery wait of the start gate (_ready) counts from here
         self._gate_t0 = created
+        self._gate_open = False
         self._timer = self.create_timer(FAST_PERIOD_S, self._tick, clock=self._wall)
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
@@ -263,6 +264,8 @@ class GyroSimNode(Node):
         then must be matched too, for at most :data:`MATCH_GRACE_S` more: one whose QoS
         is incompatible never will be.
         """
+        if self._gate_open:
+            return True  # (a paced run may publish nothing at its first ticks)
         waited = time.monotonic() - self._gate_t0
         need = int(self.values["wait_for_ackers"])
         wait_s = float(self.values["discovery_wait_s"])
@@ -272,6 +275,7 @@ class GyroSimNode(Node):
             matched = self._matched(ackers, plain=waited < wait_s + MATCH_GRACE_S)
             if matched is not None:
                 self._acks.begin()
+                self._gate_open = True
                 self.get_logger().info(
                     f"first sample after {waited:.2f} s: {len(ackers)} acknowledging subscriber(s); matched "
                     + ", ".join(f"{topic} {n}" for topic, n in matched.items()))

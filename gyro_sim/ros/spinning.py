@@ -6,6 +6,9 @@ context is invalid".  Our executables install :func:`gyro_sim.cli.stop_signals`
 instead and spin with :func:`spin_until_done`: the first signal asks the work
 to wind down (the simulator stops publishing and lets its acknowledging
 subscribers catch up), a second signal or the grace period ends the loop.
+A second signal within :data:`ECHO_S` of the first is the same Ctrl-C: under
+``ros2 launch`` every node gets it twice, from the terminal (to the whole
+process group) and forwarded by launch.
 """
 
 from __future__ import annotations
@@ -13,10 +16,40 @@ from __future__ import annotations
 import time
 from typing import Callable, Iterable, List, Optional
 
-__all__ = ["spin_until_done", "shutdown_rclpy", "teardown", "GRACE_S", "TEARDOWN_TIMEOUT_S"]
+__all__ = ["spin_until_done", "Stopping", "shutdown_rclpy", "teardown", "GRACE_S", "ECHO_S", "TEARDOWN_TIMEOUT_S"]
 
 #: How long after the first signal the work may take to wind down, s.
 GRACE_S = 3.0
+#: Signals this soon after the first one are the same stop request, s.
+ECHO_S = 1.0
+
+
+class Stopping:
+    """The stop requests seen in a :func:`gyro_sim.cli.stop_signals` list, polled by a spin loop."""
+
+    def __init__(self, stop: List[int], grace_s: float = GRACE_S):
+        self._stop = stop
+        self._grace_s = grace_s
+        self.since: Optional[float] = None
+        self._seen = 0
+
+    def started(self) -> bool:
+        """True once, at the first poll that sees a signal."""
+        if self.since is None and self._stop:
+            self.since, self._seen = time.monotonic(), len(self._stop)
+            return True
+        return False
+
+    def over(self) -> bool:
+        """A second stop request (not an echo of the first), or the grace period is over."""
+        if self.since is None:
+            return False
+        waited = time.monotonic() - self.since
+        if len(self._stop) > self._seen:
+            if waited > ECHO_S:
+                return True
+            self._seen = len(self._stop)
+        return waited > self._grace_s
 #: How long destroying the nodes and shutting rclpy down may take before the process exits anyway, s.
 TEARDOWN_TIMEOUT_S = 10.0
 
@@ -30,22 +63,20 @@ def spin_until_done(nodes: Iterable, done: Callable[[], bool], stop: List[int],
     executor = SingleThreadedExecutor()
     for node in nodes:
         executor.add_node(node)
-    stopped_at: Optional[float] = None
+    stopping = Stopping(stop, grace_s)
     try:
         while not done():
             executor.spin_once(timeout_sec=0.05)
             if each is not None:
                 each()
-            if stop:
-                if stopped_at is None:
-                    stopped_at = time.monotonic()
-                    if on_stop is not None:
-                        on_stop()
-                elif len(stop) > 1 or time.monotonic() - stopped_at > grace_s:
-                    return False
+            if stopping.started():
+                if on_stop is not None:
+                    on_stop()
+            elif stopping.over():
+                return False
     finally:
         executor.shutdown(timeout_sec=0.0)
-    return stopped_at is None
+    return stopping.since is None
 
 
 def shutdown_rclpy() -> None:
