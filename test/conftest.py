@@ -57,3 +57,11 @@ def rclpy_node():
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="session")
+def colcon_install(tmp_path_factory):
+    """One ``colcon build`` of the tracked files per session: ``(install dir, build result)``.
+
+    Shared by test_colcon.py and test_ros2_tools.py (a build takes 10..30 s here)."""
+    return support.colcon_build(tmp_path_factory.mktemp("colcon"))

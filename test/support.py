@@ -172,3 +172,26 @@ def write_unsettled_params(path: Path, spr: int) -> Path:
     path.write_text(yaml.safe_dump({"gyro_sim": {"ros__parameters": values},
                                     "gyro_monitor": {"ros__parameters": {"hold_revolutions": 1_000_000}}}))
     return path
+
+
+def tracked_files() -> List[str]:
+    """The repository's files as git knows them (what a fresh clone would build)."""
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True).stdout
+    return [p for p in out.decode().split("\0") if p]
+
+
+def colcon_build(root: Path):
+    """``colcon build`` of the tracked files in a workspace under ``root``: (install dir, CompletedProcess)."""
+    import shutil
+
+    src = root / "ws" / "src" / "gyro_sim"
+    for rel in tracked_files():
+        if not (REPO / rel).is_file():
+            continue  # deleted in the work tree but not yet committed
+        dest = src / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / rel, dest)
+    colcon = Path(sys.executable).parent / "colcon"
+    build = subprocess.run([str(colcon), "build", "--event-handlers", "console_direct-"], cwd=root / "ws",
+                           env=dict(os.environ), capture_output=True, text=True, timeout=300)
+    return root / "ws" / "install", build
