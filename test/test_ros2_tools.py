@@ -21,6 +21,7 @@ import os
 import re
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -226,16 +227,21 @@ def test_ros2_run_with_a_params_file_and_topic_echo_once_of_every_topic(tools, l
 
 
 def test_ros2_topic_hz_at_a_real_time_factor(tools, live):
-    """The simulator paces by wall clock without drift (samples due = elapsed * rtf / dt), so the rate
-    over hz's 250-message window (5 s) is off only by the scheduling of the two processes at the
-    window's ends: on 2 loaded cores a stall of 0.3 s at each end is 6 %; 15 % is refused."""
+    """The simulator paces by wall clock without drift (samples due = elapsed * rtf / dt; after a
+    stall it catches up), so a window's rate is off only while a stall of either process sits at
+    the window's end, not yet caught up: one report, maybe two (hz reports every second).  The
+    median of five reports over 250-message windows (5 s) is within 15 % (seen here: single
+    reports at 38.6 after a 1.15 s stall on 2 loaded cores, the others at 50.0 +- 0.1)."""
     hz = tools.start("hz", "topic", "hz", "--window", "250", "--wall-time", "/gyro/gimbal")
     pattern = re.compile(r"average rate: ([0-9.]+)\n\s+min: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: (\d+)")
-    poll(lambda: any(int(w) >= 250 for _, w in pattern.findall(tools.log(hz))), TOOL_TIMEOUT_S,
-         "ros2 topic hz over a full window")
+
+    def full() -> List[float]:
+        return [float(r) for r, w in pattern.findall(tools.log(hz)) if int(w) >= 250]
+
+    poll(lambda: len(full()) >= 5, TOOL_TIMEOUT_S, "five reports of ros2 topic hz over full windows")
     tools.interrupt(hz)  # (its exit status on Ctrl-C is ros2cli's business: 2 here)
-    rates = [float(r) for r, w in pattern.findall(tools.log(hz)) if int(w) >= 250]
-    assert abs(rates[-1] - RATE_HZ) <= 0.15 * RATE_HZ, (rates, tools.log(hz)[-1500:])
+    rates = full()[:5]
+    assert abs(statistics.median(rates) - RATE_HZ) <= 0.15 * RATE_HZ, (rates, tools.log(hz)[-1500:])
 
 
 def test_ros2_param_set_and_describe_keep_the_declared_types(tools, live):
