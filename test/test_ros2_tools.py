@@ -39,6 +39,8 @@ from gyro_sim.recording.reader import BagReader
 from gyro_sim.resources import scenario_file
 
 TOOLS_ENV = "GYRO_ROS2_TOOLS"
+#: the per-sample topics of a run with the default (sensor-free) parameters
+SAMPLED = tuple(t for t in topics.PER_SAMPLE if not topics.BY_NAME[t].optional)
 #: how long a tool may take to answer here (2 shared cores; a participant takes 1..3 s to discover)
 TOOL_TIMEOUT_S = 90
 
@@ -164,8 +166,8 @@ def _nodes(tools: Tools) -> List[str]:
 
 def _bag_stamps(bag: Path) -> Dict[str, List[int]]:
     with BagReader(bag) as reader:
-        stamps: Dict[str, List[int]] = {t: [] for t in topics.PER_SAMPLE}
-        for msg in reader.messages(topics.PER_SAMPLE):
+        stamps: Dict[str, List[int]] = {t: [] for t in SAMPLED}
+        for msg in reader.messages(SAMPLED):
             stamps[msg.topic].append(msg.publish_time_ns)
     return stamps
 

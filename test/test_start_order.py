@@ -19,9 +19,11 @@ from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.params import load_params_file, resolve
 from gyro_sim.recording.reader import BagReader
 from gyro_sim.resources import scenario_file
-from gyro_sim.topics import PER_SAMPLE
+from gyro_sim.topics import BY_NAME, PER_SAMPLE
 
 REVS = 3
+#: the per-sample topics of a run with the default (sensor-free) parameters
+SAMPLED = tuple(t for t in PER_SAMPLE if not BY_NAME[t].optional)
 
 
 def _fqn(info) -> str:
@@ -74,9 +76,9 @@ def test_monitor_and_recorder_see_the_whole_run_in_either_start_order(order, rcl
     dt = sample_period_s(values)
     want = [sample_stamp_ns(i, dt) for i in range(1, total + 1)]
     with BagReader(bag) as reader:
-        stamps = {t: [] for t in PER_SAMPLE}
-        for msg in reader.messages(PER_SAMPLE):
+        stamps = {t: [] for t in SAMPLED}
+        for msg in reader.messages(SAMPLED):
             stamps[msg.topic].append(msg.publish_time_ns)
-    for topic in PER_SAMPLE:
+    for topic in SAMPLED:
         assert sorted(stamps[topic]) == want, (topic, len(stamps[topic]), total)
     assert monitor.poll() is None

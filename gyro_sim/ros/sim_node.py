@@ -298,7 +298,9 @@ class GyroSimNode(Node):
         if plain and any(info.node_name == UNKNOWN_NODE for info in self.get_publishers_info_by_topic(ACK_TOPIC)):
             return None
         counts = {}
-        for pub in (self._pub_clock, self._pub_gimbal, self._pub_axis):
+        for pub in (self._pub_clock, self._pub_gimbal, self._pub_truth, self._pub_axis):
+            if pub is None:
+                continue  # no truth topic: no sensor term on
             found = self.get_subscriptions_info_by_topic(pub.topic_name)
             want = len(found) if plain else sum(
                 1 for info in found if f"{info.node_namespace.rstrip('/')}/{info.node_name}" in ackers)
