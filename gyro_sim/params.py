@@ -196,6 +196,11 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "it is reported at the end, and its next acknowledgement takes it back; 0 = wait for it "
               "as long as it is on the graph (a monitor building its predictions on a loaded machine "
               "acknowledges nothing for 10 s and more)", 0.0, 1e6, read_only=True),
+    ParamSpec("discovery_wait_s", 2.0, "before the first sample, wait this long (wall s from the node's start) "
+              "for discovery to find the subscribers already up, so that a monitor or recorder started first "
+              "sees the whole run; ends early once wait_for_ackers > 0 are found (on a heavily loaded machine "
+              "discovery can take up to DDS's 3 s announcement period: raise it, or give wait_for_ackers)",
+              0.0, 60.0, read_only=True),
     # -- the sensor (gyro_sim/model/sensor.py); every term 0: the bare model's numbers ----------
     ParamSpec("noise_sigma_rad", [0.0, 0.0], "sensor: standard deviation of the white noise on each measured "
               "angle (alpha1, alpha2; gyrocompass alpha, beta), rad; independent between samples and angles",

@@ -286,13 +286,15 @@ class AckTracker:
             self._graph_checked_ns = now
         return self._expected
 
-    def ready(self, publishers: Mapping[str, Any]) -> bool:
+    def ready(self, publishers: Mapping[str, Any], every_reader: bool = True) -> bool:
         """Before the first sample: every acknowledger on the graph has said "ready", each of
         ``publishers`` (topic -> the simulator's publisher) has matched every reader the graph
         shows on its topic, and every acknowledger is among those readers.  A volatile writer sends nothing to a
         reader it has not matched yet: without this, a run could start while an acknowledger's
         reader was still unmatched (a probe's reader made the matched count look complete) and
-        that acknowledger missed the first samples, yet acked the last one."""
+        that acknowledger missed the first samples, yet acked the last one.  ``every_reader``
+        False: only the acknowledgers' readiness (the simulator's own count of their matched
+        readers decides the rest), for a plain reader that never matches (incompatible QoS)."""
         ackers = self.ackers()
         if not all(self._state.get(n, AckerState()).ready for n in ackers):
             return False
@@ -300,7 +302,7 @@ class AckTracker:
         for topic, pub in publishers.items():
             infos = self._node.get_subscriptions_info_by_topic(topic)
             readers |= {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}
-            if pub.get_subscription_count() < len(infos):
+            if every_reader and pub.get_subscription_count() < len(infos):
                 return False
         return ackers <= readers  # each reads at least one of them (a recorder may record only some)
 

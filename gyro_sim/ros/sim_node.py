@@ -39,10 +39,9 @@ from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.model.sensor import SensedStepper, sensor_active
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
-from gyro_sim.ros import internals
-from gyro_sim.ros.flow import AckTracker
+from gyro_sim.ros.flow import ACK_TOPIC, UNKNOWN_NODE, AckTracker
 from gyro_sim.ros.local import LocalBus, publisher_factory
-from gyro_sim.ros.parameters import as_declared_types, check_parameters, coerced, descriptor
+from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
 from gyro_sim.ros.qos import profile
 from gyro_sim.ros.spinning import spin_until_done, teardown
 from gyro_sim.stamps import to_time
@@ -63,6 +62,9 @@ TRUTH_MATCH_TIMEOUT_S = 2.0
 #: Exit status of a run after which an acknowledging subscriber had not processed every sample
 #: it was sent (named in the log; :meth:`GyroSimNode.short_acknowledgers`).
 EXIT_SHORT = 3
+#: After ``discovery_wait_s``, how much longer the first sample waits for discovered
+#: plain subscribers to be matched, s (acknowledging ones are waited for however long).
+MATCH_GRACE_S = 1.0
 
 
 def config_yaml(values: Dict[str, Any]) -> str:
@@ -76,16 +78,13 @@ class GyroSimNode(Node):
 
     def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
         """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.ros.local`)."""
+        created = time.monotonic()  # discovery starts with the node's participant (see _ready)
         super().__init__(SIM_NODE, **kwargs)
         self._specs = {s.name: s for s in SIM_PARAMS}
         self._starting = True
-        self.add_pre_set_parameters_callback(lambda params: as_declared_types(params, self._specs))
-        self.add_on_set_parameters_callback(self._validate)
-        # Start-up values (-p, params files) do not pass the pre-set callback;
-        # rclpy keeps them in this dict until they are declared.
-        overrides = internals.parameter_overrides(self)
-        for p in as_declared_types(list(overrides.values()), self._specs):
-            overrides[p.name] = p
+        # Declared with their table's types; integers for doubles converted, other
+        # types refused with the spec's reason (gyro_sim.ros.parameters.TypedParameters).
+        TypedParameters(self, self._specs, self._validate)
         self.add_post_set_parameters_callback(self._apply)
         for spec in SIM_PARAMS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
@@ -141,6 +140,9 @@ class GyroSimNode(Node):
         self._t0_wall: Optional[float] = None
         self._t0_sample = 0
         self._waiting_logged = False
+        #: when discovery began: the discovery wait of the start gate (_ready) counts from here
+        self._gate_t0 = created
+        self._gate_open = False
         self._timer = self.create_timer(FAST_PERIOD_S, self._tick, clock=self._wall)
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
@@ -262,19 +264,67 @@ class GyroSimNode(Node):
             self.request_stop()
 
     def _ready(self) -> bool:
-        """Before the first sample: the awaited acknowledgers are on the graph and
-        matched to /gyro/gimbal, so that none of them misses the start."""
+        """Before the first sample: let discovery settle, so that no subscriber already up misses the start.
+
+        Discovery takes hundreds of milliseconds: a monitor started before the simulator
+        is not on its graph in its first milliseconds, and a run that starts at once can
+        be over before anyone is matched.  So the first sample waits ``discovery_wait_s``
+        from the node's creation
+        (less once ``wait_for_ackers`` > 0 acknowledgers are found: an exact count needs
+        no guess), then until every acknowledging subscriber found by then is matched on
+        /gyro/gimbal and on each per-sample topic it subscribes to (they are waited for
+        from the first sample on, :meth:`AckTracker.begin`).  Plain subscribers found by
+        then must be matched too, for at most :data:`MATCH_GRACE_S` more: one whose QoS
+        is incompatible never will be.
+        """
+        if self._gate_open:
+            return True  # (a paced run may publish nothing at its first ticks)
+        waited = time.monotonic() - self._gate_t0
         need = int(self.values["wait_for_ackers"])
-        ackers = len(self._acks.ackers())
-        per_sample = {topics.CLOCK.name: self._pub_clock, topics.GIMBAL.name: self._pub_gimbal,
-                      topics.SPIN_AXIS.name: self._pub_axis}
-        if ackers >= need and self._acks.ready(per_sample):
-            self._acks.begin()
-            return True
+        wait_s = float(self.values["discovery_wait_s"])
+        ackers = self._acks.ackers()
+        settled = waited >= wait_s or (need > 0 and len(ackers) >= need)
+        plain = waited < wait_s + MATCH_GRACE_S
+        per_sample = {pub.topic_name: pub for pub in (self._pub_clock, self._pub_gimbal, self._pub_truth,
+                                                      self._pub_axis) if pub is not None}
+        # every acknowledger found has said "ready" (its readers matched) and is among the readers
+        if settled and len(ackers) >= need and self._acks.ready(per_sample, every_reader=plain):
+            matched = self._matched(ackers, plain=plain)
+            if matched is not None:
+                self._acks.begin()
+                self._gate_open = True
+                self.get_logger().info(
+                    f"first sample after {waited:.2f} s: {len(ackers)} acknowledging subscriber(s); matched "
+                    + ", ".join(f"{topic} {n}" for topic, n in matched.items()))
+                return True
         if not self._waiting_logged:
-            self.get_logger().info(f"waiting for {need} acknowledging subscriber(s) on /gyro/ack")
+            self.get_logger().info(
+                (f"waiting for {need} acknowledging subscriber(s) on /gyro/ack" if need else
+                 f"waiting {wait_s:g} s for discovery") + " before the first sample")
             self._waiting_logged = True
         return False
+
+    def _matched(self, ackers: frozenset, plain: bool) -> Optional[Dict[str, int]]:
+        """The matched subscriptions per per-sample topic, or None while a discovered one is not
+        matched yet: an acknowledger's (at least one per acknowledger on /gyro/gimbal, which
+        every acknowledger reads), or, with ``plain``, anyone's; with ``plain`` also while a
+        publisher on /gyro/ack has no node name yet (discovery tells endpoints before node
+        names: seen here 1.2 s into a run under load, a monitor's ack publisher unnamed at 1.0 s)."""
+        if self._pub_gimbal.get_subscription_count() < len(ackers):
+            return None
+        if plain and any(info.node_name == UNKNOWN_NODE for info in self.get_publishers_info_by_topic(ACK_TOPIC)):
+            return None
+        counts = {}
+        for pub in (self._pub_clock, self._pub_gimbal, self._pub_truth, self._pub_axis):
+            if pub is None:
+                continue  # no truth topic: no sensor term on
+            found = self.get_subscriptions_info_by_topic(pub.topic_name)
+            want = len(found) if plain else sum(
+                1 for info in found if f"{info.node_namespace.rstrip('/')}/{info.node_name}" in ackers)
+            counts[pub.topic_name] = pub.get_subscription_count()
+            if counts[pub.topic_name] < want:
+                return None
+        return counts
 
     def request_stop(self) -> None:
         """Publish no further sample; finish once the acknowledging subscribers have them all."""
