@@ -49,6 +49,7 @@ __all__ = [
     "record_bytes",
     "message_index_bytes",
     "chunk_record",
+    "indexed_chunk",
     "summary_tail",
     "parse_summary",
     "read_record",
@@ -147,6 +148,39 @@ def chunk_record(data: bytes, compressed: bytes, compression: str, start_ns: int
         start_ns, end_ns, len(data), zlib.crc32(data) if crc else 0
     )
     return b"".join((head, struct.pack("<I", len(name)), name, struct.pack("<Q", len(compressed)), compressed))
+
+
+def indexed_chunk(
+    chunk: bytes,
+    index: Dict[int, List[int]],
+    chunk_start: int,
+    start_ns: int,
+    end_ns: int,
+    compression: str,
+    compressed_size: int,
+    uncompressed_size: int,
+) -> Tuple[bytes, ChunkIndex]:
+    """The Chunk record ``chunk`` followed by its MessageIndex records, and the
+    summary's ChunkIndex that points at both.
+
+    The writer (closing a chunk) and the recovery (re-emitting an intact one)
+    lay a chunk out the same way, so a recovered bag reads like a written one.
+    ``chunk_start`` is the file offset where ``chunk`` goes; ``index`` as for
+    :func:`message_index_bytes`.
+    """
+    indexes, offsets = message_index_bytes(index, chunk_start + len(chunk))
+    entry = ChunkIndex(
+        message_start_time=start_ns,
+        message_end_time=end_ns,
+        chunk_start_offset=chunk_start,
+        chunk_length=len(chunk),
+        message_index_offsets=offsets,
+        message_index_length=len(indexes),
+        compression=compression,
+        compressed_size=compressed_size,
+        uncompressed_size=uncompressed_size,
+    )
+    return chunk + indexes, entry
 
 
 @dataclass

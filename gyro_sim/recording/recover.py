@@ -130,25 +130,12 @@ def recover(path: Union[str, Path]) -> RecoveryReport:
                 index.setdefault(cid, []).extend((log_ns, start - 22 - 9))
                 counts_by_id[cid] = counts_by_id.get(cid, 0) + 1
             c_start, c_end = mcapio._CHUNK_FIXED.unpack_from(f.view, item + 9)[:2]
-            chunk_start = len(out)
-            indexes, offsets = mcapio.message_index_bytes(index, chunk_start + len(record))
-            out += record
-            out += indexes
-            kept_bytes += len(record) + len(indexes)
             compression, compressed_size = _chunk_compression(f.view, item)
-            chunk_indexes.append(
-                ChunkIndex(
-                    message_start_time=c_start,
-                    message_end_time=c_end,
-                    chunk_start_offset=chunk_start,
-                    chunk_length=len(record),
-                    message_index_offsets=offsets,
-                    message_index_length=len(indexes),
-                    compression=compression,
-                    compressed_size=compressed_size,
-                    uncompressed_size=len(raw),
-                )
-            )
+            data, entry = mcapio.indexed_chunk(record, index, len(out), c_start, c_end, compression,
+                                               compressed_size, len(raw))
+            out += data
+            kept_bytes += len(data)
+            chunk_indexes.append(entry)
             if msgs:
                 start_ns = c_start if start_ns is None else min(start_ns, c_start)
                 end_ns = max(end_ns, c_end)

@@ -357,23 +357,11 @@ class BagWriter:
         start_ns, end_ns = min(times), max(times)
         compressed = self._compress(raw)
         chunk = mcapio.chunk_record(raw, compressed, self._compression, start_ns, end_ns, self._crc)
-        chunk_start = self._offset
-        indexes, index_offsets = mcapio.message_index_bytes(index, chunk_start + len(chunk))
+        data, entry = mcapio.indexed_chunk(chunk, index, self._offset, start_ns, end_ns, self._compression,
+                                           len(compressed), len(raw))
         self._new_chunk()
-        self._commit(chunk + indexes)
-        self._chunk_indexes.append(
-            ChunkIndex(
-                message_start_time=start_ns,
-                message_end_time=end_ns,
-                chunk_start_offset=chunk_start,
-                chunk_length=len(chunk),
-                message_index_offsets=index_offsets,
-                message_index_length=len(indexes),
-                compression=self._compression,
-                compressed_size=len(compressed),
-                uncompressed_size=len(raw),
-            )
-        )
+        self._commit(data)
+        self._chunk_indexes.append(entry)
         for t in self._topics.values():
             flat = index.get(t.channel_id)
             if flat:
