@@ -26,7 +26,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, Iterable, Iterator, List, NamedTuple, Optional, Union
+from typing import Dict, Iterable, Iterator, List, NamedTuple, Optional, Tuple, Union
 
 from mcap.opcode import Opcode
 from mcap.records import Channel, Schema, Statistics
@@ -39,6 +39,34 @@ from .writer import mcap_name
 __all__ = ["BagMessage", "BagReader", "open_bag"]
 
 _FOOTER_LEN = 9 + 20  # opcode + length + summary_start, summary_offset_start, summary_crc
+_UNFINISHED = "the recorder did not finish; gyro_record --recover DIR rebuilds it, salvage reads the intact part"
+
+
+def _summary_bounds(v: memoryview, check_crc: bool) -> Tuple[int, int]:
+    """``(summary start, footer offset)`` from the Footer at the end of the file ``v``.
+
+    ValueError, with the user's one-line reason, when the footer is missing,
+    malformed, points outside the file or (``check_crc``) fails its summary
+    CRC.  The strict open turns the reason into a BagError; a salvage scan
+    only uses an intact summary as a help, so it takes any ValueError as
+    "no summary".
+    """
+    n = len(v)
+    if n < 8 + 9 + _FOOTER_LEN + 8 or bytes(v[n - 8 :]) != mcapio.MAGIC:
+        raise ValueError(f"truncated (no MCAP footer at the end; {_UNFINISHED})")
+    foot = n - 8 - _FOOTER_LEN
+    opcode, length = mcapio.RECORD_HEAD.unpack_from(v, foot)
+    if opcode != Opcode.FOOTER or length != 20:
+        raise ValueError(f"corrupt footer ({_UNFINISHED})")
+    footer = mcapio.read_record(Opcode.FOOTER, bytes(v[foot + 9 : foot + _FOOTER_LEN]))
+    start, offsets_start = footer.summary_start, footer.summary_offset_start
+    if not 8 < start <= foot or not (offsets_start == 0 or start <= offsets_start <= foot):
+        raise ValueError(f"footer points outside the file (summary at {start})")
+    # The summary CRC covers the summary and the footer's fields before the CRC itself.
+    if check_crc and footer.summary_crc:
+        if zlib.crc32(v[foot : foot + 9 + 16], zlib.crc32(v[start:foot])) != footer.summary_crc:
+            raise ValueError("summary CRC mismatch (the file is corrupt; salvage reads the intact part)")
+    return start, foot
 _CHUNK_FIXED_LEN = 8 + 8 + 8 + 4
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
@@ -253,22 +281,11 @@ class BagReader:
 
     def _index(self, f: _File) -> None:
         """Strict: footer, summary, CRCs and chunk index sanity."""
-        v, n, path = f.view, len(f.view), f.path
-        hint = "the recorder did not finish; gyro_record --recover DIR rebuilds it, salvage reads the intact part"
-        if n < 8 + 9 + _FOOTER_LEN + 8 or bytes(v[n - 8 :]) != mcapio.MAGIC:
-            raise BagError(f"{path}: truncated (no MCAP footer at the end; {hint})")
-        foot = n - 8 - _FOOTER_LEN
-        opcode, length = mcapio.RECORD_HEAD.unpack_from(v, foot)
-        if opcode != Opcode.FOOTER or length != 20:
-            raise BagError(f"{path}: corrupt footer ({hint})")
-        footer = mcapio.read_record(Opcode.FOOTER, bytes(v[foot + 9 : foot + _FOOTER_LEN]))
-        start, offsets_start = footer.summary_start, footer.summary_offset_start
-        if not 8 < start <= foot or not (offsets_start == 0 or start <= offsets_start <= foot):
-            raise BagError(f"{path}: footer points outside the file (summary at {start})")
-        if self.validate_crcs and footer.summary_crc:
-            crc = zlib.crc32(v[foot : foot + 9 + 16], zlib.crc32(v[start:foot]))
-            if crc != footer.summary_crc:
-                raise BagError(f"{path}: summary CRC mismatch (the file is corrupt; salvage reads the intact part)")
+        v, path = f.view, f.path
+        try:
+            start, foot = _summary_bounds(v, self.validate_crcs)
+        except ValueError as exc:
+            raise BagError(f"{path}: {exc}") from None
         try:
             parts = mcapio.parse_summary(v, start, foot)
         except ValueError as exc:
@@ -406,21 +423,9 @@ class BagReader:
 
     def _summary_if_intact(self, f: _File) -> Optional[mcapio.SummaryParts]:
         """Channels and schemas of an intact summary help a salvage scan past a damaged chunk."""
-        v, n = f.view, len(f.view)
-        if n < 8 + 9 + _FOOTER_LEN + 8 or bytes(v[n - 8 :]) != mcapio.MAGIC:
-            return None
-        foot = n - 8 - _FOOTER_LEN
         try:
-            opcode, length = mcapio.RECORD_HEAD.unpack_from(v, foot)
-            if opcode != Opcode.FOOTER or length != 20:
-                return None
-            footer = mcapio.read_record(Opcode.FOOTER, bytes(v[foot + 9 : foot + _FOOTER_LEN]))
-            start = footer.summary_start
-            if not 8 < start <= foot:
-                return None
-            if footer.summary_crc and zlib.crc32(v[foot : foot + 25], zlib.crc32(v[start:foot])) != footer.summary_crc:
-                return None
-            return mcapio.parse_summary(v, start, foot)
+            start, foot = _summary_bounds(f.view, check_crc=True)
+            return mcapio.parse_summary(f.view, start, foot)
         except ValueError:
             return None
 
