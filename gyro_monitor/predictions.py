@@ -13,7 +13,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 
 from gyro_sim.errors import ModelError
 from gyro_sim.model.stepper import esg_params
-from gyro_sim.theory import ExactCycle, FirstOrderCycle, PolarFocus
+from gyro_sim.theory import ExactCycle, FirstOrderCycle, PolarFocus, predictions_json
 
 __all__ = ["Predictions", "Predictor", "predict"]
 
@@ -32,21 +32,9 @@ class Predictions:
     polar_focus_exact: Optional[PolarFocus] = None
 
     def to_json(self) -> Dict[str, Any]:
-        """``predicted`` as gyro_predict prints it (CONTRACT.md)."""
-        out: Dict[str, Any] = {
-            "first_order": {"cycles": [{"mu": c.mu, "rho_deg": c.rho_deg, "stable": c.stable, "slope": c.slope}
-                                       for c in self.first_order]},
-            "exact": None if self.exact is None else {"cycles": [
-                {"mean_rho_deg": c.mean_rho_deg, "section_rho_deg": c.section_rho_deg, "section_mu": c.section_mu,
-                 "period_tau": c.period_tau, "multiplier": c.multiplier, "stable": c.stable}
-                for c in self.exact]},
-            "polar_focus": None if self.polar_focus is None else {
-                "alpha1c": self.polar_focus.alpha1c, "alpha2c": self.polar_focus.alpha2c,
-                "lambda": self.polar_focus.lam, "nu": self.polar_focus.nu, "stable": self.polar_focus.stable},
-        }
-        fx = self.polar_focus_exact
-        out["polar_focus_exact"] = None if fx is None else {
-            "alpha1c": fx.alpha1c, "alpha2c": fx.alpha2c, "lambda": fx.lam, "nu": fx.nu, "stable": fx.stable}
+        """``predicted`` in the ``--json`` outputs: what ``gyro_predict --json`` prints
+        (:func:`gyro_sim.theory.predictions_json`), plus ``errors`` when a part failed."""
+        out = predictions_json(self.first_order, self.exact, self.polar_focus, self.polar_focus_exact)
         if self.errors:
             out["errors"] = list(self.errors)
         return out

@@ -25,34 +25,13 @@ from gyro_sim.errors import GyroSimError, ModelError
 from gyro_sim.model.esg import TORQUE_NAMES, EsgParams
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.params import resolve
-from gyro_sim.theory import ExactCycle, FirstOrderCycle, PolarFocus, exact, first_order, polar
+from gyro_sim.theory import ExactCycle, FirstOrderCycle, PolarFocus, exact, first_order, polar, predictions_json
 
 __all__ = ["main", "prediction_dict", "esg_prediction_dict", "format_esg", "DEFAULT_SCENARIO"]
 
 PROG = "gyro_predict"
 DEFAULT_SCENARIO = "moscow_stable"
 _GYROCOMPASS_MODULE = "gyro_sim.theory.gyrocompass"
-
-
-def _first_order_dict(c: FirstOrderCycle) -> Dict[str, Any]:
-    return {"mu": c.mu, "rho_deg": c.rho_deg, "slope": c.slope, "stable": c.stable}
-
-
-def _exact_dict(c: ExactCycle) -> Dict[str, Any]:
-    return {
-        "mean_rho_deg": c.mean_rho_deg,
-        "section_rho_deg": c.section_rho_deg,
-        "section_mu": c.section_mu,
-        "period_tau": c.period_tau,
-        "multiplier": c.multiplier,
-        "stable": c.stable,
-    }
-
-
-def _focus_dict(f: Optional[PolarFocus]) -> Optional[Dict[str, Any]]:
-    if f is None:
-        return None
-    return {"alpha1c": f.alpha1c, "alpha2c": f.alpha2c, "lambda": f.lam, "nu": f.nu, "stable": f.stable}
 
 
 def _focus_exact(params: EsgParams) -> Optional[PolarFocus]:
@@ -71,10 +50,12 @@ def esg_prediction_dict(params: EsgParams) -> Dict[str, Any]:
     is_polar = params.base == "polar"
     return {
         "model": "esg",
-        "first_order": {"cycles": [_first_order_dict(c) for c in first_order.cycles(params)]},
-        "exact": {"cycles": [_exact_dict(c) for c in exact.cycles(params)]},
-        "polar_focus": _focus_dict(polar.focus(params)) if is_polar else None,
-        "polar_focus_exact": _focus_dict(_focus_exact(params)) if is_polar else None,
+        **predictions_json(
+            first_order.cycles(params),
+            exact.cycles(params),
+            polar.focus(params) if is_polar else None,
+            _focus_exact(params) if is_polar else None,
+        ),
     }
 
 

@@ -12,8 +12,9 @@ small module.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Dict, Optional, Sequence
 
-__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA"]
+__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA", "predictions_json"]
 
 #: The Poincare section used throughout: the half-plane sigma = 0 of the
 #: Earth frame (k2 = 0, k1 > 0), crossed with sigma decreasing.
@@ -32,6 +33,9 @@ class FirstOrderCycle:
     @property
     def stable(self) -> bool:
         return self.slope < 0.0
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"mu": self.mu, "rho_deg": self.rho_deg, "slope": self.slope, "stable": self.stable}
 
 
 @dataclass(frozen=True)
@@ -52,6 +56,16 @@ class ExactCycle:
     def stable(self) -> bool:
         return abs(self.multiplier) < 1.0
 
+    def to_json(self) -> Dict[str, Any]:
+        return {
+            "mean_rho_deg": self.mean_rho_deg,
+            "section_rho_deg": self.section_rho_deg,
+            "section_mu": self.section_mu,
+            "period_tau": self.period_tau,
+            "multiplier": self.multiplier,
+            "stable": self.stable,
+        }
+
 
 @dataclass(frozen=True)
 class PolarFocus:
@@ -67,3 +81,26 @@ class PolarFocus:
     @property
     def stable(self) -> bool:
         return self.lam > 0.0
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"alpha1c": self.alpha1c, "alpha2c": self.alpha2c, "lambda": self.lam, "nu": self.nu,
+                "stable": self.stable}
+
+
+def predictions_json(
+    first_order: Sequence[FirstOrderCycle],
+    exact: Optional[Sequence[ExactCycle]],
+    polar_focus: Optional[PolarFocus],
+    polar_focus_exact: Optional[PolarFocus],
+) -> Dict[str, Any]:
+    """Seed 000's predictions as every ``--json`` output carries them (``gyro_predict``
+    at the top level, ``gyro_stack`` and ``gyro_monitor --bag`` under ``predicted``);
+    the keys are listed in docs/outputs.md.  ``None`` stands for a part that does not
+    exist (no focus off a polar base) or was not computed.
+    """
+    return {
+        "first_order": {"cycles": [c.to_json() for c in first_order]},
+        "exact": None if exact is None else {"cycles": [c.to_json() for c in exact]},
+        "polar_focus": None if polar_focus is None else polar_focus.to_json(),
+        "polar_focus_exact": None if polar_focus_exact is None else polar_focus_exact.to_json(),
+    }
