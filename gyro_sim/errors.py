@@ -1,6 +1,9 @@
 """One exception root for the package; each carries a one-line message for users."""
 
-__all__ = ["GyroSimError", "ParamsError", "BagError", "ModelError"]
+from pathlib import Path
+from typing import Type, Union
+
+__all__ = ["GyroSimError", "ParamsError", "BagError", "ModelError", "read_text"]
 
 
 class GyroSimError(Exception):
@@ -17,3 +20,19 @@ class ModelError(GyroSimError):
 
 class BagError(GyroSimError):
     """A bag is missing, truncated, corrupt, or cannot be written."""
+
+
+def read_text(path: Union[str, Path], error: Type[GyroSimError], missing: str) -> str:
+    """``path``'s UTF-8 text for the files a user names (parameter files, bag metadata).
+
+    A user gets one line, never a traceback: ``error(missing)`` when the file
+    does not exist (the caller says what that means and how to fix it),
+    ``error("cannot read PATH: reason")`` when it exists but cannot be read.
+    """
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(missing) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+        raise error(f"cannot read {path}: {reason}") from None

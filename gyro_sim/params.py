@@ -18,7 +18,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import yaml
 
-from .errors import ParamsError
+from .errors import ParamsError, read_text
 from .topics import MAX_ACK_WINDOW
 
 __all__ = [
@@ -331,12 +331,7 @@ def load_params_file(path: "str | Path", node: str = SIM_NODE,
     set).  Unknown names are refused when ``strict``.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParamsError(f"{path}: no such parameter file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParamsError(f"{path}: cannot read: {exc}") from None
+    text = read_text(path, ParamsError, f"{path}: no such parameter file")
     try:
         doc = load_yaml(text)
     except yaml.YAMLError as exc:

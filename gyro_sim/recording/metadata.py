@@ -25,7 +25,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import yaml
 
-from ..errors import BagError
+from ..errors import BagError, read_text
 
 __all__ = [
     "METADATA_FILE",
@@ -155,22 +155,18 @@ def _scalar(value: Any) -> str:
 def _emit(value: Any, indent: int, lines: List[str], key: Optional[str] = None) -> None:
     """Append ``value`` as yaml-cpp would emit it (under ``key`` when given)."""
     pad = " " * indent
+    block = isinstance(value, (Mapping, list, tuple))
+    if block and key is not None:
+        # A key opens a block: its items follow indented, an empty one is written flow style.
+        if not value:
+            lines.append(f"{pad}{key}: {'{}' if isinstance(value, Mapping) else '[]'}")
+            return
+        lines.append(f"{pad}{key}:")
+        indent += 2
     if isinstance(value, Mapping):
-        if key is not None:
-            if not value:
-                lines.append(f"{pad}{key}: {{}}")
-                return
-            lines.append(f"{pad}{key}:")
-            indent += 2
         for k, v in value.items():
             _emit(v, indent, lines, k)
-    elif isinstance(value, (list, tuple)):
-        if key is not None:
-            if not value:
-                lines.append(f"{pad}{key}: []")
-                return
-            lines.append(f"{pad}{key}:")
-            indent += 2
+    elif block:
         pad = " " * indent
         for item in value:
             sub: List[str] = []
@@ -383,10 +379,5 @@ def parse_metadata(text: str, where: str = METADATA_FILE) -> BagInfo:
 def load_metadata(directory: Path) -> BagInfo:
     """Read and check ``DIR/metadata.yaml``."""
     path = Path(directory) / METADATA_FILE
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BagError(f"{path}: missing (not a finished bag; gyro_record --recover {directory} rebuilds it)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BagError(f"cannot read {path}: {_reason(exc)}") from None
-    return parse_metadata(text, str(path))
+    missing = f"{path}: missing (not a finished bag; gyro_record --recover {directory} rebuilds it)"
+    return parse_metadata(read_text(path, BagError, missing), str(path))
