@@ -1,5 +1,5 @@
-# Seed 002 (Tokar), the long-period gyrocompass at the equator: MODEL.md section 3's
-# checked case k = 0.5 Gamma w, h = Gamma w.  T about north = 19 h 32.5 min exceeds
+# Seed 002 (Tokar), the long-period gyrocompass at the equator (docs/model.md section 2), the
+# case k = 0.5 Gamma w, h = Gamma w.  T about north = 19 h 32.5 min exceeds
 # T' = sqrt(2) pi / w = 16 h 55.5 min, so south is stable too: four equilibria,
 # north (0, 0) and south (180, 0) stable, saddles (120, -60) and (-120, 60) deg, and
 # the separatrices alpha = +-arccos(-k / Gamma w) = +-120 deg.  The start (150, 20) deg

@@ -8,7 +8,7 @@ it keeps
 * revolutions cut at the Poincare section ``sigma = SECTION_SIGMA`` (half-plane
   ``k2 = 0, k1 > 0`` of the Earth frame, crossed with sigma decreasing -- the
   section :mod:`gyro_sim.theory.exact` uses), not at fixed 2 pi windows: the
-  full model's period is not 2 pi (MODEL.md section 2).  Crossing times,
+  full model's period is not 2 pi (docs/model.md, "Beyond first order").  Crossing times,
   section values ``mu_n`` and the time integral of rho are taken from cubic
   interpolants through four neighbouring samples, so the per-revolution mean
   has an O(h^4) error;

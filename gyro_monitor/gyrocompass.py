@@ -271,7 +271,8 @@ class GyrocompassEstimator:
         return math.nan if x is None else float(x)
 
     def summary(self) -> Dict[str, Any]:
-        """JSON-ready: the contract's keys plus the attractor and the data counters (no NaN: ``None``)."""
+        """JSON-ready (keys: docs/outputs.md): the common ones plus the attractor and the data counters
+        (no NaN: ``None``)."""
         v = self.verdict()
         out: Dict[str, Any] = {
             "verdict": v.state,

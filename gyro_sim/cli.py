@@ -1,6 +1,6 @@
 """What every executable's front end shares: argument parsing, scenarios, errors.
 
-Contract: ``--help`` works; a bad argument or parameter file gives one clear
+What the README promises: ``--help`` works; a bad argument or parameter file gives one clear
 line on stderr and exit status 2, never a traceback.  Parsing happens before
 ``rclpy.init`` so that a typo never starts DDS.
 """
@@ -33,7 +33,7 @@ def fail(prog: str, message: str) -> NoReturn:
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with the contract's error form: one line, exit 2 (not usage + message)."""
+    """argparse with the README's error form: one line, exit 2 (not usage + message)."""
 
     def error(self, message: str) -> NoReturn:
         fail(self.prog, f"{message} (see {self.prog} --help)")

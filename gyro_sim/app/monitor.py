@@ -166,7 +166,8 @@ def _parser() -> argparse.ArgumentParser:
         epilog="Node parameters: --ros-args -p tolerance_deg:=0.05 -p hold_revolutions:=3 ... "
                "Simulator parameters given to the node (e.g. -p m21:=0.1) override /gyro/config.")
     parser.add_argument("--bag", metavar="DIR", type=Path, help="analyse a recorded bag offline (no DDS)")
-    parser.add_argument("--json", action="store_true", help="with --bag: print the result as JSON (CONTRACT.md keys)")
+    parser.add_argument("--json", action="store_true",
+                        help="with --bag: print the result as JSON (keys: docs/outputs.md)")
     parser.add_argument("--salvage", action="store_true", help="with --bag: read the intact part of a damaged bag")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                         help="with --bag: a monitor parameter (tolerance_deg=0.1) or a simulator parameter "

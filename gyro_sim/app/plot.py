@@ -355,7 +355,7 @@ def plot_seed_figure(n: int, out: Optional[_PathLike] = None) -> Figure:
     Fig. 1: polar base, Moscow, m21 = m22 = 0.1 (stable cycle mu ~ 0.786) and
     m21 = -m22 = 0.1 (unstable, mu ~ -0.786).  Fig. 2: equatorial base, the
     four curves of (7.7) numbered as in the seed; 1 and 2 have no cycle, 3
-    and 4 one stable and one unstable each (MODEL.md section 2).
+    and 4 one stable and one unstable each (docs/model.md has the roots).
     """
     if n not in SEED_FIGURES:
         raise ParamsError(f"seed 000 has figures {', '.join(map(str, SEED_FIGURES))} of f(mu), not {n!r}")
@@ -523,7 +523,7 @@ def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: 
     top.set_xlabel("")
     bottom.set_xlabel("t, sidereal days (= revolutions)")
     # The lower panel zooms on the means: the gap between first order and
-    # the full model (MODEL.md section 2) is tenths of a degree, far below
+    # the full model (docs/model.md, "Beyond first order") is tenths of a degree, far below
     # the wobble of rho within a revolution.
     means = [r.mean_rho_deg for r in est.history if r.mean_rho_deg is not None]
     targets = [v for v in (est.verdict().values.get(k) for k in ("first_order_rho_deg", "exact_rho_deg"))

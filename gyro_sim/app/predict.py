@@ -6,7 +6,7 @@ the gap between the two, and on a polar base the focus of section 8.  For
 the gyrocompass (seed 002) it hands over to
 :mod:`gyro_sim.theory.gyrocompass`.
 
-``--json`` prints the keys of CONTRACT.md (``first_order.cycles[]``,
+``--json`` prints the keys listed in docs/outputs.md (``first_order.cycles[]``,
 ``exact.cycles[]``, ``polar_focus``) plus the resolved parameters under
 ``params``.  :func:`prediction_dict` is the same dictionary for other
 front ends (the monitor, the stack).
@@ -42,7 +42,7 @@ def _focus_exact(params: EsgParams) -> Optional[PolarFocus]:
 
 
 def esg_prediction_dict(params: EsgParams) -> Dict[str, Any]:
-    """Seed 000's predictions in the contract's JSON form (no parameters).
+    """Seed 000's predictions as ``gyro_predict --json`` prints them, without ``params`` (docs/outputs.md).
 
     ``polar_focus`` (first order, seed 8.1-8.2) and ``polar_focus_exact``
     (equilibrium of the full model) are ``None`` on other bases.
@@ -155,7 +155,7 @@ def _parser() -> ArgumentParser:
                     "(first order and full model) and polar focus, or seed 002's gyrocompass equilibria.",
     )
     add_scenario_args(parser, default=DEFAULT_SCENARIO)
-    parser.add_argument("--json", action="store_true", help="print the predictions as JSON (CONTRACT.md keys)")
+    parser.add_argument("--json", action="store_true", help="print the predictions as JSON (keys: docs/outputs.md)")
     return parser
 
 

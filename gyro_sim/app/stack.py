@@ -49,7 +49,7 @@ def _parser() -> ArgumentParser:
                    help="bag directory to write (default: runs/SCENARIO_YYYYmmdd_HHMMSS; must not exist)")
     p.add_argument("--no-bag", action="store_true", help="do not record (no recorder node)")
     p.add_argument("--no-plot", action="store_true", help="do not draw the run's figure")
-    p.add_argument("--json", action="store_true", help="print the result as JSON (CONTRACT.md keys)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (keys: docs/outputs.md)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="override one simulator or monitor parameter, e.g. --set m21=0.05 (repeatable)")

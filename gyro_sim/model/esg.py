@@ -1,7 +1,7 @@
 """The non-contact (electrostatic) gyroscope in a two-axis gimbal.
 
-Seed 000 (Gubarenko & Kuzmenko, 1993); vector form and conventions in
-``shared/MODEL.md`` section 1.  Everything here is dimensionless: time is
+Seed 000 (Gubarenko & Kuzmenko, 1993), eqs. (2.1), (4.1)-(4.2), (7.1)-(7.4);
+vector form and conventions in docs/model.md section 1.  Everything here is dimensionless: time is
 ``tau = U t`` and torques are divided by ``H U``.
 
 Frames (all vectors are 3-tuples of floats):

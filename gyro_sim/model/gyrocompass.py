@@ -1,6 +1,6 @@
 """The long-period gyrocompass of seed 002 (Tokar, "Some properties of a
-gyrocompass with a seventeen-hour period"); conventions in ``shared/MODEL.md``
-section 3.
+gyrocompass with a seventeen-hour period"), eqs. (3)-(9); conventions in
+docs/model.md section 2.
 
 A single-rotor (Sperry-type) compass: the outer ring turns about the local
 vertical (azimuth ``alpha``), the case turns in the ring about a horizontal

@@ -465,7 +465,7 @@ def _angles_dict(pair: Optional[Tuple[float, float]]) -> Optional[Dict[str, floa
 def prediction_dict(values: Mapping[str, Any]) -> Dict[str, Any]:
     """JSON-ready theory for a parameter set (``gyro_sim.params.resolve`` output).
 
-    Keys (CONTRACT.md, ``gyro_predict --json``): ``equilibria[]`` (``name``,
+    Keys (docs/outputs.md, ``gyro_predict --json``): ``equilibria[]`` (``name``,
     ``alpha_deg``, ``beta_deg``, ``kind``, ``hyperbolic``, ``eigenvalues``
     as ``[re, im]`` in 1/s), ``period_north_s``, ``critical_period_s``
     (``null`` at the pole), ``south_can_settle`` (T > T', the seed's

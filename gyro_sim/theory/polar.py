@@ -15,7 +15,7 @@ The base is fixed to the Earth and the alpha-equations are autonomous, so
 the centre of the spiral is an equilibrium of them: the spin axis at rest
 relative to the Earth, the torque balancing the apparent drift ``u x k``.
 To first order in the torques it is (alpha1c, alpha2c) of (8.1), with the
-erratum of ``shared/MODEL.md``: alpha2c carries ``- m11 cos(phi)``, not the
+erratum (docs/model.md, "Near the pole"): alpha2c carries ``- m11 cos(phi)``, not the
 printed ``- m22 cos(phi)``.  :func:`focus_exact` finds the equilibrium of
 the full model and the eigenvalues of its Jacobian, for comparison.
 """
@@ -55,7 +55,7 @@ def focus(params: EsgParams) -> PolarFocus:
     p2 = 1.0 - 3.0 * s * s
     return PolarFocus(
         alpha1c=params.mc1 + params.m21 * c - params.m22 * s2,
-        # seed prints "- m22 cos(phi)" here; linearising (2.1) gives m11 (MODEL.md erratum)
+        # seed prints "- m22 cos(phi)" here; linearising (2.1) gives m11 (the erratum)
         alpha2c=params.mc2 - params.m11 * c + params.m12 * s2,
         lam=params.m21 * s + params.m22 * p2,
         nu=1.0 - params.m11 * s - params.m12 * p2,
