@@ -53,7 +53,7 @@ from scipy.linalg import solveh_banded
 from scipy.stats import chi2
 
 from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
-from gyro_sim.theory import SECTION_SIGMA
+from gyro_sim.theory import SECTION_SIGMA, rho_deg_of_mu
 
 __all__ = [
     "DataOnlyOptions",
@@ -175,9 +175,7 @@ class DataOnlyPrediction:
 
     @property
     def section_rho_deg(self) -> Optional[float]:
-        if self.section_mu is None:
-            return None
-        return math.degrees(math.acos(max(-1.0, min(1.0, self.section_mu))))
+        return rho_deg_of_mu(self.section_mu)
 
     def to_json(self) -> Dict[str, Any]:
         return {

@@ -36,7 +36,7 @@ import numpy as np
 from gyro_sim.model.esg import TORQUE_NAMES, base_matrix, k_from_alpha, mat_t_vec
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import SIM_PARAMS, resolve
-from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle
+from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle, rho_deg_of_mu
 
 from .background import make_fitter
 from .data_only import DataOnlyPrediction, DataOnlyPredictor
@@ -726,7 +726,7 @@ class EsgEstimator:
         if run.last_mean_deg is not None:
             v["rho_mean_deg"] = run.last_mean_deg
         if run.last_section_mu is not None:
-            v["section_rho_deg"] = math.degrees(math.acos(run.last_section_mu))
+            v["section_rho_deg"] = rho_deg_of_mu(run.last_section_mu)
         if run.last_duration_tau is not None:
             v["revolution_period_tau"] = run.last_duration_tau
         v["hold_revolutions"] = run.hold

@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from gyro_sim.theory import FirstOrderCycle
+from gyro_sim.theory import FirstOrderCycle, rho_deg_of_mu
 
 __all__ = ["ReturnMapFit", "fit_return_map", "identify_drift_rows", "Identification", "LeastSquares", "SpiralFit", "fit_spiral", "FLAT_MU"]
 
@@ -37,9 +37,7 @@ class ReturnMapFit:
 
     @property
     def section_rho_deg(self) -> Optional[float]:
-        if self.section_mu is None:
-            return None
-        return math.degrees(math.acos(max(-1.0, min(1.0, self.section_mu))))
+        return rho_deg_of_mu(self.section_mu)
 
     def to_json(self) -> Dict[str, Any]:
         return {"multiplier": self.multiplier, "section_mu": self.section_mu,

@@ -172,10 +172,6 @@ def _num(x: float, spec: str = "g") -> str:
     return format(x, spec).replace("-", "\u2212")
 
 
-def _rho_deg(mu: float) -> float:
-    return math.degrees(math.acos(max(-1.0, min(1.0, mu))))
-
-
 def _esg_description(values: Mapping[str, Any]) -> str:
     """``polar base, φ = 55.8°, m21 = 0.1, m22 = 0.1``: the parameters that shape f and the run."""
     parts = [f"{values['base']} base"]

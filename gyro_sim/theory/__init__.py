@@ -11,14 +11,31 @@ small module.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Any, Dict, Optional, Sequence
+from typing import Any, Dict, Optional, Sequence, overload
 
-__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA", "predictions_json"]
+__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA", "predictions_json", "rho_deg_of_mu"]
 
 #: The Poincare section used throughout: the half-plane sigma = 0 of the
 #: Earth frame (k2 = 0, k1 > 0), crossed with sigma decreasing.
 SECTION_SIGMA = 0.0
+
+
+@overload
+def rho_deg_of_mu(mu: float) -> float: ...
+
+
+@overload
+def rho_deg_of_mu(mu: None) -> None: ...
+
+
+def rho_deg_of_mu(mu: Optional[float]) -> Optional[float]:
+    """The cone angle rho, degrees, of ``mu = cos(rho)`` (None for a fit without a fixed
+    point); clamped to [-1, 1] first, because a fitted or rounded mu can land a hair outside."""
+    if mu is None:
+        return None
+    return math.degrees(math.acos(max(-1.0, min(1.0, mu))))
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from gyro_sim.model.esg import EsgParams, EsgRhs, mat_t_vec, mat_vec
 
-from . import SECTION_SIGMA, ExactCycle, first_order
+from . import SECTION_SIGMA, ExactCycle, first_order, rho_deg_of_mu
 
 __all__ = [
     "return_map",
@@ -190,7 +190,7 @@ def _cycle_at(params: EsgParams, mu: float) -> Optional[ExactCycle]:
     multiplier = (up[0] - down[0]) / (2.0 * d)
     return ExactCycle(
         section_mu=mu,
-        section_rho_deg=math.degrees(math.acos(mu)),
+        section_rho_deg=rho_deg_of_mu(mu),
         mean_rho_deg=math.degrees(orbit[2]),
         period_tau=orbit[1],
         multiplier=multiplier,

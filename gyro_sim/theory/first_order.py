@@ -26,7 +26,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from gyro_sim.model.esg import U_XI, EsgParams, EsgRhs, k_from_rho_sigma, mat_vec
 
-from . import FirstOrderCycle
+from . import FirstOrderCycle, rho_deg_of_mu
 
 __all__ = [
     "f",
@@ -214,4 +214,4 @@ def cycles(params: EsgParams, points: Optional[int] = None) -> List[FirstOrderCy
 
 
 def _cycle(params: EsgParams, mu: float, s: float) -> FirstOrderCycle:
-    return FirstOrderCycle(mu=mu, rho_deg=math.degrees(math.acos(max(-1.0, min(1.0, mu)))), slope=float(s))
+    return FirstOrderCycle(mu=mu, rho_deg=rho_deg_of_mu(mu), slope=float(s))
