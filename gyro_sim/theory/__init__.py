@@ -11,13 +11,31 @@ small module.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any, Dict, Optional, Sequence, overload
 
-__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA"]
+__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA", "predictions_json", "rho_deg_of_mu"]
 
 #: The Poincare section used throughout: the half-plane sigma = 0 of the
 #: Earth frame (k2 = 0, k1 > 0), crossed with sigma decreasing.
 SECTION_SIGMA = 0.0
+
+
+@overload
+def rho_deg_of_mu(mu: float) -> float: ...
+
+
+@overload
+def rho_deg_of_mu(mu: None) -> None: ...
+
+
+def rho_deg_of_mu(mu: Optional[float]) -> Optional[float]:
+    """The cone angle rho, degrees, of ``mu = cos(rho)`` (None for a fit without a fixed
+    point); clamped to [-1, 1] first, because a fitted or rounded mu can land a hair outside."""
+    if mu is None:
+        return None
+    return math.degrees(math.acos(max(-1.0, min(1.0, mu))))
 
 
 @dataclass(frozen=True)
@@ -32,6 +50,9 @@ class FirstOrderCycle:
     @property
     def stable(self) -> bool:
         return self.slope < 0.0
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"mu": self.mu, "rho_deg": self.rho_deg, "slope": self.slope, "stable": self.stable}
 
 
 @dataclass(frozen=True)
@@ -52,6 +73,16 @@ class ExactCycle:
     def stable(self) -> bool:
         return abs(self.multiplier) < 1.0
 
+    def to_json(self) -> Dict[str, Any]:
+        return {
+            "mean_rho_deg": self.mean_rho_deg,
+            "section_rho_deg": self.section_rho_deg,
+            "section_mu": self.section_mu,
+            "period_tau": self.period_tau,
+            "multiplier": self.multiplier,
+            "stable": self.stable,
+        }
+
 
 @dataclass(frozen=True)
 class PolarFocus:
@@ -67,3 +98,26 @@ class PolarFocus:
     @property
     def stable(self) -> bool:
         return self.lam > 0.0
+
+    def to_json(self) -> Dict[str, Any]:
+        return {"alpha1c": self.alpha1c, "alpha2c": self.alpha2c, "lambda": self.lam, "nu": self.nu,
+                "stable": self.stable}
+
+
+def predictions_json(
+    first_order: Sequence[FirstOrderCycle],
+    exact: Optional[Sequence[ExactCycle]],
+    polar_focus: Optional[PolarFocus],
+    polar_focus_exact: Optional[PolarFocus],
+) -> Dict[str, Any]:
+    """Seed 000's predictions as every ``--json`` output carries them (``gyro_predict``
+    at the top level, ``gyro_stack`` and ``gyro_monitor --bag`` under ``predicted``);
+    the keys are listed in docs/outputs.md.  ``None`` stands for a part that does not
+    exist (no focus off a polar base) or was not computed.
+    """
+    return {
+        "first_order": {"cycles": [c.to_json() for c in first_order]},
+        "exact": None if exact is None else {"cycles": [c.to_json() for c in exact]},
+        "polar_focus": None if polar_focus is None else polar_focus.to_json(),
+        "polar_focus_exact": None if polar_focus_exact is None else polar_focus_exact.to_json(),
+    }
