@@ -4,8 +4,9 @@ The simulator needs the state on a uniform grid of ``samples_per_revolution``
 points per 2*pi of tau, so a fixed step that divides the sample interval is
 the natural scheme: no dense output, no step-size controller, no wasted
 stages on rejected steps.  The tableau is the 8th-order part of Dormand &
-Prince's DOP853 (Hairer, Norsett & Wanner, *Solving ODEs I*, II.5), taken
-from scipy so that it is not retyped by hand.
+Prince's DOP853 (Hairer, Norsett & Wanner, *Solving ODEs I*, II.5), carried
+in :mod:`gyro_sim.model.dop853_tableau` and unrolled by
+:mod:`gyro_sim.model.dop853`.
 
 Gimbal angles are singular where ``cos(alpha2) = 0`` (k along the outer-ring
 axis).  The integrator therefore carries the state in one of two charts
@@ -20,8 +21,7 @@ from __future__ import annotations
 import math
 from typing import Tuple
 
-from scipy.integrate._ivp import dop853_coefficients as _dop853
-
+from .dop853 import STAGES, rk8_step
 from .esg import EsgParams, EsgRhs, Vec3, alpha_from_k, chart_to_zeta, k_from_alpha, zeta_to_chart
 
 __all__ = ["AlphaIntegrator", "DEFAULT_MAX_STEP", "CHART_ENTER", "CHART_LEAVE", "STAGES", "rk8_step"]
@@ -33,37 +33,6 @@ DEFAULT_MAX_STEP = 2.0 * math.pi / 180.0
 CHART_ENTER = 0.3
 #: ... and go back to the real gimbal's chart once it is above this.
 CHART_LEAVE = 0.45
-
-_N = _dop853.N_STAGES
-#: Right-hand-side evaluations per step.
-STAGES = _N
-
-
-def _generate_step():
-    """Build the 8th-order step for a 2-state system with the tableau unrolled.
-
-    A loop over the sparse tableau costs more than the right-hand side
-    itself; the generated function has the coefficients as literals.
-    """
-    a, b = _dop853.A, _dop853.B
-    lines = ["def rk8_step(f, y0, y1, h):", "    p0, q0 = f(y0, y1)"]
-    for i in range(1, _N):
-        terms = [(j, float(a[i, j])) for j in range(i) if a[i, j] != 0.0]
-        s0 = " + ".join(f"{c!r} * p{j}" for j, c in terms)
-        s1 = " + ".join(f"{c!r} * q{j}" for j, c in terms)
-        lines.append(f"    p{i}, q{i} = f(y0 + h * ({s0}), y1 + h * ({s1}))")
-    terms = [(j, float(c)) for j, c in enumerate(b) if c != 0.0]
-    lines.append("    return (y0 + h * (" + " + ".join(f"{c!r} * p{j}" for j, c in terms) + "),")
-    lines.append("            y1 + h * (" + " + ".join(f"{c!r} * q{j}" for j, c in terms) + "))")
-    namespace: dict = {}
-    exec("\n".join(lines), namespace)  # noqa: S102 - our own generated source
-    step = namespace["rk8_step"]
-    step.__doc__ = "One explicit 8th-order Runge-Kutta step (DOP853 tableau) of ``(y0, y1)' = f(y0, y1)``."
-    return step
-
-
-rk8_step = _generate_step()
-
 
 class AlphaIntegrator:
     """Owns the state (chart, angles, tau) and steps it on a fixed grid."""
