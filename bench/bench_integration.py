@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Integration speed of the simulator's integrator against scipy's DOP853, in one run.
 
-    .venv/bin/python bench/bench_integration.py [--revolutions 200]
+    .venv/bin/python bench/bench_integration.py [--revolutions 200] [--repeat 3]
 
 Both produce the simulator's output (mu on the grid of 360 samples per
 revolution) for the Moscow case of seed 000 (config/moscow_stable.yaml,
@@ -9,7 +9,9 @@ rho0 = 60 deg).  The baseline is ``scipy.integrate.solve_ivp(method="DOP853")``
 on the vector form written with numpy cross products at rtol 1e-10; the
 reference for both errors is the same vector form at rtol 1e-13.  Prints a
 table: revolutions per wall second, right-hand-side calls per revolution,
-max |error in mu|, and the speed-up.
+max |error in mu|, and the speed-up.  Each is timed ``--repeat`` times, the
+two alternating, and the fastest run of each counts: on a shared machine the
+slower runs measure the other jobs.
 """
 
 from __future__ import annotations
@@ -63,33 +65,38 @@ def scipy_vector(values, revolutions: int, rtol: float):
     return sol.y[2], elapsed, calls[0]
 
 
-def rows(revolutions: int):
+def rows(revolutions: int, repeat: int = 3):
     values = resolve(load_params_file(scenario_file("moscow_stable")))
     ref, _, _ = scipy_vector(values, revolutions, 1e-13)
-    mu_ours, t_ours, n_ours = ours(values, revolutions)
-    mu_base, t_base, n_base = scipy_vector(values, revolutions, 1e-10)
+    t_ours = t_base = math.inf
+    for _ in range(repeat):
+        mu_ours, t, n_ours = ours(values, revolutions)
+        t_ours = min(t_ours, t)
+        mu_base, t, n_base = scipy_vector(values, revolutions, 1e-10)
+        t_base = min(t_base, t)
     return [
-        ("gyro_sim RK8, gimbal angles (default)", revolutions / t_ours, n_ours / revolutions,
+        ("gyro_sim DOP853 + dense output, gimbal angles (default)", revolutions / t_ours, n_ours / revolutions,
          float(np.max(np.abs(mu_ours - ref))), t_base / t_ours),
         ("scipy DOP853 vector form, rtol 1e-10", revolutions / t_base, n_base / revolutions,
          float(np.max(np.abs(mu_base - ref))), 1.0),
     ]
 
 
-def table(revolutions: int = 200) -> str:
+def table(revolutions: int = 200, repeat: int = 3) -> str:
     out = [f"integration, moscow_stable, {revolutions} revolutions, 360 samples/rev "
            f"(error vs DOP853 at rtol 1e-13)",
-           f"{'integrator':<40} {'rev/s':>9} {'rhs/rev':>9} {'max|dmu|':>10} {'speed-up':>9}"]
-    for name, rate, calls, err, speed in rows(revolutions):
-        out.append(f"{name:<40} {rate:9.1f} {calls:9.0f} {err:10.1e} {speed:8.2f}x")
+           f"{'integrator':<52} {'rev/s':>9} {'rhs/rev':>9} {'max|dmu|':>10} {'speed-up':>9}"]
+    for name, rate, calls, err, speed in rows(revolutions, repeat):
+        out.append(f"{name:<52} {rate:9.1f} {calls:9.0f} {err:10.1e} {speed:8.2f}x")
     return "\n".join(out)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--revolutions", type=int, default=200)
+    parser.add_argument("--repeat", type=int, default=3, help="timed runs of each; the fastest counts")
     args = parser.parse_args()
-    print(table(args.revolutions))
+    print(table(args.revolutions, args.repeat))
 
 
 if __name__ == "__main__":

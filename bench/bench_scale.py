@@ -13,8 +13,9 @@ size, and the RSS sampled every 0.5 s in the longest run: its slope over the
 second half of that run is the memory growth per 1000 revolutions.
 
 Samples per revolution default to 8, so that 10,000 revolutions take about two
-minutes here; the integration work per revolution does not depend on it
-(fixed steps of max_step in tau), the per-sample DDS and recording work does
+minutes here; the integration work per revolution hardly depends on it
+(steps sized by the dynamics, samples by dense output), the per-sample DDS
+and recording work does
 (``--spr 360`` for the scenario's own sampling: 45x the samples).
 
 What may grow with run length: the bag's own buffers (the writer keeps one

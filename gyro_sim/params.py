@@ -19,6 +19,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import yaml
 
 from .errors import ParamsError, read_text
+from .model.integrator import DEFAULT_MAX_STEP
 from .topics import MAX_ACK_WINDOW
 
 __all__ = [
@@ -183,8 +184,9 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "acknowledging subscribers keep up, losslessly", 0.0, 1e9),
     ParamSpec("revolutions", 0, "stop after this many revolutions (2 pi of tau); 0 = run until stopped",
               0, 10_000_000, read_only=True),
-    ParamSpec("max_step", 2.0 * math.pi / 180.0, "largest integration step in tau (fixed-step "
-              "8th-order Runge-Kutta); the default keeps the error in mu below 1e-8 over 100 revolutions",
+    ParamSpec("max_step", DEFAULT_MAX_STEP, "largest integration step in tau (the steps are "
+              "error-controlled DOP853 steps, the samples its 7th-order dense output); the default keeps "
+              "the error in mu below 1e-8 over 100 revolutions",
               1e-6, 1.0, read_only=True),
     ParamSpec("ack_window", 200, "flow control: samples the simulator may run ahead of the slowest "
               "subscriber that acknowledges on /gyro/ack (below the topics' queue depth, so none is lost)",

@@ -103,12 +103,13 @@ def test_default_accuracy_over_100_revolutions(index):
 
 
 def test_default_accuracy_holds_at_coarse_sampling():
-    """With few samples per revolution the step is subdivided to max_step: same accuracy."""
+    """With few samples per revolution (0.52 apart in tau, more than max_step) several steps
+    fall between two samples, none longer than max_step: same accuracy."""
     params = CASES[2][0]
     ks, it = run_alpha(params, 60.0, 0.0, 100, spr=12)
     ref = run_vector(params, 60.0, 0.0, 100, spr=12)
     assert np.max(np.abs(ks[:, 2] - ref[:, 2])) <= 1e-8
-    assert it.calls == 100 * 180 * 12  # 180 steps of 12 stages per revolution
+    assert it.steps >= 100 * TWO_PI / it.max_step > 100 * 12
 
 
 def test_zero_torque_is_a_rigid_cone():

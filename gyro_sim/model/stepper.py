@@ -64,6 +64,8 @@ class EsgStepper:
         k_xi = k_from_rho_sigma(math.radians(values["rho0_deg"]), math.radians(values["sigma0_deg"]))
         alpha = alpha_from_k(mat_vec(params.matrix, k_xi))
         self.integrator = AlphaIntegrator(params, *alpha, max_step=values["max_step"])
+        #: S (k_zeta = S k_xi), kept: spin_axis() runs once per sample
+        self._matrix = params.matrix
 
     @property
     def params(self) -> EsgParams:
@@ -87,11 +89,18 @@ class EsgStepper:
         return d1 * self.earth_rate, d2 * self.earth_rate
 
     def spin_axis(self) -> Vec3:
-        return mat_t_vec(self.params.matrix, self.integrator.k_zeta())
+        return mat_t_vec(self._matrix, self.integrator.k_zeta())
 
     def set_values(self, values: Mapping[str, Any]) -> None:
+        """Runtime changes (torques); they act from the current sample on.
+
+        The integrator restarts here only if the model's parameters really
+        changed (not for ``real_time_factor`` alone).
+        """
         self.values.update(values)
-        self.integrator.set_params(esg_params(self.values))
+        params = esg_params(self.values)
+        self.integrator.set_params(params)
+        self._matrix = params.matrix
 
 
 def make_stepper(values: Mapping[str, Any]) -> Stepper:
