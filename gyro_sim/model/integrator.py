@@ -63,10 +63,13 @@ CHART_LEAVE = 0.45
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 1.0 / 3.0, 6.0
 _BETA = 0.04
 _EXPO1 = 1.0 / 8.0 - _BETA * 0.2
-#: A step this short (in tau) is accepted whatever its error estimate, so that
-#: a start exactly at gimbal lock with body torques (a discontinuous right-hand
-#: side) cannot stall the controller.
-_H_MIN = 1e-12
+#: A step this short (in tau) is accepted whatever its error estimate.  Body
+#: torques are discontinuous at gimbal lock itself, and on an equatorial base
+#: they drive the axis into the lock and hold it there (seed 000 Fig. 2,
+#: curve 1): no step size meets the tolerance across that point, and without
+#: a floor the controller would shrink the step without end.  The floor is
+#: the old fixed-step integrator's shortest step near lock (1/100 of 2 pi/180).
+_H_MIN = 0.01 * 2.0 * math.pi / 180.0
 
 Rate = Callable[[float, float, float], Tuple[float, float]]
 
@@ -253,7 +256,7 @@ class AlphaIntegrator:
             # there the step is also held in proportion to the real gimbal's
             # |cos(alpha2)|, down to 1/100 of max_step.
             cap *= max(0.01, r / CHART_ENTER)
-        h = min(self._h, cap)
+        h = min(max(self._h, _H_MIN), cap)
         rejected = False
         while True:
             n0, n1, err, P, Q = dop853_step(f, 0.0, y0, y1, h, p0, q0, self.tolerance)
@@ -269,7 +272,8 @@ class AlphaIntegrator:
         # dop853's stabilised controller: the previous step's error damps the growth
         grow = _SAFETY * max(err, 1e-16) ** -_EXPO1 * self._err_old ** _BETA
         self._err_old = max(err, 1e-4)
-        self._h = h * (min(1.0, grow) if rejected else max(_MIN_FACTOR, min(_MAX_FACTOR, grow)))
+        # (err may be inf where a floor step was forced: grow is 0 then, the factor 1/3)
+        self._h = h * max(_MIN_FACTOR, min(1.0 if rejected else _MAX_FACTOR, grow))
         self._hs = h
         self._ya, self._yb, self._P, self._Q, self._dense = (y0, y1), (n0, n1), P, Q, None
         self._k_end = _axis(n0, n1, c, h, self._u)
