@@ -62,8 +62,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Deque, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.integrate._ivp import dop853_coefficients as _dop853
 
+from gyro_sim.model import dop853_tableau
 from gyro_sim.model.esg import TORQUE_NAMES, U_XI, EsgParams, mat_vec
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.theory import SECTION_SIGMA, ExactCycle, exact, first_order
@@ -91,12 +91,13 @@ TORQUES = TORQUE_NAMES
 #: at torques of 0.1 (test_fitted_cycle.py), far below any sensor's noise.
 STEP_TAU = TWO_PI / 24.0
 
-_A = _dop853.A
-_B = _dop853.B
-_C = _dop853.C
-_D = _dop853.D
-_NS = _dop853.N_STAGES  # 12 stages; stage 12 is f(y_new) (FSAL); 13..15 for dense output
-_POWER = _dop853.INTERPOLATOR_POWER
+_TABLEAU = dop853_tableau.as_arrays()  # the simulator's DOP853 coefficients, as arrays
+_A = _TABLEAU["A"]
+_B = _TABLEAU["B"]
+_C = _TABLEAU["C"]
+_D = _TABLEAU["D"]
+_NS = dop853_tableau.N_STAGES  # 12 stages; stage 12 is f(y_new) (FSAL); 13..15 for dense output
+_POWER = dop853_tableau.INTERPOLATOR_POWER
 
 
 def _cross_matrix(v: Sequence[float]) -> np.ndarray:

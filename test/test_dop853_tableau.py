@@ -72,3 +72,15 @@ def test_generated_steps_have_orders_8_and_7():
     assert 2 ** 8.5 < errs[0] / errs[1] < 2 ** 9.5
     assert dense_errs[0] / dense_errs[1] > 2 ** 7.5
     assert estimates[0] > estimates[1] > 0.0
+
+
+def test_the_array_view_is_scipys_arrays():
+    """The fit's vectorised integrator takes the tableau as arrays: the same numbers, scipy's shapes."""
+    import numpy as np
+    from scipy.integrate._ivp import dop853_coefficients as scipy_dop853
+
+    from gyro_sim.model.dop853_tableau import as_arrays
+
+    arrays = as_arrays()
+    for name in ("A", "B", "C", "D"):
+        assert np.array_equal(arrays[name], getattr(scipy_dop853, name)), name

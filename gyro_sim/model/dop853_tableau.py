@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from typing import Tuple
 
-__all__ = ["N_STAGES", "N_STAGES_EXTENDED", "INTERPOLATOR_POWER", "C", "A", "B", "E3", "E5", "D"]
+__all__ = ["N_STAGES", "N_STAGES_EXTENDED", "INTERPOLATOR_POWER", "C", "A", "B", "E3", "E5", "D", "as_arrays"]
 
 #: stages of the 8th-order step
 N_STAGES = 12
@@ -147,3 +147,17 @@ D: Tuple[Tuple[float, ...], ...] = (
      -43.53345659001114, 96.32455395918828, -39.17726167561544,
      -149.72683625798564,),
 )
+
+
+def as_arrays() -> dict:
+    """The tableau as numpy arrays shaped as in scipy's DOP853 (``A`` and ``D`` zero-padded to
+    ``N_STAGES_EXTENDED`` columns), for vectorised integrators such as the monitor's fit."""
+    import numpy as np
+
+    a = np.zeros((N_STAGES_EXTENDED, N_STAGES_EXTENDED))
+    for i, row in enumerate(A):
+        a[i, :len(row)] = row
+    d = np.zeros((len(D), N_STAGES_EXTENDED))
+    for i, row in enumerate(D):
+        d[i, :len(row)] = row
+    return {"A": a, "B": np.asarray(B, dtype=float), "C": np.asarray(C, dtype=float), "D": d}
