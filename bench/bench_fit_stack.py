@@ -4,7 +4,7 @@
     .venv/bin/python bench/bench_fit_stack.py [--runs N] [--revolutions R] [--scenario NAME]
 
 Runs ``gyro_stack --no-bag --no-plot --json`` on the same scenario with
-``fit_mode`` off (today's stack) and with the default (``auto``: the refits on
+``fit_mode`` disabled (today's stack) and with the default (``auto``: the refits on
 a worker process), alternating A B A B so that a noisy machine's drift hits
 both alike, and prints each run's samples/s (published samples over the run's
 wall time, start-up excluded) and the ratio of the medians.  The run is fixed
@@ -51,16 +51,16 @@ def main() -> None:
     env = {**os.environ, **ros_env(claim_domain())}
     rows = []
     for _ in range(args.runs):
-        for mode in ("off", "auto"):
+        for mode in ("disabled", "auto"):
             rows.append(one(mode, args, env))
     print(f"gyro_stack --scenario {args.scenario}, {args.revolutions} revolutions, {args.runs} runs each, A B A B")
     print(f"{'fit_mode':<10} {'run':>4} {'samples':>8} {'wall_s':>8} {'samples/s':>10}  fitted cycle")
     for i, r in enumerate(rows):
         print(f"{r['mode']:<10} {i // 2 + 1:>4} {r['samples']:>8} {r['wall_s']:>8.2f} {r['rate']:>10.0f}  "
               f"{r['fit'] or '-'}")
-    med = {m: statistics.median(r["rate"] for r in rows if r["mode"] == m) for m in ("off", "auto")}
-    print(f"median samples/s: off {med['off']:.0f}, auto {med['auto']:.0f}; "
-          f"with fitting {100.0 * med['auto'] / med['off']:.0f} % of without")
+    med = {m: statistics.median(r["rate"] for r in rows if r["mode"] == m) for m in ("disabled", "auto")}
+    print(f"median samples/s: disabled {med['disabled']:.0f}, auto {med['auto']:.0f}; "
+          f"with fitting {100.0 * med['auto'] / med['disabled']:.0f} % of without")
 
 
 if __name__ == "__main__":

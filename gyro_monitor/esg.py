@@ -268,7 +268,7 @@ class EsgEstimator:
         if self._fitter is not None:
             self._fitter.close()
             self._fitter = None
-        if self.options["fit_mode"] != "off":
+        if self.options["fit_mode"] != "disabled":
             fit_options = {"tolerance_deg": self.options["tolerance_deg"],
                            "window_revolutions": self.options["fit_window_revolutions"]}
             self._fitter = make_fitter(self.options["fit_mode"], self.values, fit_options, self._background_ok)
@@ -668,7 +668,7 @@ class EsgEstimator:
 
     @property
     def fitted(self) -> Optional[FittedCycle]:
-        """The fitted cycle's latest answer (None before the first refit, or with fit_mode off)."""
+        """The fitted cycle's latest answer (None before the first refit, or with fit_mode disabled)."""
         return self._run.fitted
 
     @property

@@ -28,7 +28,8 @@ MONITOR_PARAMS = (
               "restart or replay (reset); a smaller step back is an out-of-order sample (dropped)", 1, 1_000_000),
     ParamSpec("fit_mode", "auto", "fitted cycle: the full model fitted to the samples so far, refitted every "
               "revolution; auto = on another core in a live node, in line offline (gyro_monitor --bag); "
-              "off = not fitted", choices=("auto", "inline", "background", "off")),
+              "disabled = not fitted (not 'off': YAML reads that as false)",
+              choices=("auto", "inline", "background", "disabled")),
     ParamSpec("fit_window_revolutions", 10.0, "fitted cycle: the most recent revolutions of samples the fit uses "
               "(the cost of a refit stops growing there)", 1.0, 1000.0),
     ParamSpec("max_hole_samples", 3, "a hole of up to this many missing samples (dropouts) is interpolated over: "

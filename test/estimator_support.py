@@ -54,7 +54,7 @@ def cached_predict(values: Dict[str, Any], exact: bool = True) -> Predictions:
 def run_estimator(values: Dict[str, Any], data, options=None, every_revolution=None) -> EsgEstimator:
     """The estimator fed ``data``; the fitted cycle is off unless ``options`` ask for it (the
     state machine's tests judge against the nominal theory; test_fitted_verdict.py covers the fit)."""
-    est = EsgEstimator(values, {"fit_mode": "off", **(options or {})}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled", **(options or {})}, predictor=cached_predict)
     last = 0
     for t_ns, pos in data:
         est.update(t_ns, pos)

@@ -216,7 +216,7 @@ def test_body_torque_cycle_is_far_from_first_order():
 def test_moscow_unstable_is_diverging():
     """Started 2 deg inside the unstable cycle at 141.8 deg: the axis leaves it."""
     values = scenario("moscow_unstable")
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     changes = states_by_sample(est, samples(values, 4))
     assert [s for _, _, s in changes] == ["WAITING", "DIVERGING"]
     v = est.verdict()
@@ -229,7 +229,7 @@ def test_equatorial_fig2_1_has_no_cycle_and_reaches_gimbal_lock():
     """Fig. 2 curve 1: no cycle; the axis heads for the pole, which on an equatorial base is
     the outer-ring axis: the verdict stays NO_CYCLE and says when gimbal lock was reached."""
     values = scenario("equatorial_fig2_1")
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     assert est.predictions.exact == () and est.predictions.first_order == ()
     changes = states_by_sample(est, samples(values, 3))
     assert [s for _, _, s in changes] == ["WAITING", "NO_CYCLE"]
@@ -241,7 +241,7 @@ def test_equatorial_fig2_1_has_no_cycle_and_reaches_gimbal_lock():
 def test_gimbal_lock_without_a_pole_in_sight_is_the_error_state():
     """A polar base crossing rho = 90 deg passes the outer-ring axis: GIMBAL_LOCK (ERROR)."""
     values = resolve(dict(scenario("moscow_stable"), rho0_deg=91.0))
-    est = EsgEstimator(values, {"gimbal_lock_margin_deg": 2.0, "fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"gimbal_lock_margin_deg": 2.0, "fit_mode": "disabled"}, predictor=cached_predict)
     states = [s for _, _, s in states_by_sample(est, samples(values, 1))]
     assert "GIMBAL_LOCK" in states
     assert est.verdict().level == ERROR and "gimbal lock" in est.verdict().message
@@ -249,7 +249,7 @@ def test_gimbal_lock_without_a_pole_in_sight_is_the_error_state():
 
 def test_no_cycle_verdict():
     values = scenario("equatorial_fig2_1")
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     data = samples(values, 1)
     for t_ns, pos in data[:200]:
         est.update(t_ns, pos)
@@ -323,7 +323,7 @@ def test_torque_change_mid_run_moves_the_target():
     values = scenario("moscow_stable", rho0_deg=38.4)
     stepper = EsgStepper(values)
     dt = sample_period_s(values)
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     spr = values["samples_per_revolution"]
     i = 0
 

@@ -32,7 +32,7 @@ def clean():
 def feed(values, data, **options):
     """The estimator over ``data``; by default any hole leaves its revolution without a mean
     (``max_hole_samples`` 0), the strictest accounting, and the fitted cycle is off."""
-    est = EsgEstimator(values, {"fit_mode": "off", "max_hole_samples": 0, **options}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled", "max_hole_samples": 0, **options}, predictor=cached_predict)
     for t_ns, pos in data:
         est.update(t_ns, pos)
     return est
@@ -92,7 +92,7 @@ def test_a_short_hole_keeps_its_revolutions_mean(clean, hole):
     cubic stencils on the samples' own times; the revolution keeps its mean, to 1e-6 deg."""
     values, data, ref = clean
     i = mid_index(ref, data, 10)
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     for t_ns, pos in data[:i] + data[i + hole:]:
         est.update(t_ns, pos)
     c = est.counters
@@ -106,7 +106,7 @@ def test_a_short_hole_keeps_its_revolutions_mean(clean, hole):
 def test_a_hole_longer_than_the_limit_is_a_gap(clean):
     values, data, ref = clean
     i = mid_index(ref, data, 10)
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     for t_ns, pos in data[:i] + data[i + 4:]:
         est.update(t_ns, pos)
     assert est.counters["incomplete_revolutions"] == 1 and means(est)[10] is None
@@ -204,7 +204,7 @@ def test_time_jumps_back_resets(clean):
     """A restarted simulator (or a replay) starts at t = dt again: reset, say so, and end up
     with exactly the clean run's estimate."""
     values, data, ref = clean
-    est = EsgEstimator(values, {"fit_mode": "off"}, predictor=cached_predict)
+    est = EsgEstimator(values, {"fit_mode": "disabled"}, predictor=cached_predict)
     for t_ns, pos in data[: 10 * SPR]:
         est.update(t_ns, pos)
     assert est.revolutions == 8

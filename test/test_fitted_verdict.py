@@ -95,7 +95,7 @@ def test_converging_says_when_it_will_be_within_tolerance():
     eta = v.values["eta_revolutions"]
     # the noise-free run's revolution means: when is the first within tolerance?
     clean = make_stepper(_moscow())
-    s2 = MonitorSession({"fit_mode": "off"})
+    s2 = MonitorSession({"fit_mode": "disabled"})
     s2.on_config(yaml.safe_dump({SIM_NODE: {"ros__parameters": dict(_moscow())}}))
     dt = sample_period_s(values)
     i = 0
