@@ -24,11 +24,15 @@ killed with SIGKILL.
 from __future__ import annotations
 
 import multiprocessing
+import os
 from typing import Any, List, Mapping, Optional, Tuple
 
 __all__ = ["InlineFitter", "BackgroundFitter", "make_fitter"]
 
 Sample = Tuple[float, float, float]
+#: the worker's niceness: below the run it watches
+WORKER_NICE = 10
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class InlineFitter:
@@ -65,7 +69,14 @@ class InlineFitter:
 
 
 def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str, Any]]) -> None:
-    """The worker process: samples and requests in, fits out, until the pipe closes."""
+    """The worker process: samples and requests in, fits out, until the pipe closes.
+
+    It runs at a lower priority (nice 10): the run it watches comes first, the refits take
+    what CPU is left (on a machine with a core to spare, all of one)."""
+    try:
+        os.nice(WORKER_NICE)
+    except OSError:
+        pass
     from .fitted_cycle import CycleFitter
 
     fitter = CycleFitter(values, options)
@@ -115,7 +126,17 @@ class BackgroundFitter:
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_worker, args=(child, dict(values), dict(options or {})),
                                  name="gyro_monitor fit", daemon=True)
-        self._proc.start()
+        # one thread of BLAS in the worker: it is one background job, not a second parallel program
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})
+        try:
+            self._proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
         child.close()
         self._pending: List[Sample] = []
         self._ticket = 0
