@@ -14,6 +14,7 @@ EXECUTABLES = {
     "gyro_stack": "gyro_sim.app.stack:main",
     "gyro_predict": "gyro_sim.app.predict:main",
     "gyro_plot": "gyro_sim.app.plot:main",
+    "gyro_sweep": "gyro_sim.app.sweep:main",
 }
 
 setup(
@@ -31,7 +32,9 @@ setup(
     # listed: a machine with ROS from its distribution has them already.
     # requirements-ros.txt installs them from PyPI for a plain venv.
     install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap>=1.1", "zstandard", "matplotlib",
-                      "foxglove-sdk>=0.30"],
+                      "foxglove-sdk>=0.30",
+                      # gyro_sweep: campaigns on Dask distributed, results as Parquet
+                      "dask[distributed]", "pyarrow"],
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="gyro_sim developers",

@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Optional, Protocol, Sequence, Tuple, Union
 
-__all__ = ["OK", "WARN", "ERROR", "LEVEL_NAMES", "Value", "Verdict", "MarkerCycle", "Estimator", "format_value"]
+__all__ = ["OK", "WARN", "ERROR", "LEVEL_NAMES", "Value", "Verdict", "MarkerCycle", "Estimator", "format_value",
+           "SETTLED_STATES", "Held", "settled"]
 
 # diagnostic_msgs/DiagnosticStatus levels
 OK, WARN, ERROR = 0, 1, 2
@@ -92,3 +93,29 @@ def format_value(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.10g}"
     return str(value)
+
+
+#: verdicts that end a run once held (CONVERGED holds by itself); INCONCLUSIVE: the noise is
+#: larger than the tolerance, which more revolutions do not change
+SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK", "INCONCLUSIVE")
+
+
+@dataclass
+class Held:
+    """The verdict state a run has been in, and the revolution count when it entered it."""
+
+    state: Optional[str] = None
+    since: int = 0
+
+
+def settled(held: Held, state: str, revolutions: int, hold_revolutions: int) -> bool:
+    """The stop rule of a run (``gyro_stack`` and every ``gyro_sweep`` point): True once the
+    verdict has settled -- CONVERGED (which the estimator only reports after
+    ``hold_revolutions`` in tolerance), or DIVERGING / NO_CYCLE / GIMBAL_LOCK / INCONCLUSIVE held for
+    ``hold_revolutions`` revolutions.  ``held`` carries the state between calls: call it
+    with the current verdict's state and the estimator's completed revolutions, at least
+    once per revolution.
+    """
+    if state != held.state:
+        held.state, held.since = state, revolutions
+    return state == "CONVERGED" or (state in SETTLED_STATES and revolutions - held.since >= hold_revolutions)

@@ -21,6 +21,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
+from gyro_monitor.verdict import SETTLED_STATES, Held, settled
 from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.params import SIM_NODE, load_params_file, resolve
@@ -32,9 +33,6 @@ DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
 #: how often the run loop looks at the verdict, wall s
 VERDICT_PERIOD_S = 0.05
-#: verdicts that end a run once held (CONVERGED holds by itself); INCONCLUSIVE: the noise is
-#: larger than the tolerance, which more revolutions do not change
-SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK", "INCONCLUSIVE")
 
 
 def _parser() -> ArgumentParser:
@@ -150,7 +148,8 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
                                + (f" (open {view.app_url()})" if view.app_url() else "") + "\n")
                 announce.flush()
         hold = int(monitor.options.get("hold_revolutions", 3))
-        held = {"state": None, "since": 0, "checked": 0.0}
+        held = Held()
+        checked = [0.0]  # wall time of the last look
 
         def look() -> None:
             """The end of the run once the verdict settles; progress."""
@@ -160,12 +159,8 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             if progress is not None:
                 rho = verdict.values.get("rho_mean_deg")
                 progress.update(revs, rho if isinstance(rho, float) else None, verdict.state)
-            if sim.limit is not None and sim.published < sim.limit:
-                if verdict.state != held["state"]:
-                    held["state"], held["since"] = verdict.state, revs
-                if verdict.state == "CONVERGED" or (
-                        verdict.state in SETTLED_STATES and revs - held["since"] >= hold):
-                    sim.request_stop()
+            if sim.limit is not None and sim.published < sim.limit and settled(held, verdict.state, revs, hold):
+                sim.request_stop()
 
         # Each revolution's mean comes in the same call as its last sample: the run ends on the
         # sample that settles the verdict, the same one every time.
@@ -179,8 +174,8 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             if view is not None:
                 view.apply_pending()
             now = time.monotonic()
-            if monitor.estimator is not None and now - held["checked"] >= VERDICT_PERIOD_S:
-                held["checked"] = now
+            if monitor.estimator is not None and now - checked[0] >= VERDICT_PERIOD_S:
+                checked[0] = now
                 look()
 
         # SIGINT/SIGTERM: the simulator stops and drains; the bag and the table are still written

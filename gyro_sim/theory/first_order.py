@@ -34,6 +34,7 @@ __all__ = [
     "averaged_rate",
     "closed_form_applies",
     "mu_star",
+    "existence_ratio",
     "cycles",
     "DEFAULT_NODES",
     "GRID_POINTS",
@@ -149,6 +150,21 @@ def mu_star(params: EsgParams) -> Optional[float]:
         return None
     m = -a / b
     return m if abs(m) < 1.0 else None
+
+
+def existence_ratio(latitude_deg: float) -> float:
+    """The boundary of seed (6.3) in the (m21, m22) plane: ``|m22| = ratio |m21|``.
+
+    (6.3) ``|m21 sin(phi)| < |m22 (3 sin^2 phi - 1)|`` is the condition for the
+    zero (6.2) of (5.1) to lie in (-1, 1), so a first-order cycle exists
+    strictly above the two lines ``m22 = +-ratio m21`` (in ``|m22|``) with
+    ``ratio = |sin(phi)| / |3 sin^2 phi - 1|`` (polar base, or any base without
+    body torques).  At ``sin^2 phi = 1/3`` the m22 term of (5.1) vanishes and
+    no m22 makes a cycle: the ratio is infinite.
+    """
+    s = math.sin(math.radians(latitude_deg))
+    d = abs(3.0 * s * s - 1.0)
+    return math.inf if d == 0.0 else abs(s) / d
 
 
 def _rho_grid_mu(points: int) -> np.ndarray:
