@@ -1,0 +1,337 @@
+"""``gyro_sweep`` end to end: real subprocesses, real Dask clusters on 127.0.0.1.
+
+* a small (m21, m22) grid in ``theory`` mode: its rows equal ``gyro_predict --json``
+  for the same points, and its map's seed (6.3) boundary separates the points
+  with a first-order cycle from those without, as the theory says;
+* a ``sim`` campaign's verdicts equal ``gyro_stack --json --no-bag`` for the same
+  points (that side runs DDS);
+* SIGKILL of gyro_sweep mid-campaign, a torn journal line, then a resume: every
+  point exactly once, the ones done before not run again;
+* a real ``dask scheduler`` and two ``dask worker`` processes, one SIGKILLed
+  mid-run: the campaign completes with every point, a failing point (a bad
+  parameter combination) is recorded with its error text;
+* a malformed campaign is refused with one line, exit 2, before any work.
+
+Tests marked ``dds_free`` start no rclpy (their Dask workers are subprocesses).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Sequence
+
+import pytest
+import yaml
+
+from gyro_sim.campaign.evaluate import flatten
+from gyro_sim.campaign.spec import load_campaign
+from gyro_sim.campaign.store import JOURNAL, read_results
+from gyro_sim.theory.first_order import existence_ratio
+
+REPO = Path(__file__).resolve().parent.parent
+DASK = Path(sys.executable).parent / "dask"
+#: bounded waits (the shared 2-core machine is slow at times)
+TIMEOUT_S = 600
+PHI = 55.8
+
+
+def sweep(camp: Path, out: Path, *args: str, timeout: float = TIMEOUT_S, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
+                           "--json", *args], cwd=REPO, capture_output=True, text=True, timeout=timeout,
+                          env=env)
+
+
+def write_yaml(path: Path, doc: Dict[str, Any]) -> Path:
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def params_file(path: Path, values: Dict[str, Any]) -> Path:
+    return write_yaml(path, {"gyro_sim": {"ros__parameters": values}})
+
+
+def rows(out: Path) -> List[Dict[str, Any]]:
+    table, _meta = read_results(out)
+    return table.to_pylist()
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def journal_lines(out: Path) -> int:
+    path = out / JOURNAL
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+# -- a grid in theory mode ------------------------------------------------------------
+#: m22 on both sides of seed (6.3)'s boundary |m22| = ratio |m21| for both m21
+#: (ratio 0.786 at 55.8 deg: 0.047 for m21 = 0.06, 0.079 for m21 = 0.1)
+GRID_M21 = [0.06, 0.1]
+GRID_M22 = [-0.1, -0.065, 0.065, 0.1]
+
+
+@pytest.fixture(scope="module")
+def grid_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("grid")
+    camp = write_yaml(tmp / "grid.yaml", {"base": {"scenario": "moscow_stable"}, "mode": "theory",
+                                          "axes": {"m21": {"list": GRID_M21}, "m22": {"list": GRID_M22}}})
+    proc = sweep(camp, tmp / "out", "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    return tmp, camp, tmp / "out", json.loads(proc.stdout)
+
+
+@pytest.mark.dds_free
+def test_grid_rows_equal_gyro_predict(grid_run):
+    tmp, camp, out, summary = grid_run
+    assert summary["points"] == summary["ok"] == len(GRID_M21) * len(GRID_M22) and summary["missing"] == 0
+    table = rows(out)
+    assert [r["index"] for r in table] == list(range(len(table)))
+    # a stable and an unstable point against gyro_predict --json, column by column
+    for r in (table[3], table[4]):
+        pfile = params_file(tmp / f"point{r['index']}.yaml", {"model": "esg", "latitude_deg": PHI, "base": "polar",
+                                                              "m21": r["params.m21"], "m22": r["params.m22"],
+                                                              "rho0_deg": 60.0})
+        proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.predict", "--params", str(pfile), "--json"],
+                              cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
+        assert proc.returncode == 0, proc.stderr
+        pred = json.loads(proc.stdout)
+        params = pred.pop("params")
+        assert pred.pop("model") == "esg"
+        assert {k: r[f"params.{k}"] for k in params} == params
+        flat = flatten(pred, "theory")
+        theory_cols = {k: v for k, v in r.items() if k.startswith("theory.")}
+        # the same columns with the same values (a None mapping is one None column, as flatten makes it)
+        assert theory_cols == flat
+        assert json.loads(r["theory.exact.cycles"]) == pred["exact"]["cycles"]
+    by_point = {(r["params.m21"], r["params.m22"]): r for r in table}
+    stable = by_point[(0.1, 0.1)]
+    assert stable["summary.stable_cycle"] and stable["status"] == "ok"
+    assert stable["summary.rho_star_deg"] == pytest.approx(38.347, abs=1e-3)  # the README's table
+    assert stable["summary.gap_deg"] == pytest.approx(38.347 - 38.181, abs=2e-3)
+
+
+@pytest.mark.dds_free
+def test_map_boundary_separates_the_points_as_the_theory_says(grid_run, tmp_path):
+    from gyro_sim.app.plot import plot_sweep
+
+    _tmp, _camp, out, _summary = grid_run
+    fig = plot_sweep(out, tmp_path / "map.png")
+    assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    lines = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid() == "eq63_boundary"]
+    assert len(lines) == 2 * 4  # both branches on each of the four maps
+    ratio = existence_ratio(PHI)
+    for ln in lines[:2]:
+        x, y = ln.get_data()
+        assert abs(y[-1] / x[-1]) == pytest.approx(ratio, rel=1e-12)
+    table = rows(out)
+    for m21 in GRID_M21:
+        # the drawn curve at this m21 (both branches), read back from the figure
+        drawn = sorted(float(__import__("numpy").interp(m21, *ln.get_data())) for ln in lines[:2])
+        column = sorted((r for r in table if r["params.m21"] == m21), key=lambda r: r["params.m22"])
+        for r in column:
+            inside = r["params.m22"] < drawn[0] or r["params.m22"] > drawn[1]
+            # the seed's existence condition (6.3) and the full model agree on every point here
+            assert r["summary.first_order_exists"] == inside, r
+            assert r["summary.cycle_exists"] == inside, r
+            assert r["summary.stable_cycle"] == (inside and r["params.m22"] > 0), r  # (6.4): stable iff m22 > 0 here
+        # where existence flips between neighbours in m22, the drawn curve lies between them
+        flips = [(a["params.m22"], b["params.m22"]) for a, b in zip(column, column[1:])
+                 if a["summary.cycle_exists"] != b["summary.cycle_exists"]]
+        assert len(flips) == 2
+        for (lo, hi), curve in zip(flips, drawn):
+            assert lo < curve < hi
+
+
+# -- sim mode against gyro_stack ------------------------------------------------------
+def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
+    base = {"model": "esg", "latitude_deg": PHI, "base": "polar", "m21": 0.1, "m22": 0.1, "rho0_deg": 45.0,
+            "samples_per_revolution": 36, "revolutions": 40}
+    pfile = params_file(tmp_path / "base.yaml", base)
+    camp = write_yaml(tmp_path / "sim.yaml", {"base": {"params": "base.yaml"}, "mode": "sim",
+                                              "axes": {"m22": {"list": [0.1, -0.1]}}})
+    proc = sweep(camp, tmp_path / "out", "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    table = rows(tmp_path / "out")
+    verdicts = []
+    for r in table:
+        point = params_file(tmp_path / f"p{r['index']}.yaml", dict(base, m22=r["params.m22"]))
+        stack = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--params", str(point), "--json",
+                                "--no-bag", "--quiet"], cwd=REPO, env=ros_env, capture_output=True, text=True,
+                               timeout=TIMEOUT_S)
+        assert stack.returncode == 0, stack.stderr
+        s = json.loads(stack.stdout)
+        for key in ("verdict", "converged", "revolutions", "rho_mean_deg", "message", "level",
+                    "samples_published", "samples_monitored", "simulator_error"):
+            assert r[f"sim.{key}"] == s[key], key
+        for key, value in flatten(s["values"], "sim.values").items():
+            assert r[key] == value, key
+        verdicts.append(s["verdict"])
+    assert verdicts == ["CONVERGED", "DIVERGING"]  # both stop rules were exercised
+    assert table[0]["sim.revolutions_to_converge"] == table[0]["sim.revolutions"]
+    assert table[1]["sim.revolutions_to_converge"] is None
+
+
+# -- resume after SIGKILL -------------------------------------------------------------
+def compass_campaign(path: Path, mode: str, alphas: Sequence[float], periods: Sequence[float] = (0.0,)) -> Path:
+    """Gyrocompass runs (seed 002) at the equator: cheap points; ``periods`` > 0 together with the
+    base's k is a bad combination that the model refuses at run time."""
+    return write_yaml(path, {"base": {"scenario": "gyrocompass_equator_17h"}, "mode": mode,
+                             "set": {"samples_per_revolution": 48, "revolutions": 4},
+                             "axes": {"alpha0_deg": {"list": list(alphas)},
+                                      "period_north_s": {"list": list(periods)}}})
+
+
+@pytest.mark.dds_free
+def test_resume_after_sigkill_keeps_every_point_once(tmp_path):
+    alphas = [float(a) for a in range(-170, 171, 20)]  # 18 points
+    camp = compass_campaign(tmp_path / "c.yaml", "sim", alphas)
+    n = len(load_campaign(camp).points)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
+                             "--workers", "1"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        wait_for(lambda: journal_lines(out) >= 3 or proc.poll() is not None, TIMEOUT_S, "three journaled points")
+        assert proc.poll() is None, "the campaign ended before it could be killed: " + proc.stderr.read().decode()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # its cluster's worker processes (our own session)
+        except ProcessLookupError:
+            pass
+        proc.stderr.close()
+    before = journal_lines(out)
+    assert 3 <= before < n
+    with open(out / JOURNAL, "a") as fh:
+        fh.write('{"id": "torn-by-a-kill", "sta')  # what a kill mid-write leaves
+    res = sweep(camp, out, "--workers", "1")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["done_before"] == before and summary["ran"] == n - before
+    table = rows(out)
+    ids = [r["id"] for r in table]
+    assert len(ids) == len(set(ids)) == n
+    assert sorted(r["params.alpha0_deg"] for r in table) == sorted(alphas)
+    assert all(r["status"] == "ok" and r["sim.verdict"] for r in table)
+    # the journal: every point once, the torn line gone
+    lines = (out / JOURNAL).read_text().splitlines()
+    assert len(lines) == n and len({json.loads(x)["id"] for x in lines}) == n
+    # a third run has nothing to do
+    again = sweep(camp, out, "--workers", "1")
+    assert again.returncode == 0 and json.loads(again.stdout)["ran"] == 0
+
+
+# -- a real scheduler, a killed worker ------------------------------------------------------
+@pytest.mark.dds_free
+def test_real_scheduler_survives_a_killed_worker(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    sched_file = tmp_path / "scheduler.json"
+    started: List[subprocess.Popen] = []
+
+    def start(args: Sequence[str], name: str) -> subprocess.Popen:
+        log = open(tmp_path / f"{name}.log", "w")
+        p = subprocess.Popen([str(DASK), *args], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        started.append(p)
+        return p
+
+    try:
+        start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+               "--scheduler-file", str(sched_file)], "scheduler")
+        wait_for(lambda: sched_file.exists() and sched_file.stat().st_size > 0, 120, "the scheduler file")
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        workers = [start(["worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
+                          "--no-dashboard", "--name", f"w{i}"], f"worker{i}") for i in range(2)]
+
+        def worker_names() -> Dict[str, str]:
+            from distributed import Client
+
+            with Client(address, timeout=30) as c:
+                return {info["name"]: addr for addr, info in c.scheduler_info()["workers"].items()}
+
+        wait_for(lambda: len(worker_names()) == 2, 120, "two workers")
+        victim_address = worker_names()["w0"]
+        alphas = [float(a) for a in range(-170, 171, 20)]
+        camp = compass_campaign(tmp_path / "c.yaml", "both", alphas, periods=[0.0, 61200.0])
+        n = len(load_campaign(camp).points)
+        out = tmp_path / "out"
+        proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
+                                 "--json", "--scheduler", address], cwd=REPO, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        started.append(proc)
+        wait_for(lambda: journal_lines(out) >= 4 or proc.poll() is not None, TIMEOUT_S, "four journaled points")
+        assert proc.poll() is None, "the campaign ended before a worker could be killed"
+        victim = workers[0]
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(timeout=30)
+        killed_at = journal_lines(out)
+        stdout, stderr = proc.communicate(timeout=TIMEOUT_S)
+        assert proc.returncode == 0, stderr
+        summary = json.loads(stdout)
+        assert summary["points"] == n and summary["missing"] == 0 and summary["ran"] == n
+        table = rows(out)
+        assert len({r["id"] for r in table}) == len(table) == n
+        assert killed_at < n, "the kill came after the last point"
+        # the points after the kill ran on the surviving worker (one result fetched from the
+        # victim just before it died may be journaled just after)
+        late = [json.loads(x) for x in (out / JOURNAL).read_text().splitlines()[killed_at:]]
+        assert late and sum(r["worker"] == victim_address for r in late) <= 1
+        # the bad combination (k and period_north_s both set) is an error row with its text; the rest ran
+        bad = [r for r in table if r["params.period_north_s"] > 0]
+        good = [r for r in table if r["params.period_north_s"] == 0]
+        assert len(bad) == len(good) == len(alphas)
+        assert all(r["status"] == "error" and "set either k" in r["error"] and "not both" in r["error"] for r in bad)
+        assert all(r["status"] == "ok" and r["sim.verdict"] and r["theory.equilibria"] for r in good)
+        assert summary["error"] == len(bad)
+    finally:
+        for p in reversed(started):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in reversed(started):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+
+
+# -- refusals ---------------------------------------------------------------------------
+@pytest.mark.dds_free
+@pytest.mark.parametrize("doc,needle", [
+    ({"mode": "theory", "axes": {"m21": {"linspace": [0, 1]}}}, "axes.m21.linspace must be [start, stop, n]"),
+    ({"mode": "fast", "axes": {"m21": {"list": [0.1]}}}, "mode must be one of theory, sim, both"),
+    ({"mode": "theory", "axes": {"m99": {"list": [0.1]}}}, "'m99' is not a simulator parameter"),
+    ({"mode": "theory", "axes": {"m21": {"list": [0.1, 2.0]}}}, "m21 must be <= 1"),
+    ({"mode": "theory", "axes": {"m21": {"uniform": [0.0, 0.1]}}}, "need monte_carlo.count"),
+    ({"mode": "theory", "axes": {"m21": {"list": [0.1]}}, "extra": 1}, "unknown key 'extra'"),
+])
+def test_malformed_campaign_is_refused_with_one_line(tmp_path, doc, needle):
+    camp = write_yaml(tmp_path / "bad.yaml", doc)
+    out = tmp_path / "out"
+    proc = sweep(camp, out, "--workers", "1", timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("gyro_sweep: error: ")
+    assert needle in proc.stderr
+    assert not out.exists()  # refused before any work
+
+
+@pytest.mark.dds_free
+def test_another_campaign_in_the_same_directory_is_refused(grid_run, tmp_path):
+    _tmp, _camp, out, _summary = grid_run
+    other = write_yaml(tmp_path / "other.yaml", {"mode": "theory", "axes": {"m21": {"list": [0.1]}}})
+    proc = sweep(other, out, "--workers", "1", timeout=120)
+    assert proc.returncode == 2 and "holds another campaign" in proc.stderr
