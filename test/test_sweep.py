@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 from typing import Any, Dict, List, Sequence
 
+import numpy as np
 import pytest
 import yaml
 
@@ -136,9 +137,10 @@ def test_map_boundary_separates_the_points_as_the_theory_says(grid_run, tmp_path
         x, y = ln.get_data()
         assert abs(y[-1] / x[-1]) == pytest.approx(ratio, rel=1e-12)
     table = rows(out)
+    total_flips = 0
     for m21 in GRID_M21:
         # the drawn curve at this m21 (both branches), read back from the figure
-        drawn = sorted(float(__import__("numpy").interp(m21, *ln.get_data())) for ln in lines[:2])
+        drawn = sorted(float(np.interp(m21, *ln.get_data())) for ln in lines[:2])
         column = sorted((r for r in table if r["params.m21"] == m21), key=lambda r: r["params.m22"])
         for r in column:
             inside = r["params.m22"] < drawn[0] or r["params.m22"] > drawn[1]
@@ -149,24 +151,27 @@ def test_map_boundary_separates_the_points_as_the_theory_says(grid_run, tmp_path
         # where existence flips between neighbours in m22, the drawn curve lies between them
         flips = [(a["params.m22"], b["params.m22"]) for a, b in zip(column, column[1:])
                  if a["summary.cycle_exists"] != b["summary.cycle_exists"]]
-        assert len(flips) == 2
-        for (lo, hi), curve in zip(flips, drawn):
-            assert lo < curve < hi
+        for lo, hi in flips:
+            assert any(lo < curve < hi for curve in drawn), (m21, lo, hi, drawn)
+        total_flips += len(flips)
+    assert total_flips == 2  # m21 = 0.1: the grid crosses both branches; m21 = 0.06: all four outside them
 
 
 # -- sim mode against gyro_stack ------------------------------------------------------
 def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
     base = {"model": "esg", "latitude_deg": PHI, "base": "polar", "m21": 0.1, "m22": 0.1, "rho0_deg": 45.0,
             "samples_per_revolution": 36, "revolutions": 40}
-    pfile = params_file(tmp_path / "base.yaml", base)
+    params_file(tmp_path / "base.yaml", base)
     camp = write_yaml(tmp_path / "sim.yaml", {"base": {"params": "base.yaml"}, "mode": "sim",
-                                              "axes": {"m22": {"list": [0.1, -0.1]}}})
+                                              "axes": {"m22": {"list": [0.1, -0.1]},
+                                                       "rho0_deg": {"list": [45.0, 139.65]}}})
     proc = sweep(camp, tmp_path / "out", "--workers", "1")
     assert proc.returncode == 0, proc.stderr
     table = rows(tmp_path / "out")
     verdicts = []
     for r in table:
-        point = params_file(tmp_path / f"p{r['index']}.yaml", dict(base, m22=r["params.m22"]))
+        point = params_file(tmp_path / f"p{r['index']}.yaml", dict(base, m22=r["params.m22"],
+                                                                    rho0_deg=r["params.rho0_deg"]))
         stack = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--params", str(point), "--json",
                                 "--no-bag", "--quiet"], cwd=REPO, env=ros_env, capture_output=True, text=True,
                                timeout=TIMEOUT_S)
@@ -178,9 +183,13 @@ def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
         for key, value in flatten(s["values"], "sim.values").items():
             assert r[key] == value, key
         verdicts.append(s["verdict"])
-    assert verdicts == ["CONVERGED", "DIVERGING"]  # both stop rules were exercised
+    # m22 = 0.1: the stable cycle at 38.35 deg; m22 = -0.1: the unstable one at 141.65 deg (seed Fig. 1),
+    # left towards the pole from 45 deg (the polar focus, until the revolution limit) and away from
+    # it from 139.65 deg (DIVERGING, held for hold_revolutions): both ends of the stop rule ran
+    assert verdicts[0] == "CONVERGED" and verdicts[2:] == ["POLAR_FOCUS", "DIVERGING"], verdicts
     assert table[0]["sim.revolutions_to_converge"] == table[0]["sim.revolutions"]
-    assert table[1]["sim.revolutions_to_converge"] is None
+    assert table[2]["sim.revolutions_to_converge"] is None
+    assert table[2]["sim.samples_published"] == 40 * 36 > table[3]["sim.samples_published"]  # limit vs settled
 
 
 # -- resume after SIGKILL -------------------------------------------------------------
@@ -335,3 +344,28 @@ def test_another_campaign_in_the_same_directory_is_refused(grid_run, tmp_path):
     other = write_yaml(tmp_path / "other.yaml", {"mode": "theory", "axes": {"m21": {"list": [0.1]}}})
     proc = sweep(other, out, "--workers", "1", timeout=120)
     assert proc.returncode == 2 and "holds another campaign" in proc.stderr
+
+
+@pytest.mark.dds_free
+@pytest.mark.parametrize("n", [16, 200])
+def test_quantile_intervals_of_the_monte_carlo_figure_cover_at_their_level(n):
+    """The histogram's 95 % intervals for the 5/50/95 % quantiles, over 2,000 seeded samples of a
+    normal population: each covers the true quantile at least 95 % of the time (and not absurdly
+    more than the order statistics allow)."""
+    from scipy.stats import norm
+
+    from gyro_sim.app.plot import QUANTILES, quantile_interval
+
+    seed = 20261216 + n
+    rng = np.random.default_rng(seed)
+    trials = 2000
+    for q in QUANTILES:
+        truth = norm.ppf(q)
+        hits = 0
+        for _ in range(trials):
+            lo, hi = quantile_interval(rng.normal(size=n), q)
+            hits += (lo is None or lo <= truth) and (hi is None or truth <= hi)
+        rate = hits / trials
+        # binomial standard error at 95 %: 0.5 %; allow 3 of them below the nominal level
+        assert rate >= 0.95 - 3 * 0.0049, (q, n, rate, f"seed {seed}")
+        assert rate <= 0.999 or n == 16, (q, n, rate, f"seed {seed}")

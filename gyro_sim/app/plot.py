@@ -58,23 +58,23 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.transforms import offset_copy
 from PIL import Image
 
 from gyro_monitor.verdict import LEVEL_NAMES
+from gyro_sim.campaign.store import read_results
 from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
 from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.model.esg import TORQUE_NAMES
 from gyro_sim.model.gyrocompass import CompassParams, CompassRhs, compass_params
 from gyro_sim.model.stepper import esg_params
-from gyro_sim.campaign.store import read_results
 from gyro_sim.params import resolve
 from gyro_sim.theory import ExactCycle, FirstOrderCycle, exact, first_order
-from gyro_sim.theory.first_order import existence_ratio
 from gyro_sim.theory.compass_phase import saddle_separatrices, time_scales, trajectory
+from gyro_sim.theory.first_order import existence_ratio
 from gyro_sim.theory.gyrocompass import (
     Equilibrium,
     angular_distance,
@@ -95,6 +95,7 @@ __all__ = [
     "grid_maps",
     "boundary_m22",
     "QUANTILES",
+    "quantile_interval",
     "write_docs_figures",
     "SEED_FIGURES",
     "DOCS_FIGURES",
@@ -892,6 +893,22 @@ def _rho_values(table: Any, mode: str) -> Tuple[np.ndarray, str]:
     return np.asarray(vals, dtype=float), "measured mean ρ of the converged runs, deg"
 
 
+def quantile_interval(values: Sequence[float], q: float, confidence: float = 0.95
+                      ) -> Tuple[Optional[float], Optional[float]]:
+    """A distribution-free interval for the ``q`` quantile of the population the sample
+    ``values`` was drawn from: order statistics ``x_(r) <= xi_q <= x_(s)`` with
+    ``r = F^-1(a/2)`` and ``s = F^-1(1 - a/2) + 1`` of Binomial(n, q), which cover it with
+    probability >= ``confidence``.  None for a side the sample is too small to bound."""
+    from scipy.stats import binom
+
+    x = np.sort(np.asarray(values, dtype=float))
+    n = len(x)
+    a = 1.0 - confidence
+    r = int(binom.ppf(a / 2.0, n, q))
+    s = int(binom.ppf(1.0 - a / 2.0, n, q)) + 1
+    return (float(x[r - 1]) if r >= 1 else None), (float(x[s - 1]) if s <= n else None)
+
+
 def _plot_monte_carlo(fig: Figure, table: Any, meta: Mapping[str, Any]) -> None:
     ax = fig.subplots()
     rho, label = _rho_values(table, meta["mode"])
@@ -902,8 +919,13 @@ def _plot_monte_carlo(fig: Figure, table: Any, meta: Mapping[str, Any]) -> None:
             gid="rho_histogram")
     qs = np.quantile(rho, QUANTILES)
     for q, v in zip(QUANTILES, qs):
-        ax.axvline(v, color="k", ls="--" if q != 0.5 else "-", lw=1.2, gid=f"quantile_{int(round(q * 100))}",
-                   label=f"{int(round(q * 100))} %: {v:.4f}°")
+        lo, hi = quantile_interval(rho, q)
+        pct = int(round(q * 100))
+        ci = f"[{'−∞' if lo is None else f'{lo:.2f}'}, {'∞' if hi is None else f'{hi:.2f}'}]"
+        ax.axvline(v, color="k", ls="--" if q != 0.5 else "-", lw=1.2, gid=f"quantile_{pct}",
+                   label=f"{pct} %: {v:.3f}° (95 % CI {ci})")
+        ax.axvspan(rho.min() if lo is None else lo, rho.max() if hi is None else hi, color="0.5", alpha=0.12,
+                   gid=f"quantile_{pct}_ci")
     random = ", ".join(f"{a['name']} ~ {a['kind']}({a['args'][0]:g}, {a['args'][1]:g})"
                        for a in meta["axes"] if a["kind"] in ("uniform", "normal"))
     ax.set_title(f"Monte Carlo: {random}; {rho.size} of {n} points with a stable cycle (seed {meta.get('seed')})",

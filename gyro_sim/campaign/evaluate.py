@@ -192,9 +192,9 @@ def run_points(points: Sequence[Mapping[str, Any]], mode: str, options: Mapping[
 def flatten(obj: Any, prefix: str = "") -> Dict[str, Any]:
     """``{"a": {"b": 1}, "c": [{"d": 2}]}`` -> ``{"a.b": 1, "c": '[{"d": 2}]'}``.
 
-    Mappings become dotted columns; a list of objects (cycles, equilibria) becomes
-    one JSON text column, so that a point with none and a point with three share
-    the column; lists of scalars stay lists.  An empty or None mapping is one
+    Mappings become dotted columns; a list of objects (cycles, equilibria) and an
+    empty list become one JSON text column, so that a point with no cycle and a
+    point with three share the column; non-empty lists of scalars stay lists.  An empty or None mapping is one
     None column.
     """
     out: Dict[str, Any] = {}
@@ -204,7 +204,7 @@ def flatten(obj: Any, prefix: str = "") -> Dict[str, Any]:
         for k, v in obj.items():
             out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
         return out
-    if isinstance(obj, (list, tuple)) and any(isinstance(x, (Mapping, list, tuple)) for x in obj):
+    if isinstance(obj, (list, tuple)) and (not obj or any(isinstance(x, (Mapping, list, tuple)) for x in obj)):
         out[prefix] = json.dumps(obj, sort_keys=True)
         return out
     out[prefix] = list(obj) if isinstance(obj, tuple) else obj

@@ -120,8 +120,8 @@ def _row_columns(row: Mapping[str, Any]) -> Dict[str, Any]:
 
 def rows_to_table(rows: Sequence[Mapping[str, Any]], metadata: Mapping[str, Any]):
     """A pyarrow Table: one row per point, the union of every row's flattened columns
-    (None where a row lacks one); a column whose values do not share one type is
-    stored as JSON text."""
+    (None where a row lacks one); in a column whose values do not share one type,
+    every value that is not already text is stored as JSON text."""
     import pyarrow as pa
 
     flat = [_row_columns(r) for r in rows]
@@ -138,7 +138,7 @@ def rows_to_table(rows: Sequence[Mapping[str, Any]], metadata: Mapping[str, Any]
         try:
             arr = pa.array(values)
         except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, OverflowError):
-            arr = pa.array([None if v is None else json.dumps(v) for v in values], pa.string())
+            arr = pa.array([v if v is None or isinstance(v, str) else json.dumps(v) for v in values], pa.string())
         arrays.append(arr)
     schema_meta = {METADATA_KEY: json.dumps(dict(metadata)).encode()}
     return pa.Table.from_arrays(arrays, names=names).replace_schema_metadata(schema_meta)

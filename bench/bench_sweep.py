@@ -1,0 +1,168 @@
+#!/usr/bin/env python3
+"""gyro_sweep's throughput: points per second for theory and sim, 1 and 2 Dask workers.
+
+    .venv/bin/python bench/bench_sweep.py [--theory N] [--sim N] [--memory-points N] [--json]
+
+* ``bare``: the points through :func:`gyro_sim.campaign.evaluate.run_points` in
+  this process, one after another: no Dask.
+* ``dask, 1 worker`` / ``2 workers``: the same points as gyro_sweep submits them
+  (``gyro_sim.app.sweep._task``, its default batch size) to a LocalCluster of
+  single-threaded worker processes, timed from the first submission to the last
+  result (cluster start-up reported apart).  Scaling efficiency = rate(2) / (2 rate(1)).
+* Dask's overhead per point: (1-worker wall - bare wall) / points; and the cost of
+  a task that does nothing, from 500 of them on one worker.
+* Peak memory: ``gyro_sweep`` itself (a subprocess, local cluster of 2) on a
+  theory campaign of ``--memory-points`` points, read from ``getrusage``'s
+  ``RUSAGE_CHILDREN`` (the largest process among gyro_sweep and its workers).
+  The points are seed 002's gyrocompass theory (0.04 s each here), so that
+  10,000 of them fit in minutes: the client's memory grows with the number of
+  points and the size of their rows, not with the per-point compute.
+
+Theory points: polar base, latitude 55.8 deg, m21 and m22 on a grid around 0.1.
+Sim points: the same base at 36 samples per revolution, at most 30 revolutions,
+rho0 = 45 deg: each runs until the verdict settles (CONVERGED after ~20 revolutions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Dict, List
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import yaml  # noqa: E402
+
+from gyro_sim.app.sweep import _point_dict, _task, default_batch  # noqa: E402
+from gyro_sim.campaign.evaluate import run_points  # noqa: E402
+from gyro_sim.campaign.spec import parse_campaign  # noqa: E402
+
+
+def _noop(x: int) -> int:
+    return x
+
+
+def campaign(mode: str, n: int) -> Any:
+    side = max(1, int(round(n ** 0.5)))
+    other = max(1, n // side)
+    doc: Dict[str, Any] = {"base": {"scenario": "moscow_stable"}, "mode": mode,
+                           "axes": {"m21": {"linspace": [0.08, 0.12, side]}, "m22": {"linspace": [0.08, 0.12, other]}}}
+    if mode == "sim":
+        doc["set"] = {"samples_per_revolution": 36, "rho0_deg": 45.0}
+        doc["revolutions"] = 30
+    return parse_campaign(yaml.safe_dump(doc), f"bench {mode}", REPO)
+
+
+def bare(camp: Any) -> float:
+    points = [_point_dict(p) for p in camp.points]
+    t0 = time.perf_counter()
+    rows = run_points(points, camp.mode, camp.monitor)
+    wall = time.perf_counter() - t0
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["error"]]
+    return wall
+
+
+def on_dask(camp: Any, workers: int) -> Dict[str, float]:
+    from distributed import Client, LocalCluster, as_completed
+
+    t0 = time.perf_counter()
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    client = Client(cluster)
+    client.wait_for_workers(workers)
+    client.submit(_noop, 0, pure=False).result()  # the workers are warm: first task out of the way
+    client.run(lambda: __import__("gyro_sim.campaign.evaluate"))
+    startup = time.perf_counter() - t0
+    try:
+        points = [_point_dict(p) for p in camp.points]
+        size = default_batch(camp.mode, len(points), workers)
+        batches = [points[i:i + size] for i in range(0, len(points), size)]
+        t1 = time.perf_counter()
+        futures = [client.submit(_task, b, camp.mode, camp.monitor, pure=False) for b in batches]
+        n = 0
+        for fut in as_completed(futures):
+            rows = fut.result()
+            assert all(r["status"] == "ok" for r in rows)
+            n += len(rows)
+        wall = time.perf_counter() - t1
+        out = {"wall": wall, "startup": startup, "batch": size}
+        if workers == 1:
+            t2 = time.perf_counter()
+            k = 500
+            for fut in as_completed([client.submit(_noop, i, pure=False) for i in range(k)]):
+                fut.result()
+            out["noop_ms"] = (time.perf_counter() - t2) / k * 1e3
+        return out
+    finally:
+        client.close()
+        cluster.close()
+
+
+def memory(points: int) -> Dict[str, float]:
+    doc = {"base": {"scenario": "gyrocompass_equator_17h"}, "mode": "theory",
+           "axes": {"alpha0_deg": {"linspace": [-179.0, 179.0, 100]},
+                    "beta0_deg": {"linspace": [-60.0, 60.0, max(1, points // 100)]}}}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "mem.yaml"
+        path.write_text(yaml.safe_dump(doc))
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.sweep", str(path), "-o", str(Path(tmp) / "out"),
+                               "--workers", "2", "--json", "--quiet"], cwd=REPO, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(proc.stderr)
+        summary = json.loads(proc.stdout)
+        size = (Path(tmp) / "out" / "results.parquet").stat().st_size
+        journal = (Path(tmp) / "out" / "journal.jsonl").stat().st_size
+    peak_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return {"points": summary["points"], "ok": summary["ok"], "wall": wall, "peak_mib": peak_mib,
+            "parquet_mib": size / 2 ** 20, "journal_mib": journal / 2 ** 20}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--theory", type=int, default=16, help="theory points (default 16)")
+    ap.add_argument("--sim", type=int, default=6, help="sim points (default 6)")
+    ap.add_argument("--memory-points", type=int, default=10000, help="points of the memory run (default 10000)")
+    ap.add_argument("--json", action="store_true", help="JSON rows instead of the table")
+    args = ap.parse_args()
+    rows: List[Dict[str, Any]] = []
+    for mode, n in (("theory", args.theory), ("sim", args.sim)):
+        camp = campaign(mode, n)
+        n = len(camp.points)
+        wall_bare = bare(camp)
+        one = on_dask(camp, 1)
+        two = on_dask(camp, 2)
+        r1, r2 = n / one["wall"], n / two["wall"]
+        rows.append({"case": mode, "points": n, "bare_pts_s": n / wall_bare, "dask1_pts_s": r1, "dask2_pts_s": r2,
+                     "efficiency": r2 / (2 * r1), "overhead_ms_per_point": (one["wall"] - wall_bare) / n * 1e3,
+                     "startup_s": two["startup"], "batch": one["batch"], "noop_task_ms": one.get("noop_ms")})
+    mem = memory(args.memory_points) if args.memory_points else None
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        if mem:
+            print(json.dumps({"case": "memory", **mem}))
+        return
+    print(f"{'case':<8} {'points':>6} {'bare pts/s':>10} {'1 worker':>9} {'2 workers':>9} {'efficiency':>10} "
+          f"{'overhead/pt':>12} {'no-op task':>10} {'start-up':>9}")
+    for r in rows:
+        print(f"{r['case']:<8} {r['points']:>6} {r['bare_pts_s']:>10.3f} {r['dask1_pts_s']:>9.3f} "
+              f"{r['dask2_pts_s']:>9.3f} {r['efficiency']:>9.0%} {r['overhead_ms_per_point']:>9.1f} ms "
+              f"{r['noop_task_ms']:>7.2f} ms {r['startup_s']:>7.1f} s")
+    if mem:
+        print(f"memory: gyro_sweep, theory, {mem['points']} points ({mem['ok']} ok) in {mem['wall']:.0f} s: "
+              f"peak RSS {mem['peak_mib']:.0f} MiB (largest process), results.parquet {mem['parquet_mib']:.1f} MiB, "
+              f"journal {mem['journal_mib']:.1f} MiB")
+
+
+if __name__ == "__main__":
+    main()
