@@ -74,7 +74,7 @@ def on_dask(camp: Any, workers: int) -> Dict[str, float]:
     from distributed import Client, LocalCluster, as_completed
 
     t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     client = Client(cluster)
     client.wait_for_workers(workers)

@@ -147,7 +147,7 @@ def _client(scheduler: Optional[str], workers: Optional[int]):
         except (OSError, TimeoutError) as exc:
             raise GyroSimError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster), f"local cluster, {n} worker processes"
 
