@@ -26,6 +26,7 @@ rho0 = 45 deg: each runs until the verdict settles (CONVERGED after ~20 revoluti
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import resource
@@ -78,11 +79,11 @@ def on_dask(camp: Any, workers: int) -> Dict[str, float]:
                            silence_logs=logging.ERROR)
     client = Client(cluster)
     client.wait_for_workers(workers)
-    client.submit(_noop, 0, pure=False).result()  # the workers are warm: first task out of the way
-    client.run(lambda: __import__("gyro_sim.campaign.evaluate"))
     startup = time.perf_counter() - t0
     try:
         points = [_point_dict(p) for p in camp.points]
+        # warm: every worker has run one point (imports, scipy's first calls) before the clock starts
+        client.run(run_points, points[:1], camp.mode, camp.monitor)
         size = default_batch(camp.mode, len(points), workers)
         batches = [points[i:i + size] for i in range(0, len(points), size)]
         t1 = time.perf_counter()
@@ -138,6 +139,7 @@ def main() -> None:
     for mode, n in (("theory", args.theory), ("sim", args.sim)):
         camp = campaign(mode, n)
         n = len(camp.points)
+        bare(dataclasses.replace(camp, points=camp.points[:1]))  # warm, as the workers will be
         wall_bare = bare(camp)
         one = on_dask(camp, 1)
         two = on_dask(camp, 2)
@@ -146,11 +148,17 @@ def main() -> None:
                      "efficiency": r2 / (2 * r1), "overhead_ms_per_point": (one["wall"] - wall_bare) / n * 1e3,
                      "startup_s": two["startup"], "batch": one["batch"], "noop_task_ms": one.get("noop_ms")})
     mem = memory(args.memory_points) if args.memory_points else None
-    if args.json:
-        for r in rows:
-            print(json.dumps(r))
+    if args.json:  # run_all.py's rows: benchmark, case, value, unit, note
+        units = {"bare_pts_s": "points/s bare", "dask1_pts_s": "points/s 1 worker",
+                 "dask2_pts_s": "points/s 2 workers", "efficiency": "scaling efficiency",
+                 "overhead_ms_per_point": "ms Dask overhead/point", "noop_task_ms": "ms per no-op task",
+                 "startup_s": "s cluster start-up"}
+        out = [{"benchmark": "sweep", "case": f"{r['case']} ({r['points']} points)", "value": r[k], "unit": u,
+                "note": ""} for r in rows for k, u in units.items() if r.get(k) is not None]
         if mem:
-            print(json.dumps({"case": "memory", **mem}))
+            out.append({"benchmark": "sweep", "case": f"memory ({mem['points']} theory points)",
+                        "value": mem["peak_mib"], "unit": "MiB peak RSS", "note": "gyrocompass theory points"})
+        print(json.dumps(out))
         return
     print(f"{'case':<8} {'points':>6} {'bare pts/s':>10} {'1 worker':>9} {'2 workers':>9} {'efficiency':>10} "
           f"{'overhead/pt':>12} {'no-op task':>10} {'start-up':>9}")
