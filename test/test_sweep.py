@@ -160,7 +160,9 @@ def test_map_boundary_separates_the_points_as_the_theory_says(grid_run, tmp_path
 # -- sim mode against gyro_stack ------------------------------------------------------
 def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
     base = {"model": "esg", "latitude_deg": PHI, "base": "polar", "m21": 0.1, "m22": 0.1, "rho0_deg": 45.0,
-            "samples_per_revolution": 36, "revolutions": 40}
+            "samples_per_revolution": 36, "revolutions": 40,
+            # through the sensor, as gyro_stack publishes: encoder noise and a few dropped samples
+            "noise_sigma_rad": [2e-5, 2e-5], "drop_probability": 0.01, "noise_seed": 7}
     params_file(tmp_path / "base.yaml", base)
     camp = write_yaml(tmp_path / "sim.yaml", {"base": {"params": "base.yaml"}, "mode": "sim",
                                               "axes": {"m22": {"list": [0.1, -0.1]},
@@ -190,6 +192,7 @@ def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
     assert table[0]["sim.revolutions_to_converge"] == table[0]["sim.revolutions"]
     assert table[2]["sim.revolutions_to_converge"] is None
     assert table[2]["sim.samples_published"] == 40 * 36 > table[3]["sim.samples_published"]  # limit vs settled
+    assert all(r["sim.samples_monitored"] < r["sim.samples_published"] for r in table)  # the sensor dropped some
 
 
 # -- resume after SIGKILL -------------------------------------------------------------

@@ -5,8 +5,9 @@
   whole batch so that a vectorised exact-cycle search can replace the loop
   without touching its callers.
 * :func:`run_headless` -- ``gyro_stack`` without DDS: the same stepper
-  (:func:`gyro_sim.model.stepper.make_stepper`) on the same sample grid, its
-  samples handed one by one to the same :class:`~gyro_monitor.session.MonitorSession`,
+  (:func:`gyro_sim.model.stepper.make_stepper`, seen through the same
+  :class:`~gyro_sim.model.sensor.SensedStepper`) on the same sample grid, its
+  measured samples handed one by one to the same :class:`~gyro_monitor.session.MonitorSession`,
   and the same stop rule (:func:`gyro_monitor.verdict.settled`), checked on
   each revolution's mean as ``gyro_stack`` does.
 * :func:`run_points` -- a batch of points in a mode, each turned into a row
@@ -26,6 +27,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
 from gyro_monitor.session import MonitorSession, Outputs
 from gyro_monitor.verdict import Held, settled
 from gyro_sim.errors import GyroSimError
+from gyro_sim.model.sensor import SensedStepper
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
 
 __all__ = ["evaluate_theory", "run_headless", "run_points", "flatten", "theory_summary", "TheoryResult"]
@@ -110,7 +112,8 @@ def run_headless(values: Mapping[str, Any], options: Mapping[str, Any], max_revo
     ``revolutions_to_converge`` (the revolutions when CONVERGED, else None).
     """
     sim_values = dict(values, revolutions=max_revolutions)
-    stepper = make_stepper(sim_values)
+    # what gyro_sim's node publishes on /gyro/gimbal: the model seen through the sensor
+    stepper = SensedStepper(make_stepper(sim_values), sim_values)
     dt_s = sample_period_s(sim_values)
     limit = int(max_revolutions) * int(sim_values["samples_per_revolution"])
     watch = _Watch(0)
@@ -128,7 +131,9 @@ def run_headless(values: Mapping[str, Any], options: Mapping[str, Any], max_revo
             error = f"stopped at sample {published}: {exc}"
             break
         published += 1
-        session.on_sample(sample_stamp_ns(published, dt_s), names, list(stepper.positions()))
+        measured = stepper.measurement()
+        if measured is not None:  # a sample the sensor dropped never reaches the monitor
+            session.on_sample(sample_stamp_ns(published, dt_s), names, list(measured))
     out = session.summary()
     out["samples_published"] = published
     out["samples_monitored"] = session.samples_received
