@@ -151,20 +151,24 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         held = Held()
         checked = [0.0]  # wall time of the last look
 
-        def look() -> None:
-            """The end of the run once the verdict settles; progress."""
+        def look(decide: bool) -> None:
+            """Progress; with ``decide``, the end of the run once the verdict settles."""
             est = monitor.estimator
             verdict = est.verdict()
             revs = est.revolutions
             if progress is not None:
                 rho = verdict.values.get("rho_mean_deg")
                 progress.update(revs, rho if isinstance(rho, float) else None, verdict.state)
-            if sim.limit is not None and sim.published < sim.limit and settled(held, verdict.state, revs, hold):
+            if decide and sim.limit is not None and sim.published < sim.limit and settled(
+                    held, verdict.state, revs, hold):
                 sim.request_stop()
 
-        # Each revolution's mean comes in the same call as its last sample: the run ends on the
-        # sample that settles the verdict, the same one every time.
-        bus.subscribe(monitor, CONE_ANGLE_MEAN.name, lambda _mean: look())
+        # Each revolution's mean comes in the same call as its last sample, and only there is the
+        # stop rule applied: the run ends on the sample that settles the verdict, the same one every
+        # time (and the one gyro_sweep's headless run ends on).  Applied at wall-clock moments too, a
+        # state entered within a revolution (with sensor noise, DIVERGING) started its hold there,
+        # and the same params file stopped after 4 or 5 revolutions from run to run.
+        bus.subscribe(monitor, CONE_ANGLE_MEAN.name, lambda _mean: look(True))
 
         def each() -> None:
             """Between callbacks, at most every VERDICT_PERIOD_S (a verdict is not free; samples
@@ -176,7 +180,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             now = time.monotonic()
             if monitor.estimator is not None and now - checked[0] >= VERDICT_PERIOD_S:
                 checked[0] = now
-                look()
+                look(False)
 
         # SIGINT/SIGTERM: the simulator stops and drains; the bag and the table are still written
         spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each)
