@@ -183,7 +183,13 @@ def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
                     "samples_published", "samples_monitored", "simulator_error"):
             assert r[f"sim.{key}"] == s[key], key
         for key, value in flatten(s["values"], "sim.values").items():
-            assert r[key] == value, key
+            if key.startswith(("sim.values.fitted_", "sim.values.judged_", "sim.values.eta")) and \
+                    isinstance(value, float):
+                # the fitted cycle: gyro_stack's live monitor refits it on a background worker, whose
+                # warm starts depend on timing; the sweep refits in line (measured: 3e-8 deg apart)
+                assert r[key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
+            else:
+                assert r[key] == value, key
         verdicts.append(s["verdict"])
     # m22 = 0.1: the stable cycle at 38.35 deg; m22 = -0.1: the unstable one at 141.65 deg (seed Fig. 1),
     # left towards the pole from 45 deg (the polar focus, until the revolution limit) and away from
