@@ -24,7 +24,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 import pytest
@@ -53,8 +53,11 @@ def write_yaml(path: Path, doc: Dict[str, Any]) -> Path:
     return path
 
 
-def params_file(path: Path, values: Dict[str, Any]) -> Path:
-    return write_yaml(path, {"gyro_sim": {"ros__parameters": values}})
+def params_file(path: Path, values: Dict[str, Any], monitor: Optional[Dict[str, Any]] = None) -> Path:
+    doc: Dict[str, Any] = {"gyro_sim": {"ros__parameters": values}}
+    if monitor:
+        doc["gyro_monitor"] = {"ros__parameters": monitor}
+    return write_yaml(path, doc)
 
 
 def rows(out: Path) -> List[Dict[str, Any]]:
@@ -163,7 +166,11 @@ def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
             "samples_per_revolution": 36, "revolutions": 40,
             # through the sensor, as gyro_stack publishes: encoder noise and a few dropped samples
             "noise_sigma_rad": [2e-5, 2e-5], "drop_probability": 0.01, "noise_seed": 7}
-    params_file(tmp_path / "base.yaml", base)
+    # The fitted cycle refitted in line in both: gyro_stack's live monitor would refit it on a
+    # background worker (fit_mode auto), whose warm starts depend on timing (measured: the fit's
+    # sd of m11 15 % apart, its rho 3e-8 deg); gyro_sweep's headless runs always fit in line.
+    monitor = {"fit_mode": "inline"}
+    params_file(tmp_path / "base.yaml", base, monitor)
     camp = write_yaml(tmp_path / "sim.yaml", {"base": {"params": "base.yaml"}, "mode": "sim",
                                               "axes": {"m22": {"list": [0.1, -0.1]},
                                                        "rho0_deg": {"list": [45.0, 139.65]}}})
@@ -173,7 +180,7 @@ def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
     verdicts = []
     for r in table:
         point = params_file(tmp_path / f"p{r['index']}.yaml", dict(base, m22=r["params.m22"],
-                                                                    rho0_deg=r["params.rho0_deg"]))
+                                                                    rho0_deg=r["params.rho0_deg"]), monitor)
         stack = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--params", str(point), "--json",
                                 "--no-bag", "--quiet"], cwd=REPO, env=ros_env, capture_output=True, text=True,
                                timeout=TIMEOUT_S)
@@ -183,13 +190,7 @@ def test_sim_verdicts_equal_gyro_stack(tmp_path, ros_env):
                     "samples_published", "samples_monitored", "simulator_error"):
             assert r[f"sim.{key}"] == s[key], key
         for key, value in flatten(s["values"], "sim.values").items():
-            if key.startswith(("sim.values.fitted_", "sim.values.judged_", "sim.values.eta")) and \
-                    isinstance(value, float):
-                # the fitted cycle: gyro_stack's live monitor refits it on a background worker, whose
-                # warm starts depend on timing; the sweep refits in line (measured: 3e-8 deg apart)
-                assert r[key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
-            else:
-                assert r[key] == value, key
+            assert r[key] == value, key
         verdicts.append(s["verdict"])
     # m22 = 0.1: the stable cycle at 38.35 deg; m22 = -0.1: the unstable one at 141.65 deg (seed Fig. 1),
     # left towards the pole from 45 deg (the polar focus, until the revolution limit) and away from
