@@ -12,7 +12,8 @@
   parameter combination) is recorded with its error text;
 * a malformed campaign is refused with one line, exit 2, before any work.
 
-Tests marked ``dds_free`` start no rclpy (their Dask workers are subprocesses).
+Every test here but the quantile check starts subprocesses (gyro_sweep, Dask's scheduler and
+workers), so they are in the ``ros`` tier; only the gyro_stack comparison uses DDS.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def grid_run(tmp_path_factory):
     return tmp, camp, tmp / "out", json.loads(proc.stdout)
 
 
-@pytest.mark.dds_free
+@pytest.mark.ros
 def test_grid_rows_equal_gyro_predict(grid_run):
     tmp, camp, out, summary = grid_run
     assert summary["points"] == summary["ok"] == len(GRID_M21) * len(GRID_M22) and summary["missing"] == 0
@@ -126,7 +127,7 @@ def test_grid_rows_equal_gyro_predict(grid_run):
     assert stable["summary.gap_deg"] == pytest.approx(38.347 - 38.181, abs=2e-3)
 
 
-@pytest.mark.dds_free
+@pytest.mark.ros
 def test_map_boundary_separates_the_points_as_the_theory_says(grid_run, tmp_path):
     from gyro_sim.app.plot import plot_sweep
 
@@ -212,7 +213,7 @@ def compass_campaign(path: Path, mode: str, alphas: Sequence[float], periods: Se
                                       "period_north_s": {"list": list(periods)}}})
 
 
-@pytest.mark.dds_free
+@pytest.mark.ros
 def test_resume_after_sigkill_keeps_every_point_once(tmp_path):
     alphas = [float(a) for a in range(-170, 171, 20)]  # 18 points
     camp = compass_campaign(tmp_path / "c.yaml", "sim", alphas)
@@ -254,7 +255,7 @@ def test_resume_after_sigkill_keeps_every_point_once(tmp_path):
 
 
 # -- a real scheduler, a killed worker ------------------------------------------------------
-@pytest.mark.dds_free
+@pytest.mark.ros
 def test_real_scheduler_survives_a_killed_worker(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     sched_file = tmp_path / "scheduler.json"
@@ -329,7 +330,7 @@ def test_real_scheduler_survives_a_killed_worker(tmp_path):
 
 
 # -- refusals ---------------------------------------------------------------------------
-@pytest.mark.dds_free
+@pytest.mark.ros
 @pytest.mark.parametrize("doc,needle", [
     ({"mode": "theory", "axes": {"m21": {"linspace": [0, 1]}}}, "axes.m21.linspace must be [start, stop, n]"),
     ({"mode": "fast", "axes": {"m21": {"list": [0.1]}}}, "mode must be one of theory, sim, both"),
@@ -348,7 +349,7 @@ def test_malformed_campaign_is_refused_with_one_line(tmp_path, doc, needle):
     assert not out.exists()  # refused before any work
 
 
-@pytest.mark.dds_free
+@pytest.mark.ros
 def test_another_campaign_in_the_same_directory_is_refused(grid_run, tmp_path):
     _tmp, _camp, out, _summary = grid_run
     other = write_yaml(tmp_path / "other.yaml", {"mode": "theory", "axes": {"m21": {"list": [0.1]}}})
@@ -356,7 +357,6 @@ def test_another_campaign_in_the_same_directory_is_refused(grid_run, tmp_path):
     assert proc.returncode == 2 and "holds another campaign" in proc.stderr
 
 
-@pytest.mark.dds_free
 @pytest.mark.parametrize("n", [16, 200])
 def test_quantile_intervals_of_the_monte_carlo_figure_cover_at_their_level(n):
     """The histogram's 95 % intervals for the 5/50/95 % quantiles, over 2,000 seeded samples of a
