@@ -21,6 +21,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
+from gyro_monitor.verdict import SETTLED_STATES, Held, settled
 from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.params import SIM_NODE, load_params_file, resolve
@@ -32,9 +33,6 @@ DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
 #: how often the run loop looks at the verdict, wall s
 VERDICT_PERIOD_S = 0.05
-#: verdicts that end a run once held (CONVERGED holds by itself); INCONCLUSIVE: the noise is
-#: larger than the tolerance, which more revolutions do not change
-SETTLED_STATES = ("CONVERGED", "DIVERGING", "NO_CYCLE", "GIMBAL_LOCK", "INCONCLUSIVE")
 
 
 def _parser() -> ArgumentParser:
@@ -150,26 +148,27 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
                                + (f" (open {view.app_url()})" if view.app_url() else "") + "\n")
                 announce.flush()
         hold = int(monitor.options.get("hold_revolutions", 3))
-        held = {"state": None, "since": 0, "checked": 0.0}
+        held = Held()
+        checked = [0.0]  # wall time of the last look
 
-        def look() -> None:
-            """The end of the run once the verdict settles; progress."""
+        def look(decide: bool) -> None:
+            """Progress; with ``decide``, the end of the run once the verdict settles."""
             est = monitor.estimator
             verdict = est.verdict()
             revs = est.revolutions
             if progress is not None:
                 rho = verdict.values.get("rho_mean_deg")
                 progress.update(revs, rho if isinstance(rho, float) else None, verdict.state)
-            if sim.limit is not None and sim.published < sim.limit:
-                if verdict.state != held["state"]:
-                    held["state"], held["since"] = verdict.state, revs
-                if verdict.state == "CONVERGED" or (
-                        verdict.state in SETTLED_STATES and revs - held["since"] >= hold):
-                    sim.request_stop()
+            if decide and sim.limit is not None and sim.published < sim.limit and settled(
+                    held, verdict.state, revs, hold):
+                sim.request_stop()
 
-        # Each revolution's mean comes in the same call as its last sample: the run ends on the
-        # sample that settles the verdict, the same one every time.
-        bus.subscribe(monitor, CONE_ANGLE_MEAN.name, lambda _mean: look())
+        # Each revolution's mean comes in the same call as its last sample, and only there is the
+        # stop rule applied: the run ends on the sample that settles the verdict, the same one every
+        # time (and the one gyro_sweep's headless run ends on).  Applied at wall-clock moments too, a
+        # state entered within a revolution (with sensor noise, DIVERGING) started its hold there,
+        # and the same params file stopped after 4 or 5 revolutions from run to run.
+        bus.subscribe(monitor, CONE_ANGLE_MEAN.name, lambda _mean: look(True))
 
         def each() -> None:
             """Between callbacks, at most every VERDICT_PERIOD_S (a verdict is not free; samples
@@ -179,9 +178,9 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
             if view is not None:
                 view.apply_pending()
             now = time.monotonic()
-            if monitor.estimator is not None and now - held["checked"] >= VERDICT_PERIOD_S:
-                held["checked"] = now
-                look()
+            if monitor.estimator is not None and now - checked[0] >= VERDICT_PERIOD_S:
+                checked[0] = now
+                look(False)
 
         # SIGINT/SIGTERM: the simulator stops and drains; the bag and the table are still written
         spin_until_done(nodes, sim.finished.done, stop, on_stop=sim.request_stop, each=each)
