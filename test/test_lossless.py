@@ -233,7 +233,10 @@ def test_a_full_disk_stops_the_recorder_cleanly_and_not_the_simulator(rclpy_node
     recorder = procs.python("gyro_sim.ros.record_node", "-o", str(bag), "--compression", "none", name="record",
                             env=ros_env)
     revs = 100  # 9000 samples, about 3 MB uncompressed: three times the disk
-    sim = _sim(procs, ros_env, f"revolutions:={revs}", "wait_for_ackers:=1")
+    # paced (about 1,800 samples/s): the writer closes a chunk a second, so complete chunks are
+    # on the disk before it fills; unpaced, a fast machine filled it within the first chunk and
+    # the recovered bag was rightly empty (seen once in a local run)
+    sim = _sim(procs, ros_env, f"revolutions:={revs}", "wait_for_ackers:=1", "real_time_factor:=1.7e6")
     code = procs.wait(recorder, 120)
     err = procs.log(recorder)
     assert code == 1, err[-3000:]
