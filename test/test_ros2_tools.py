@@ -38,6 +38,10 @@ from gyro_sim.params import SIM_NODE, load_params_file, resolve
 from gyro_sim.recording.reader import BagReader
 from gyro_sim.resources import scenario_file
 
+#: every test here drives the real ros2 tools (subprocesses, DDS); the tools' own set-up, a session
+#: fixture, runs subprocesses too, before the ros fixtures that would mark a test by themselves
+pytestmark = pytest.mark.ros
+
 TOOLS_ENV = "GYRO_ROS2_TOOLS"
 #: the per-sample topics of a run with the default (sensor-free) parameters
 SAMPLED = tuple(t for t in topics.PER_SAMPLE if not topics.BY_NAME[t].optional)

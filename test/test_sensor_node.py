@@ -128,11 +128,21 @@ def test_a_noise_free_run_publishes_no_truth_and_is_todays_run(runs):
     n = REVOLUTIONS * 360
     assert "/gyro/gimbal_truth" not in messages
     assert len(messages["/gyro/gimbal"]) == result["samples_published"] == n
-    # the example bag (scripts/make_bags.sh: the same scenario by gyro_stack, before the sensor existed):
-    # its samples are these, bit for bit
+    # the example bag (scripts/make_bags.sh: the same scenario by gyro_stack, before the sensor existed,
+    # and before the error-controlled integrator): the same stamps, names and frames, and the same
+    # angles to the integrators' accuracy (each keeps mu within 1e-10 over these revolutions)
     example = _read(REPO / "bags" / "moscow_stable")
-    for topic in ("/clock", "/gyro/gimbal", "/gyro/spin_axis"):
-        assert _decoded(example, topic)[:n] == _decoded(messages, topic), topic
+    old, new = _decoded(example, "/clock")[:n], _decoded(messages, "/clock")
+    assert [m.clock for m in old] == [m.clock for m in new]
+    old, new = _decoded(example, "/gyro/gimbal")[:n], _decoded(messages, "/gyro/gimbal")
+    assert [(m.header, list(m.name)) for m in old] == [(m.header, list(m.name)) for m in new]
+    worst = max(abs(a - b) for o, w in zip(old, new) for a, b in zip(list(o.position) + list(o.velocity),
+                                                                    list(w.position) + list(w.velocity)))
+    assert worst < 1e-9, worst
+    old, new = _decoded(example, "/gyro/spin_axis")[:n], _decoded(messages, "/gyro/spin_axis")
+    assert [m.header for m in old] == [m.header for m in new]
+    assert max(abs(a - b) for o, w in zip(old, new) for a, b in zip((o.vector.x, o.vector.y, o.vector.z),
+                                                                    (w.vector.x, w.vector.y, w.vector.z))) < 1e-9
     assert _config(messages)["noise_sigma_rad"] == [0.0, 0.0]
 
 

@@ -283,16 +283,18 @@ def _make_node_class():
                     return  # a sample topic with a publisher has nothing yet: nothing fully recorded
                 least = t_ns if least is None else min(least, t_ns)
             if least is not None:
-                # Per topic, the messages up to the acknowledged stamp; the least of these counts
-                # goes with it, so that a sample lost on any topic shows, and the count matches the
-                # stamp even when the topics are at different samples (or started at different ones)
-                counts = []
+                # Per topic, the messages up to the acknowledged stamp.  The count that goes with the
+                # stamp is /gyro/gimbal's, which is what the simulator counts what it sent by (it
+                # leaves out the sensor's dropped samples, and /gyro/gimbal_truth may start mid-run);
+                # without /gyro/gimbal, the least of the others
+                counts = {}
                 for t in self._acking:
                     unacked = self._unacked[t]
                     while unacked and unacked[0] <= least:
                         unacked.popleft()
-                    counts.append(self._sample_counts[t] - len(unacked))
-                self._acker.processed(least, min(counts))
+                    counts[t] = self._sample_counts[t] - len(unacked)
+                gimbal = table.GIMBAL.name
+                self._acker.processed(least, counts[gimbal] if gimbal in counts else min(counts.values()))
 
         def _flush(self) -> None:
             if self.error is None:
