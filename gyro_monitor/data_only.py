@@ -55,6 +55,8 @@ from scipy.stats import chi2
 from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
 from gyro_sim.theory import SECTION_SIGMA, rho_deg_of_mu
 
+from .verdict import Z95
+
 __all__ = [
     "DataOnlyOptions",
     "DataOnlyPrediction",
@@ -71,7 +73,6 @@ __all__ = [
 TWO_PI = 2.0 * math.pi
 STATUS_OK = "ok"
 STATUS_NOT_ENOUGH_DATA = "not_enough_data"
-_Z95 = 1.959963984540054
 
 COUNTERS = ("samples_received", "samples_used", "nan_samples", "invalid_samples", "out_of_order_samples",
             "missing_samples", "chain_breaks", "near_pole_samples", "incomplete_revolutions", "fit_errors")
@@ -622,8 +623,8 @@ def fit_cycle(revolutions: Sequence[RevolutionSummary],
     used = fit.used
     window = y[-used:]
     spread = float(np.ptp(window)) / float(np.median(se[-used:]))
-    q_ci = (fit.q - _Z95 * fit.q_se, fit.q + _Z95 * fit.q_se)
-    star_deg, star_hw = math.degrees(fit.star), math.degrees(_Z95 * fit.star_se)
+    q_ci = (fit.q - Z95 * fit.q_se, fit.q + Z95 * fit.q_se)
+    star_deg, star_hw = math.degrees(fit.star), math.degrees(Z95 * fit.star_se)
     mean_ci = (star_deg - star_hw, star_deg + star_hw)
     common = dict(multiplier=fit.q, multiplier_ci95=q_ci, mean_rho_deg=star_deg, mean_rho_ci95_deg=mean_ci,
                   returns=fit.pairs, revolutions_used=used, degree=fit.degree, noise_rad=noise,
@@ -632,8 +633,8 @@ def fit_cycle(revolutions: Sequence[RevolutionSummary],
     if spread < o.min_signal_to_noise:
         problem = (f"signal below noise: the {used} means spread {spread:.1f} standard errors "
                    f"(< {o.min_signal_to_noise:g})")
-    elif not math.isfinite(fit.q_se) or _Z95 * fit.q_se > o.max_multiplier_halfwidth:
-        problem = f"multiplier not resolved: {fit.q:.3f} +- {_Z95 * fit.q_se:.3f} (95%)"
+    elif not math.isfinite(fit.q_se) or Z95 * fit.q_se > o.max_multiplier_halfwidth:
+        problem = f"multiplier not resolved: {fit.q:.3f} +- {Z95 * fit.q_se:.3f} (95%)"
     elif not math.isfinite(star_hw) or star_hw > o.max_mean_halfwidth_deg:
         problem = f"cycle not resolved: mean rho {star_deg:.3f} +- {star_hw:.3f} deg (95%)"
     if problem is not None:
@@ -643,7 +644,7 @@ def fit_cycle(revolutions: Sequence[RevolutionSummary],
     return DataOnlyPrediction(
         STATUS_OK,
         f"data-only cycle: mean rho {star_deg:.4f} +- {star_hw:.4f} deg, multiplier {fit.q:.4f} "
-        f"+- {_Z95 * fit.q_se:.4f} (95%; degree {fit.degree}, {used} revolutions)",
+        f"+- {Z95 * fit.q_se:.4f} (95%; degree {fit.degree}, {used} revolutions)",
         section_mu=section, section_mu_ci95=section_ci, **common)
 
 
@@ -669,4 +670,4 @@ def _section_at_cycle(chain: Sequence[RevolutionSummary], fit: _MapFit
     slope = float(coef[1]) / scale
     sd = math.sqrt(max(0.0, float(cov[0, 0]) + slope * slope * fit.star_se ** 2))
     mu = float(coef[0])
-    return mu, (mu - _Z95 * sd, mu + _Z95 * sd)
+    return mu, (mu - Z95 * sd, mu + Z95 * sd)

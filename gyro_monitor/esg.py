@@ -45,7 +45,7 @@ from .fitted_cycle import FittedCycle, eta_revolutions
 from .interp import cubic_integral, cubic_root, cubic_value
 from .params import resolve_options
 from .predictions import Predictor, predict
-from .verdict import ERROR, OK, WARN, MarkerCycle, Value, Verdict
+from .verdict import ERROR, OK, WARN, Z95, MarkerCycle, Value, Verdict
 
 __all__ = ["EsgEstimator", "Revolution", "COUNTERS"]
 
@@ -556,11 +556,11 @@ class EsgEstimator:
                 cycle, half, source = float(fit.mean_rho_deg), 0.5 * (hi - lo), "fitted"
         summaries = self._run.data_only_predictor.revolutions
         se = math.degrees(summaries[-1].mean_rho_se) if summaries and summaries[-1].complete else 0.0
-        u = 1.959963984540054 * math.hypot(se, half / 1.959963984540054)
+        u = Z95 * math.hypot(se, half / Z95)
         d = abs(rev.mean_rho_deg - cycle)
         tol = float(self.options["tolerance_deg"])
         verdict = "inside" if d + u <= tol else ("outside" if d - u > tol else "undecided")
-        return Judgement(cycle, half, source, d, u, 1.959963984540054 * se, verdict)
+        return Judgement(cycle, half, source, d, u, Z95 * se, verdict)
 
     def _towards(self, rev: Revolution, target: Any, step: float, mu: float) -> Optional[bool]:
         """Is the axis heading for the target cycle?  None: the data cannot tell.
@@ -578,7 +578,7 @@ class EsgEstimator:
                 and prev.index == rev.index - 1):
             now_d = abs(rev.mean_rho_deg - j.cycle_deg)
             prev_d = abs(prev.mean_rho_deg - j.cycle_deg)
-            noise = 2.0 * math.sqrt(2.0) * j.noise_u_deg / 1.959963984540054
+            noise = 2.0 * math.sqrt(2.0) * j.noise_u_deg / Z95
             if now_d < prev_d - noise:
                 return True
             if now_d > prev_d + noise:

@@ -68,6 +68,8 @@ from gyro_sim.model.esg import TORQUE_NAMES, U_XI, EsgParams, mat_vec
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.theory import SECTION_SIGMA, ExactCycle, exact, first_order
 
+from .verdict import Z95
+
 __all__ = [
     "TORQUES",
     "STEP_TAU",
@@ -577,7 +579,6 @@ def cycle_gradient(params: EsgParams, cycle: ExactCycle,
 # -- the result ----------------------------------------------------------------
 STATUSES = ("ok", "not_enough_data", "no_cycle", "failed")
 #: Two-sided 95% point of the standard normal.
-Z95 = 1.959963984540054
 
 #: Options of :class:`CycleFitter` and their defaults.
 DEFAULT_OPTIONS: Dict[str, float] = {

@@ -10,8 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Optional, Protocol, Sequence, Tuple, Union
 
-__all__ = ["OK", "WARN", "ERROR", "LEVEL_NAMES", "Value", "Verdict", "MarkerCycle", "Estimator", "format_value",
+__all__ = ["Z95", "OK", "WARN", "ERROR", "LEVEL_NAMES", "Value", "Verdict", "MarkerCycle", "Estimator", "format_value",
            "SETTLED_STATES", "Held", "settled"]
+
+#: The two-sided 95% quantile of the normal distribution: every 95% interval of the monitor uses it.
+Z95 = 1.959963984540054
 
 # diagnostic_msgs/DiagnosticStatus levels
 OK, WARN, ERROR = 0, 1, 2
