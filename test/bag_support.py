@@ -72,3 +72,24 @@ def write_bag(path: Path, records: List[Record], **options) -> Dict[str, int]:
             w.write(topic, data, log, pub)
         counts = w.counts
     return counts
+
+
+def every_sample_missing(bag: Path, topics, total: int, dt_s: float) -> List[str]:
+    """Per topic of ``topics`` whose recorded publish stamps in ``bag`` are not exactly samples
+    1..``total`` (stamp ``i * dt_s``), one line: how many it holds and the first difference.
+    (A count and an index say more than pytest's diff of a thousand stamps, and take no minutes.)"""
+    from gyro_sim.model.stepper import sample_stamp_ns
+    from gyro_sim.recording import BagReader
+
+    want = [sample_stamp_ns(i, dt_s) for i in range(1, total + 1)]
+    with BagReader(bag) as reader:
+        stamps: Dict[str, List[int]] = {t: [] for t in topics}
+        for msg in reader.messages(list(topics)):
+            stamps[msg.topic].append(msg.publish_time_ns)
+    lines = []
+    for topic in topics:
+        got = sorted(stamps[topic])
+        if got != want:
+            first = next((i for i, (a, b) in enumerate(zip(got, want)) if a != b), min(len(got), len(want)))
+            lines.append(f"{topic}: {len(got)} of {total} samples recorded, first difference at index {first}")
+    return lines

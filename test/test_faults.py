@@ -20,6 +20,7 @@ that a failure prints and ``GYRO_TEST_SEED`` sets, to replay a failure.
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -225,6 +226,31 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
     else:
         # both held back the simulator; at most one ack window apart when it died
         assert n == recorded and abs(n - monitored) <= ACK_WINDOW and n > 0, (n, monitored)
+
+
+def test_one_ctrl_c_to_all_three_loses_nothing(rclpy_node, procs, ros_env, tmp_path, rng):
+    """SIGINT to the simulator, the monitor and the recorder at once (a terminal's Ctrl-C to their
+    process group; ros2 launch forwards it the same way): the simulator stops publishing and drains,
+    the monitor and the recorder wind down, taking what is still on its way, so the simulator finds
+    nobody short (exit 0) and the bag holds every sample it published.  (The monitor once stopped at
+    its signal: with samples still queued for it the simulator exited EXIT_SHORT.)"""
+    seed = rng.seed_value
+    status = Status(rclpy_node)
+    bag = tmp_path / "bag"
+    sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}")
+    spin_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
+    _spin_for(rclpy_node, rng.uniform(0.0, 1.2))  # the random moment (not a synchronisation)
+    assert sim.poll() is None, f"the run ended before the signal (seed {seed}): make it longer"
+    for proc in (sim, monitor, recorder):
+        proc.send_signal(signal.SIGINT)
+    codes = {p.log_name: procs.wait(p, 30) for p in (sim, monitor, recorder)}
+    assert codes == {"sim": 0, "monitor": 0, "record": 0}, (
+        f"{codes} (seed {seed}); simulator:\n{procs.log(sim)[-2000:]}\nmonitor:\n{procs.log(monitor)[-1500:]}")
+    for proc in (sim, monitor, recorder):
+        _no_traceback(procs, proc)
+    (done,) = re.findall(r"done: (\d+) samples", procs.log(sim))
+    n = check_bag(bag, sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR)))
+    assert n == int(done) > 0, (n, done, seed)
 
 
 @pytest.mark.parametrize("signame", list(SIGNALS))

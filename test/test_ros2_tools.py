@@ -30,12 +30,12 @@ from typing import Dict, List, Optional
 
 import pytest
 import yaml
+from bag_support import every_sample_missing
 from support import REPO
 
 from gyro_sim import topics
-from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
+from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import SIM_NODE, load_params_file, resolve
-from gyro_sim.recording.reader import BagReader
 from gyro_sim.resources import scenario_file
 
 #: every test here drives the real ros2 tools (subprocesses, DDS); the tools' own set-up, a session
@@ -168,18 +168,9 @@ def _nodes(tools: Tools) -> List[str]:
     return tools.run("node", "list", "--no-daemon", "--spin-time", "3").split()
 
 
-def _bag_stamps(bag: Path) -> Dict[str, List[int]]:
-    with BagReader(bag) as reader:
-        stamps: Dict[str, List[int]] = {t: [] for t in SAMPLED}
-        for msg in reader.messages(SAMPLED):
-            stamps[msg.topic].append(msg.publish_time_ns)
-    return stamps
-
-
 def _assert_every_sample(bag: Path, total: int, dt_s: float) -> None:
-    want = [sample_stamp_ns(i, dt_s) for i in range(1, total + 1)]
-    for topic, got in _bag_stamps(bag).items():
-        assert sorted(got) == want, (topic, len(got), total)
+    missing = every_sample_missing(bag, SAMPLED, total, dt_s)
+    assert not missing, "; ".join(missing)
 
 
 # -- one simulator and monitor, started with ros2 run, seen through the CLI ------------------------

@@ -12,12 +12,12 @@ from __future__ import annotations
 import signal
 
 import pytest
+from bag_support import every_sample_missing
 from diagnostic_msgs.msg import DiagnosticArray
 from support import Collector, keep_all_qos, spin_until
 
-from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
+from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import load_params_file, resolve
-from gyro_sim.recording.reader import BagReader
 from gyro_sim.resources import scenario_file
 from gyro_sim.topics import BY_NAME, PER_SAMPLE
 
@@ -52,16 +52,19 @@ def test_monitor_and_recorder_see_the_whole_run_in_either_start_order(order, rcl
     values = resolve(load_params_file(scenario_file("moscow_stable")))
     total = REVS * values["samples_per_revolution"]
     bag = tmp_path / "bag"
-    sim_args = ["--scenario", "moscow_stable", "--ros-args", "-p", f"revolutions:={REVS}"]
+    # wait_for_ackers, as the README says for a lossless start in any order: without it the
+    # simulator has only discovery_wait_s (2 s) to find acknowledgers already up, which a loaded
+    # machine can exceed (a participant missed in DDS's first announcements waits for the next,
+    # 3 s later; seen in CI and under two CPU hogs, 3 runs in 6: the recorder not found, 0 samples)
+    sim_args = ["--scenario", "moscow_stable", "--ros-args", "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=2"]
     if order == "receivers_first":
         monitor, recorder = _start_receivers(procs, ros_env, bag)
-        # up: both acknowledgers are on this process's graph (the simulator, started next,
-        # has to discover them itself, within its discovery wait)
+        # up: both acknowledgers are on this process's graph before the simulator starts
         spin_until(node, lambda: {_fqn(i) for i in node.get_publishers_info_by_topic("/gyro/ack")}
                    >= {"/gyro_monitor", "/gyro_record"}, 60, "the monitor's and the recorder's /gyro/ack")
         sim = procs.python("gyro_sim.ros.sim_node", *sim_args, name="sim", env=ros_env)
     else:
-        sim = procs.python("gyro_sim.ros.sim_node", *sim_args, "-p", "wait_for_ackers:=2", name="sim", env=ros_env)
+        sim = procs.python("gyro_sim.ros.sim_node", *sim_args, name="sim", env=ros_env)
         spin_until(node, lambda: "waiting for 2 acknowledging" in procs.log(sim), 60, "the simulator's start gate")
         monitor, recorder = _start_receivers(procs, ros_env, bag)
     assert procs.wait(sim, 120) == 0, procs.log(sim)[-3000:]
@@ -73,12 +76,6 @@ def test_monitor_and_recorder_see_the_whole_run_in_either_start_order(order, rcl
     assert counts["missing_samples"] == "0" and counts["gaps"] == "0", counts
     recorder.send_signal(signal.SIGINT)
     assert procs.wait(recorder, 30) == 0, procs.log(recorder)[-3000:]
-    dt = sample_period_s(values)
-    want = [sample_stamp_ns(i, dt) for i in range(1, total + 1)]
-    with BagReader(bag) as reader:
-        stamps = {t: [] for t in SAMPLED}
-        for msg in reader.messages(SAMPLED):
-            stamps[msg.topic].append(msg.publish_time_ns)
-    for topic in SAMPLED:
-        assert sorted(stamps[topic]) == want, (topic, len(stamps[topic]), total)
+    missing = every_sample_missing(bag, SAMPLED, total, sample_period_s(values))
+    assert not missing, "; ".join(missing) + f"\nrecorder log:\n{procs.log(recorder)[-3000:]}"
     assert monitor.poll() is None

@@ -135,7 +135,8 @@ def _run_node(ros: List[str]) -> None:
 
     from gyro_sim.cli import stop_signals
     from gyro_sim.ros.monitor_node import GyroMonitorNode
-    from gyro_sim.ros.spinning import spin_until_done, teardown
+    from gyro_sim.ros.spinning import WindDown, spin_until_done, teardown
+    from gyro_sim.topics import GIMBAL
 
     check_params_files(PROG, ros, MONITOR_NODE, (*MONITOR_PARAMS, *SIM_PARAMS))
     # our own SIGINT/SIGTERM handling: rclpy's would invalidate the context mid-callback
@@ -147,7 +148,10 @@ def _run_node(ros: List[str]) -> None:
                 node = GyroMonitorNode()
             except (rclpy.exceptions.ParameterException, GyroSimError) as exc:
                 fail(PROG, str(exc))
-            spin_until_done([node], lambda: bool(stop), stop)
+            # a stop signal (perhaps the simulator's too, from the same Ctrl-C): the samples still on
+            # their way are processed and acknowledged first (gyro_sim.ros.spinning)
+            wind_down = WindDown(lambda: node.samples_received, lambda: node.count_publishers(GIMBAL.name) > 0)
+            spin_until_done([node], lambda: bool(stop) and wind_down.done(), stop)
         except ExternalShutdownException:
             pass
         finally:

@@ -31,8 +31,9 @@ acknowledgement on.
 The counts make a lost sample visible: the simulator knows what it
 published, so at the end of a run :meth:`AckTracker.short` names every
 acknowledger whose count falls short of the samples published (a late
-joiner's: of those published after its first ack, from when it is waited
-for; what it missed before shows in its own gap count).  An acknowledger
+joiner's: of those after the sample published when its first ack came,
+from when it is waited for and no sample queued for it can be overwritten;
+what it missed before shows in its own gap count).  An acknowledger
 that holds the simulator back for ``ack_timeout_s`` without a new ack is
 dropped (:meth:`AckTracker.hold`): the run goes on
 without it, and its next ack takes it back.
@@ -197,9 +198,13 @@ class AckerState:
     #: it said "ready" (or acked a sample of this run)
     ready: bool = False
     #: the sample index and its count at the ack its span starts after (0, 0: waited for from the
-    #: start; a late joiner is judged from its first ack on, as it is waited for from then on)
+    #: start; a late joiner is judged from its first ack at or after ``mark``, see AckTracker._on_ack)
     first: int = 0
     base: int = 0
+    #: a late joiner: the sample published when its first ack came (None: not a late joiner)
+    mark: Optional[int] = None
+    #: a late joiner: ``first`` and ``base`` are set (it has acked sample ``mark`` or later)
+    based: bool = False
     #: monotonic ns of its last ack that said something new
     progress_ns: int = 0
     #: monotonic ns since which it holds the simulator back (None: it does not)
@@ -232,6 +237,8 @@ class AckTracker:
         self._report_after_ns = int(report_after_s * 1e9)
         #: the acknowledgers whose wait was last reported (so it is said once)
         self._reported: frozenset = frozenset()
+        #: the last stamp published, as the simulator last said (slowest_ns, hold)
+        self._published_ns = 0
         node.create_subscription(Header, ACK_TOPIC, self._on_ack, ACK_QOS)
 
     def index(self, t_ns: int) -> int:
@@ -251,8 +258,13 @@ class AckTracker:
             st.ready, st.progress_ns = True, now
             return
         if st.acked_ns is None and self._dt_ns and self._founding is not None and name not in self._founding:
-            # a late joiner is judged from its first ack on (it was not waited for before)
-            st.first, st.base = self.index(t_ns), count or 0
+            # A late joiner: waited for from this ack on.  Until the simulator heard from it, the
+            # run was not held for it and may have overwritten samples in its queue, up to the
+            # one published now (the mark); after that, never more than ack_window are queued
+            # for it.  So it is judged from its first ack of the mark or later.
+            st.mark = self.index(self._published_ns)
+        if st.mark is not None and not st.based and self.index(t_ns) >= st.mark:
+            st.first, st.base, st.based = self.index(t_ns), count or 0, True
         if st.acked_ns != t_ns or st.count != count:
             st.progress_ns = now
         st.acked_ns, st.count, st.ready = t_ns, count, True
@@ -329,6 +341,7 @@ class AckTracker:
 
     def _waited_for(self, published_ns: int) -> Dict[str, int]:
         """Each acknowledger waited for, and the stamp it has acked (0: nothing yet)."""
+        self._published_ns = published_ns
         ackers = self.ackers()
         # before begin(), every acknowledger on the graph is waited for
         founding = ackers if self._founding is None else self._founding
@@ -394,8 +407,12 @@ class AckTracker:
             if name not in founding and st.acked_ns is None:
                 continue  # never part of this run
             acked = self.index(st.acked_ns) if st.acked_ns is not None else 0
-            expected = measured(published) - measured(st.first)
-            processed = (st.count - st.base) if st.count is not None else measured(acked) - measured(st.first)
+            if st.mark is not None and not st.based:  # a late joiner that never acked its mark
+                first, by_count = st.mark, False
+            else:
+                first, by_count = st.first, st.count is not None
+            expected = measured(published) - measured(first)
+            processed = (st.count - st.base) if by_count else max(0, measured(acked) - measured(first))
             if processed < expected or st.dropped_why:
                 out[name] = {"short": max(0, expected - processed), "processed": processed, "expected": expected,
                              "acked": acked, "dropped": st.dropped_why or None}

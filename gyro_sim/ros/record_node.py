@@ -15,7 +15,8 @@ Lossless flow control (:mod:`gyro_sim.ros.flow`): the recorder acknowledges on
 /gyro/ack the least, over the simulator's per-sample topics it records and
 that have a publisher, of the last stamp written, so the simulator never
 outruns it.  SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and
-exit 0; per-topic counts go to stdout and to /diagnostics (status
+exit 0, once what the simulator still sends is in (it leaves the graph when
+its acknowledgers have every sample; at most 3 s); per-topic counts go to stdout and to /diagnostics (status
 ``gyro_record``).
 
 In ``gyro_stack`` the recorder writes the topics of its own process's nodes
@@ -39,7 +40,7 @@ from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
 from gyro_sim.recording.recover import recover
 from gyro_sim.recording.writer import BagWriter
 from gyro_sim.ros.messages import message_class, type_name_of
-from gyro_sim.ros.spinning import Stopping, teardown
+from gyro_sim.ros.spinning import Stopping, WindDown, teardown
 
 # Recorder comes from the module's __getattr__ (built on first use: it needs rclpy)
 __all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]  # noqa: F822
@@ -54,8 +55,6 @@ PER_SAMPLE_TOPICS = table.PER_SAMPLE
 GRAPH_PERIOD_S = 0.25
 FLUSH_PERIOD_S = 0.1  # below the writer's 1 s chunk age, so no chunk stays open much longer
 DIAGNOSTICS_PERIOD_S = 1.0
-#: After a stop signal, recording goes on until nothing has arrived for this long (at most GRACE_S), s.
-QUIET_S = 0.5
 
 
 def parse_args(argv: Sequence[str]):
@@ -227,6 +226,10 @@ def _make_node_class():
                 # publisher held back by its window sends nothing until we say so.
                 self._ack()
 
+        def source_present(self) -> bool:
+            """A publisher of a per-sample topic recorded here is on the graph (a simulator)."""
+            return any(self.count_publishers(t) > 0 for t in PER_SAMPLE_TOPICS if self._subs.get(t) is not None)
+
         # -- recording ------------------------------------------------------------------------
         def _on_local(self, name: str, data: bytes) -> None:
             if not self._wanted(name):
@@ -349,13 +352,12 @@ def _record(args, ros_args: List[str]) -> int:
                 executor.spin_once(timeout_sec=0.1)
             # Stopped: what is already on its way is still recorded.  A Ctrl-C stops the simulator
             # too (ros2 launch, a terminal's process group), up to ack_window samples ahead of us.
+            # It finishes once the simulator is gone and nothing more comes (gyro_sim.ros.spinning).
             stopping = Stopping(stop)
             stopping.started()
-            received, quiet_since = node._received, time.monotonic()
-            while node.error is None and not stopping.over() and time.monotonic() - quiet_since < QUIET_S:
+            wind_down = WindDown(lambda: node._received, node.source_present)
+            while node.error is None and not stopping.over() and not wind_down.done():
                 executor.spin_once(timeout_sec=0.05)
-                if node._received != received:
-                    received, quiet_since = node._received, time.monotonic()
         finally:
             error = node.error if node is not None else None
             try:

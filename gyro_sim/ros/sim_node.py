@@ -378,14 +378,24 @@ class GyroSimNode(Node):
             pub.wait_for_all_acked(Duration(seconds=max(0.0, deadline - time.monotonic())))
         self.get_logger().info(
             f"done: {self.published} samples ({self.published / self.samples_per_revolution:g} revolutions)")
-        # a sample dropped by the sensor model never went out on /gyro/gimbal: nobody lacks it
+        self._judge()
+        self.finished.set_result(self.published)
+
+    def _judge(self) -> None:
+        """Who did not get every sample: :attr:`short`, and an error line for each (a warning for
+        one dropped that caught up from its queue).  A sample dropped by the sensor model never
+        went out on /gyro/gimbal: nobody lacks it."""
         self.short = self._acks.short(self.published, measured=self._measured_upto)
         for name, gap in self.short.items():
-            if gap["short"]:
-                self.get_logger().error(self._acks.describe(name, gap))
-            else:  # dropped, then caught up from its queue
-                self.get_logger().warning(self._acks.describe(name, gap))
-        self.finished.set_result(self.published)
+            (self.get_logger().error if gap["short"] else self.get_logger().warning)(self._acks.describe(name, gap))
+
+    def cut_short(self) -> None:
+        """The grace period after a stop signal ended (or a second signal came) before every
+        acknowledger had the last sample: name those short, as at the end of a run."""
+        if self.finished.done():
+            return
+        self.get_logger().warning(f"stopped at sample {self.published} before every acknowledger had it")
+        self._judge()
 
     def _measured_upto(self, i: int) -> int:
         """How many of samples 1..i went out on /gyro/gimbal (the sensor model drops some)."""
@@ -433,7 +443,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             except (rclpy.exceptions.ParameterException, ParamsError) as exc:
                 fail(parser.prog, str(exc))
             # SIGINT/SIGTERM: publish no more, let the acknowledging subscribers catch up, exit 0
-            spin_until_done([node], node.finished.done, stop, on_stop=node.request_stop)
+            if not spin_until_done([node], node.finished.done, stop, on_stop=node.request_stop):
+                node.cut_short()
         except ExternalShutdownException:
             pass
         finally:

@@ -9,6 +9,14 @@ subscribers catch up), a second signal or the grace period ends the loop.
 A second signal within :data:`ECHO_S` of the first is the same Ctrl-C: under
 ``ros2 launch`` every node gets it twice, from the terminal (to the whole
 process group) and forwarded by launch.
+
+A signal to the whole process group (Ctrl-C in a terminal, ``ros2 launch``)
+stops the simulator and its acknowledging subscribers at the same moment, while
+up to ``ack_window`` samples are still on their way to them.  So a monitor or
+recorder does not stop at its signal: it winds down (:class:`WindDown`), taking
+samples while their source is still on the graph (it leaves once every
+acknowledger has them) and until nothing has come for :data:`QUIET_S`, within
+the grace period.
 """
 
 from __future__ import annotations
@@ -16,12 +24,15 @@ from __future__ import annotations
 import time
 from typing import Callable, Iterable, List, Optional
 
-__all__ = ["spin_until_done", "Stopping", "shutdown_rclpy", "teardown", "GRACE_S", "ECHO_S", "TEARDOWN_TIMEOUT_S"]
+__all__ = ["spin_until_done", "Stopping", "WindDown", "QUIET_S", "shutdown_rclpy", "teardown", "GRACE_S", "ECHO_S",
+           "TEARDOWN_TIMEOUT_S"]
 
 #: How long after the first signal the work may take to wind down, s.
 GRACE_S = 3.0
 #: Signals this soon after the first one are the same stop request, s.
 ECHO_S = 1.0
+#: After a stop signal, a subscriber goes on taking samples until nothing has come for this long, s.
+QUIET_S = 0.5
 
 
 class Stopping:
@@ -50,6 +61,31 @@ class Stopping:
                 return True
             self._seen = len(self._stop)
         return waited > self._grace_s
+class WindDown:
+    """When an acknowledging subscriber, told to stop, may go: poll :meth:`done` from its spin loop.
+
+    Done once no publisher of its samples is left on the graph (the simulator
+    finished: it leaves only when every acknowledger has acked its last sample,
+    or gave up on it) and nothing has arrived for ``quiet_s``.  A source that
+    runs on (only this node was stopped) keeps it until the grace period of its
+    :class:`Stopping` ends the loop.
+    """
+
+    def __init__(self, received: Callable[[], int], source_present: Callable[[], bool], quiet_s: float = QUIET_S):
+        """``received()``: messages taken so far; ``source_present()``: a publisher of them is on the graph."""
+        self._received = received
+        self._source_present = source_present
+        self._quiet_s = quiet_s
+        self._count: Optional[int] = None
+        self._since = 0.0
+
+    def done(self) -> bool:
+        now, count = time.monotonic(), self._received()
+        if count != self._count:
+            self._count, self._since = count, now
+        return now - self._since >= self._quiet_s and not self._source_present()
+
+
 #: How long destroying the nodes and shutting rclpy down may take before the process exits anyway, s.
 TEARDOWN_TIMEOUT_S = 10.0
 
