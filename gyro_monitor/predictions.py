@@ -9,7 +9,7 @@ output (``gyro_predict`` prints the same).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from gyro_sim.errors import ModelError
 from gyro_sim.model.stepper import esg_params
@@ -44,17 +44,20 @@ class Predictions:
 Predictor = Callable[..., Predictions]
 
 
-def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
+def predict(values: Mapping[str, Any], exact: bool = True,
+            cycles: Optional[Sequence[ExactCycle]] = None) -> Predictions:
     """First-order cycles (seed 000, eqs. 5.1/7.7), the full model's cycles and,
     on a polar base, the focus of section 8, from :mod:`gyro_sim.theory`.
 
     ``exact=False`` skips the (costly) return-map search: the identification
-    only needs the first-order cycle of the identified torques.
+    only needs the first-order cycle of the identified torques.  ``cycles``: the
+    full model's cycles of these values, already found (a campaign's batch,
+    :func:`gyro_sim.theory.exact.cycles_batch`), instead of searching here.
     """
     params = esg_params(values)
     errors: List[str] = []
     first: Tuple[FirstOrderCycle, ...] = ()
-    cycles: Optional[Tuple[ExactCycle, ...]] = None
+    found: Optional[Tuple[ExactCycle, ...]] = None if cycles is None else tuple(cycles)
     focus: Optional[PolarFocus] = None
     focus_exact: Optional[PolarFocus] = None
     try:
@@ -63,11 +66,11 @@ def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
         first = tuple(first_order.cycles(params))
     except Exception as exc:  # noqa: BLE001 - a monitor reports a broken theory, it does not die of it
         errors.append(f"first order: {type(exc).__name__}: {exc}")
-    if exact:
+    if exact and found is None:
         try:
             from gyro_sim.theory import exact as exact_theory
 
-            cycles = tuple(exact_theory.cycles(params))
+            found = tuple(exact_theory.cycles(params))
         except Exception as exc:  # noqa: BLE001
             errors.append(f"exact: {type(exc).__name__}: {exc}")
     if params.base == "polar":
@@ -82,4 +85,4 @@ def predict(values: Mapping[str, Any], exact: bool = True) -> Predictions:
                     pass  # torques too large for an equilibrium near the pole: none to compare with
         except Exception as exc:  # noqa: BLE001
             errors.append(f"polar focus: {type(exc).__name__}: {exc}")
-    return Predictions(first, cycles, focus, tuple(errors), focus_exact)
+    return Predictions(first, found, focus, tuple(errors), focus_exact)

@@ -155,3 +155,54 @@ def test_near_the_poles_no_nan_and_no_map():
     assert exact.return_map(curve1, math.cos(math.radians(3.0))) is None
     for c in exact.cycles(EsgParams(base="polar", m21=0.3, m22=0.1, mc1=0.05)):
         assert all(math.isfinite(v) for v in (c.mean_rho_deg, c.multiplier, c.period_tau))
+
+
+#: Sets of every kind the search meets: stable and unstable, pairs, body torques, a custom base,
+#: none, and torques that take part of the section off the map.
+VARIED = [EsgParams(latitude_deg=PHI, m21=0.1, m22=0.1), EsgParams(m21=0.1, m22=-0.1),
+          EsgParams(latitude_deg=20.0, m21=0.05, m22=0.12, m11=0.02, m12=-0.01),
+          EsgParams(base="equatorial", m21=0.1, m22=0.1, mc1=-0.1),
+          EsgParams(base="equatorial", m21=0.1, m22=-0.1, mc1=-0.1),
+          EsgParams(base="equatorial", m21=0.1, m22=0.1, mc1=0.1),
+          EsgParams(base="custom", base_rpy_deg=(20.0, -35.0, 50.0), m21=0.02, m22=0.02, mc1=-0.02, mc2=0.01),
+          EsgParams(base="polar", m21=0.3, m22=0.1, mc1=0.05), EsgParams(m21=0.0, m22=0.0)]
+
+
+@pytest.mark.parametrize("p", VARIED, ids=lambda p: f"{p.base}-m21={p.m21}-m22={p.m22}-mc1={p.mc1}")
+def test_every_cycle_is_a_fixed_point_of_scipys_return_map(p):
+    """The search integrates with section_map.turns; scipy's solve_ivp (return_map) is the
+    independent check: P(mu*) = mu* to the maps' accuracy, the same mean rho and period, and the
+    multiplier equal to scipy's central difference over the same step."""
+    found = exact.cycles(p)
+    for c in found:
+        mu_next, period, mean_rho_deg = exact.return_map(p, c.section_mu)
+        assert abs(mu_next - c.section_mu) < 1e-11
+        assert c.mean_rho_deg == pytest.approx(mean_rho_deg, abs=1e-9)
+        assert c.period_tau == pytest.approx(period, abs=1e-9)
+        d = min(1e-5, 0.5 * (1.0 - abs(c.section_mu)))
+        slope = (exact.return_map(p, c.section_mu + d)[0] - exact.return_map(p, c.section_mu - d)[0]) / (2 * d)
+        assert c.multiplier == pytest.approx(slope, abs=1e-6)
+        assert c.stable == (abs(c.multiplier) < 1.0)
+    # and none missed: every sign change of scipy's P(mu) - mu on a grid finer than the scan's holds one
+    mus = np.cos(np.radians(np.linspace(1.0, 179.0, 357)))[::-1]
+    g = [None if (o := exact.return_map(p, m)) is None else o[0] - m for m in mus]
+    changes = [(a, b) for a, b, ga, gb in zip(mus, mus[1:], g, g[1:])
+               if ga is not None and gb is not None and ga * gb < 0.0 and max(abs(ga), abs(gb)) > 1e-9]
+    for a, b in changes:
+        assert any(a <= c.section_mu <= b for c in found), (a, b, found)
+
+
+def test_a_batch_finds_what_each_set_finds_alone():
+    """cycles_batch integrates the sets of one base together, other bases apart; each set's
+    cycles are those it has searched alone.  Not bit for bit: a stage sum over more lanes may
+    round differently (a matrix product), so the turns differ by rounding and the multiplier,
+    a difference quotient over 2e-5, by ~1e-11."""
+    batch = exact.cycles_batch(VARIED + [EsgParams(latitude_deg=PHI, m21=0.11, m22=0.09)])
+    assert len(batch) == len(VARIED) + 1
+    for p, got in zip(VARIED, batch):
+        alone = exact.cycles(p)
+        assert not isinstance(got, BaseException) and len(got) == len(alone)
+        for a, b in zip(got, alone):
+            for field, tol in (("section_mu", 1e-12), ("mean_rho_deg", 1e-10), ("period_tau", 1e-11),
+                               ("multiplier", 1e-8)):
+                assert getattr(a, field) == pytest.approx(getattr(b, field), abs=tol), field

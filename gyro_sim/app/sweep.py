@@ -108,10 +108,12 @@ def _duration(s: float) -> str:
 def default_batch(mode: str, points: int, workers: int) -> int:
     """Points per task: one for simulations (seconds each, so Dask's few ms do not matter and a
     killed worker loses little); for theory, enough to keep Dask's per-task cost small while
-    every worker still gets at least eight tasks."""
+    every worker still gets at least eight tasks, and up to 64 points, whose exact-cycle searches
+    run as one vectorised integration (exact.cycles_batch: 10 ms a point from 64 on, against
+    26 ms in batches of 16, under load here)."""
     if mode != "theory":
         return 1
-    return max(1, min(16, points // max(1, 8 * workers)))
+    return max(1, min(64, points // max(1, 8 * workers)))
 
 
 def _task(points: List[Dict[str, Any]], mode: str, options: Dict[str, Any]) -> List[Dict[str, Any]]:

@@ -1,9 +1,8 @@
 """What one campaign point computes (pure: no DDS, no Dask).
 
 * :func:`evaluate_theory` -- the theory of a batch of parameter sets, the
-  ``predicted`` object ``gyro_predict --json`` prints, one per set.  It takes a
-  whole batch so that a vectorised exact-cycle search can replace the loop
-  without touching its callers.
+  ``predicted`` object ``gyro_predict --json`` prints, one per set, with the
+  exact-cycle search of the whole batch vectorised (:func:`gyro_sim.theory.exact.cycles_batch`).
 * :func:`run_headless` -- ``gyro_stack`` without DDS: the same stepper
   (:func:`gyro_sim.model.stepper.make_stepper`, seen through the same
   :class:`~gyro_sim.model.sensor.SensedStepper`) on the same sample grid, its
@@ -35,28 +34,50 @@ __all__ = ["evaluate_theory", "run_headless", "run_points", "flatten", "theory_s
 TheoryResult = Union[Dict[str, Any], BaseException]
 
 
-def _theory_one(values: Mapping[str, Any]) -> Dict[str, Any]:
+def _theory_one(values: Mapping[str, Any], cycles: Optional[Sequence[Any]] = None) -> Dict[str, Any]:
     """The ``predicted`` object for one full parameter set: the monitor's theory facade
-    (seed 000) or the gyrocompass theory (seed 002), what gyro_predict --json prints."""
+    (seed 000; ``cycles``: its exact cycles if already found) or the gyrocompass theory
+    (seed 002), what gyro_predict --json prints."""
     if values["model"] == "gyrocompass":
         from gyro_sim.theory import gyrocompass
 
         return dict(gyrocompass.prediction_dict(values))
     from gyro_monitor.predictions import predict
 
-    pred = predict(values)
+    pred = predict(values, cycles=cycles)
     if pred.errors:
         raise GyroSimError("; ".join(pred.errors))
     return pred.to_json()
 
 
+def _batch_cycles(batch: Sequence[Mapping[str, Any]]) -> Dict[int, Sequence[Any]]:
+    """The exact cycles of the batch's seed-000 points, found together (:func:`gyro_sim.theory.exact.cycles_batch`),
+    by position; a point whose search failed is left out (its own search then reports why)."""
+    from gyro_sim.model.stepper import esg_params
+    from gyro_sim.theory import exact
+
+    where, params = [], []
+    for i, values in enumerate(batch):
+        if values["model"] == "gyrocompass":
+            continue
+        try:
+            params.append(esg_params(values))
+        except Exception:  # noqa: BLE001 - reported by the point's own evaluation
+            continue
+        where.append(i)
+    return {i: res for i, res in zip(where, exact.cycles_batch(params)) if not isinstance(res, BaseException)}
+
+
 def evaluate_theory(batch: Sequence[Mapping[str, Any]]) -> List[TheoryResult]:
     """The theory of each parameter set in ``batch``: its ``predicted`` dict, or the exception
-    it raised (gyro_sim.theory.batch's vectorised search is meant to replace this loop)."""
+    it raised.  The full model's cycles of all seed-000 points are searched at once, one
+    vectorised integration per stage of the search (exact.cycles_batch: the cycles exact.cycles
+    finds for each alone)."""
+    found = _batch_cycles(batch)
     out: List[TheoryResult] = []
-    for values in batch:
+    for i, values in enumerate(batch):
         try:
-            out.append(_theory_one(values))
+            out.append(_theory_one(values, found.get(i)))
         except Exception as exc:  # noqa: BLE001 - a failing point is a result, not the campaign's end
             out.append(exc)
     return out

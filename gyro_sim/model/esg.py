@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Sequence, Tuple
+from typing import Any, Callable, Sequence, Tuple
 
 Vec3 = Tuple[float, float, float]
 Mat3 = Tuple[Vec3, Vec3, Vec3]
 
 __all__ = [
     "TORQUE_NAMES",
+    "spin_rate_array_fn",
     "EsgParams",
     "EsgRhs",
     "BASES",
@@ -306,3 +307,57 @@ def vector_rhs_numpy(params: EsgParams) -> Callable:
         return dk
 
     return rhs
+
+
+def _cross_matrix(v: Sequence[float]) -> Any:
+    """``[v]x``: ``_cross_matrix(v) @ k = v x k``."""
+    import numpy as _np
+
+    return _np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def spin_rate_array_fn(params: EsgParams, torques: Sequence[Any]) -> Callable[[Any], Any]:
+    """``w(k) = dk/dtau`` in zeta coordinates for arrays of vectors ``k`` of shape ``(..., 3, M)``.
+
+    The same equations as :meth:`gyro_sim.model.esg.EsgRhs.spin_rate_fn`
+    (seed 000 eqs. 2.1, 4.2 and 7.2), written for numpy arrays, real or
+    complex, with each torque of ``torques = (m11, m12, m21, m22, mc1, mc2)``
+    a scalar or an ``(M,)`` array: the monitor's fit runs many copies of the
+    state (the complex-step derivatives) through one call, the batched
+    exact-cycle search (:mod:`gyro_sim.theory.section_map`) many parameter sets.  Only analytic
+    operations are used, so that complex steps differentiate it exactly.
+    The body torques are skipped when both are zero (the simulator does the
+    same).
+    """
+    import numpy as _np
+
+    s = params.matrix
+    u, h = mat_vec(s, U_XI), mat_vec(s, params.h_xi)
+    h_col = _np.array(h)[:, None]
+    # One product gives h x k (rows 0-2), -u x k (rows 3-5) and c = h.k (row 6).
+    linear = _np.vstack([_cross_matrix(h), -_cross_matrix(u), _np.array(h)[None, :]])
+    m11, m12, m21, m22, mc1, mc2 = torques
+    m12x2, m22x2 = 2.0 * m12, 2.0 * m22
+    body = bool(_np.any(mc1 != 0.0) or _np.any(mc2 != 0.0))
+
+    def w(k: _np.ndarray) -> _np.ndarray:
+        g = linear @ k
+        c = g[..., 6, :]  # cos(gamma), seed eq. (4.1)
+        f1 = m11 - m12x2 * c  # seed eq. (4.2)
+        f2 = m21 - m22x2 * c
+        # k x (h x k) = h (k.k) - k (k.h): an identity, so the field stays tangent.
+        kk = (k * k).sum(axis=-2)
+        out = f1[..., None, :] * g[..., 0:3, :] + g[..., 3:6, :] + (f2 * kk)[..., None, :] * h_col \
+            - (f2 * c)[..., None, :] * k
+        if body:
+            # Body torques on the platform axes, seed eq. (7.2): x1 = (r, -k1 k2 / r,
+            # -k1 k3 / r), x2 = (0, k3 / r, -k2 / r), r = cos(alpha2).
+            k1, k2, k3 = k[..., 0, :], k[..., 1, :], k[..., 2, :]
+            r = _np.sqrt(k2 * k2 + k3 * k3)
+            q1, q2 = mc1 * k1 / r, mc2 / r
+            out[..., 0, :] += mc1 * r
+            out[..., 1, :] += q2 * k3 - q1 * k2
+            out[..., 2, :] -= q2 * k2 + q1 * k3
+        return out
+
+    return w

@@ -19,25 +19,47 @@ Near the poles sigma is undefined and the axis need not wind around
 Earth's axis at all; where ``sigma'`` would come within
 :data:`SIGMA_RATE_MIN` of zero, or the axis within :data:`SIN_RHO_MIN` of a
 pole, the map is reported as not existing.
+
+Two integrations of the same turn: :func:`return_map` uses scipy's
+``solve_ivp`` (DOP853), one turn at a time, the cycle search
+(:func:`cycles`, :func:`cycles_batch`) :func:`gyro_sim.theory.section_map.turns`,
+the same method and error control vectorised over lanes, so that each stage
+of the search (about a hundred scan points per parameter set, then the
+brackets, each root iterate, the multipliers' neighbours) is one numpy
+integration for every parameter set of a batch.  Their turns agree to
+about 1e-13 in mu, and every cycle found is checked against
+:func:`return_map` (test_exact.py).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from typing import Callable, Iterable, List, Optional, Sequence, Tuple
+from collections import defaultdict
+from typing import Callable, Dict, Hashable, Iterable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import minimize_scalar
 
-from gyro_sim.model.esg import EsgParams, EsgRhs, mat_t_vec, mat_vec
+from gyro_sim.model.esg import TORQUE_NAMES, EsgParams, EsgRhs, mat_t_vec, mat_vec
 
 from . import SECTION_SIGMA, ExactCycle, first_order, rho_deg_of_mu
+from .section_map import (
+    ATOL,
+    MAX_EVALUATIONS,
+    RTOL,
+    SCAN_ATOL,
+    SCAN_RTOL,
+    SIGMA_RATE_MIN,
+    SIN_RHO_MIN,
+    turns,
+)
 
 __all__ = [
     "return_map",
     "cycles",
+    "cycles_batch",
     "RTOL",
     "ATOL",
     "SCAN_RTOL",
@@ -47,24 +69,6 @@ __all__ = [
     "SCAN_RHO_DEG",
 ]
 
-#: solve_ivp tolerances (DOP853).  The map then agrees with an independent
-#: integration of the vector form in tau with event location to ~1e-12 in mu
-#: (test_exact.py).
-RTOL = 1e-12
-ATOL = 1e-13
-#: Looser tolerances for the scan, which only needs the sign of P(mu) - mu;
-#: every bracket is re-evaluated at RTOL before it is solved.
-SCAN_RTOL = 1e-9
-SCAN_ATOL = 1e-10
-#: The map exists only while sigma' <= -SIGMA_RATE_MIN along the whole turn
-#: (the generating solution has sigma' = -1) ...
-SIGMA_RATE_MIN = 0.1
-#: ... and the axis stays at least this far (sin rho) from the poles.  Body
-#: torques on an equatorial base, whose gimbal locks at the poles, can drive
-#: the axis into a pole in finite time with sigma' still near -1.
-SIN_RHO_MIN = 1e-3
-#: Right-hand-side evaluations allowed for one turn (a smooth turn takes ~400).
-MAX_EVALUATIONS = 20000
 #: Scan grid for fixed points: rho from 1 to 179 degrees in steps of 2.
 SCAN_RHO_DEG: Tuple[float, ...] = tuple(1.0 + 2.0 * i for i in range(90))
 
@@ -181,66 +185,186 @@ def _dip_brackets(params: EsgParams, mus: Sequence[float],
             yield float(res.x), mus[i + 1]
 
 
-def _cycle_at(params: EsgParams, mu: float) -> Optional[ExactCycle]:
-    orbit = _one_turn(params, mu)
-    d = min(_D_MU, 0.5 * (1.0 - abs(mu)))
-    up, down = _one_turn(params, mu + d), _one_turn(params, mu - d)
-    if orbit is None or up is None or down is None:
-        return None
-    multiplier = (up[0] - down[0]) / (2.0 * d)
-    return ExactCycle(
-        section_mu=mu,
-        section_rho_deg=rho_deg_of_mu(mu),
-        mean_rho_deg=math.degrees(orbit[2]),
-        period_tau=orbit[1],
-        multiplier=multiplier,
-    )
+#: Tolerances of the roots: Brent's (scipy's brentq) at these values.
+_XTOL, _RTOL_ROOT = 1e-14, 4.0 * np.finfo(float).eps
+_MAX_ROOT_ITERATIONS = 100
+
+Result = Union[Tuple[ExactCycle, ...], BaseException]
 
 
-@functools.lru_cache(maxsize=64)
-def _cycles(params: EsgParams) -> Tuple[ExactCycle, ...]:
-    # The grid, plus points around each first-order cycle: a pair of close
-    # cycles that first order predicts is bracketed even inside one grid cell.
+class _Lanes:
+    """Turns of many (point, mu) pairs of one base group: torques gathered per lane."""
+
+    def __init__(self, base: EsgParams, torques: np.ndarray):
+        self.base = base
+        self.torques = torques  # (points, 6)
+
+    def run(self, points: Sequence[int], mus: Sequence[float], rtol: float = RTOL,
+            atol: float = ATOL) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        idx = np.asarray(points, dtype=int)
+        mu = np.asarray(mus, dtype=float)
+        if not idx.size:
+            empty = np.zeros(0)
+            return empty, empty, empty, np.zeros(0, dtype=bool)
+        tq = self.torques[idx]
+        return turns(self.base, [tq[:, j] for j in range(tq.shape[1])], mu, rtol, atol)
+
+
+def _scan_grid(params: EsgParams) -> List[float]:
+    """The scan points: the grid, plus points around each first-order cycle (a pair of close
+    cycles that first order predicts is bracketed even inside one grid cell)."""
     grid = {math.cos(math.radians(r)) for r in SCAN_RHO_DEG}
     for c in first_order.cycles(params):
         for d in (-0.02, -0.005, 0.0, 0.005, 0.02):
             if abs(c.mu + d) < 1.0:
                 grid.add(c.mu + d)
-    mus = sorted(grid)
-    vals = [_g(params, m, SCAN_RTOL, SCAN_ATOL) for m in mus]
-    defined = [abs(v) for v in vals if v is not None]
-    if not defined or max(defined) < _G_NOISE:
-        return ()  # no map, or no torque: every cone closes and none is isolated
-    g = _g_strict(params)
-    roots: List[float] = []
-    for a, b in [*_brackets(mus, vals), *_dip_brackets(params, mus, vals)]:
-        try:
-            ga, gb = g(a), g(b)
-            if ga == 0.0:
-                root = a
-            elif gb == 0.0:
-                root = b
-            elif ga * gb > 0.0:
+    return sorted(grid)
+
+
+def _group_cycles(params: Sequence[EsgParams]) -> List[Result]:
+    """:func:`cycles_batch` of sets sharing one base."""
+    n = len(params)
+    lanes = _Lanes(params[0], np.array([[float(getattr(p, name)) for name in TORQUE_NAMES] for p in params]))
+    out: List[Result] = [()] * n
+    # 1. the scan, at exact's scan tolerance
+    grids = [_scan_grid(p) for p in params]
+    pts = [i for i, g in enumerate(grids) for _ in g]
+    mu_next, _, _, ok = lanes.run(pts, [m for g in grids for m in g], SCAN_RTOL, SCAN_ATOL)
+    g_all = [None if not good else float(m1 - m0) for m0, m1, good in
+             zip((m for g in grids for m in g), mu_next, ok)]
+    brackets: List[Tuple[int, float, float]] = []
+    start = 0
+    for i, grid in enumerate(grids):
+        vals = g_all[start:start + len(grid)]
+        start += len(grid)
+        defined = [abs(v) for v in vals if v is not None]
+        if not defined or max(defined) < _G_NOISE:
+            continue  # no map, or no torque: no isolated cycle
+        brackets += [(i, a, b) for a, b in _brackets(grid, vals)]
+        # a local dip of |g| between grid points may hide a pair of zeros (rare: searched one by one)
+        brackets += [(i, a, b) for a, b in _dip_brackets(params[i], grid, vals)]
+    # 2. the brackets' end points at full accuracy
+    roots: Dict[int, List[float]] = defaultdict(list)
+    if brackets:
+        who = [i for i, _, _ in brackets]
+        ends = lanes.run(who + who, [a for _, a, _ in brackets] + [b for _, _, b in brackets])
+        nb = len(brackets)
+        ga = np.where(ends[3][:nb], ends[0][:nb] - np.array([a for _, a, _ in brackets]), np.nan)
+        gb = np.where(ends[3][nb:], ends[0][nb:] - np.array([b for _, _, b in brackets]), np.nan)
+        found = np.full(nb, np.nan)
+        for j, (_, a, b) in enumerate(brackets):
+            if ga[j] == 0.0:
+                found[j] = a
+            elif gb[j] == 0.0:
+                found[j] = b
+        open_ = np.flatnonzero(np.isnan(found) & (ga * gb < 0.0))  # NaN (no map) compares False
+        found[open_] = _illinois(lanes, [brackets[j] for j in open_], ga[open_], gb[open_])
+        for j, (i, _, _) in enumerate(brackets):
+            root = found[j]
+            if not np.isnan(root) and all(abs(root - r) > 1e-9 for r in roots[i]):
+                roots[i].append(float(root))
+    # 3. the cycles: mean rho and period of the orbit, multiplier by a central difference
+    at = [(i, r) for i in sorted(roots) for r in sorted(roots[i])]
+    if at:
+        ds = [min(_D_MU, 0.5 * (1.0 - abs(r))) for _, r in at]
+        who = [i for i, _ in at]
+        mu_n, period, mean, ok = lanes.run(who * 3, [r for _, r in at] + [r + d for (_, r), d in zip(at, ds)]
+                                           + [r - d for (_, r), d in zip(at, ds)])
+        m = len(at)
+        per_point: Dict[int, List[ExactCycle]] = defaultdict(list)
+        for j, ((i, r), d) in enumerate(zip(at, ds)):
+            if not (ok[j] and ok[m + j] and ok[2 * m + j]):
                 continue
-            else:
-                root = brentq(g, a, b, xtol=1e-14, rtol=4.0 * np.finfo(float).eps)
-        except _NoReturn:
-            continue  # a bracket whose interior reaches the pole
-        if all(abs(root - r) > 1e-9 for r in roots):
-            roots.append(root)
-    found = (_cycle_at(params, r) for r in sorted(roots))
-    return tuple(c for c in found if c is not None)
+            per_point[i].append(ExactCycle(
+                section_mu=r, section_rho_deg=rho_deg_of_mu(r), mean_rho_deg=math.degrees(float(mean[j])),
+                period_tau=float(period[j]), multiplier=float((mu_n[m + j] - mu_n[2 * m + j]) / (2.0 * d))))
+        for i, found_cycles in per_point.items():
+            out[i] = tuple(found_cycles)
+    return out
+
+
+def _illinois(lanes: _Lanes, brackets: Sequence[Tuple[int, float, float]], ga: np.ndarray,
+              gb: np.ndarray) -> np.ndarray:
+    """Roots of ``g`` in each bracket ``(point, a, b)`` with ``g(a) g(b) < 0``, to Brent's tolerance
+    (:data:`_XTOL`, :data:`_RTOL_ROOT`); NaN where the map stops existing inside a bracket (skipped)."""
+    who = np.array([i for i, _, _ in brackets], dtype=int)
+    a = np.array([x for _, x, _ in brackets], dtype=float)
+    b = np.array([x for _, _, x in brackets], dtype=float)
+    fa, fb = ga.astype(float).copy(), gb.astype(float).copy()
+    root = np.full(a.size, np.nan)
+    live = np.ones(a.size, dtype=bool)
+    for _ in range(_MAX_ROOT_ITERATIONS):
+        idx = np.flatnonzero(live)
+        if not idx.size:
+            break
+        converged = np.abs(b[idx] - a[idx]) <= 2.0 * (_XTOL + _RTOL_ROOT * np.abs(b[idx]))
+        root[idx[converged]] = b[idx[converged]]  # the last iterate
+        live[idx[converged]] = False
+        idx = idx[~converged]
+        if not idx.size:
+            break
+        c = b[idx] - fb[idx] * (b[idx] - a[idx]) / (fb[idx] - fa[idx])
+        lo, hi = np.minimum(a[idx], b[idx]), np.maximum(a[idx], b[idx])
+        c = np.where((c > lo) & (c < hi), c, 0.5 * (a[idx] + b[idx]))  # false position left the bracket
+        mu_next, _, _, ok = lanes.run(who[idx], c)
+        fc = mu_next - c
+        lost = ~ok
+        live[idx[lost]] = False
+        hit = ok & (fc == 0.0)
+        root[idx[hit]] = c[hit]
+        live[idx[hit]] = False
+        step = ok & ~hit
+        j = idx[step]
+        c, fc = c[step], fc[step]
+        same = fc * fb[j] > 0.0
+        # a new point on b's side: b moves, and a's value is halved (Illinois), so a moves next
+        fa[j[same]] *= 0.5
+        a[j[~same]], fa[j[~same]] = b[j[~same]], fb[j[~same]]
+        b[j], fb[j] = c, fc
+    root[live] = b[live]  # out of iterations: the last iterate
+    return root
+
+
+def cycles_batch(params: Sequence[EsgParams]) -> List[Result]:
+    """:func:`cycles` of each parameter set of ``params``, as a tuple, or the exception its search raised.
+
+    The sets are searched together: sets sharing a base, latitude and base orientation share
+    each stage's one vectorised integration (:func:`gyro_sim.theory.section_map.turns`); a
+    campaign's batch of 64 costs about a tenth of searching them one by one.
+    """
+    out: List[Result] = [()] * len(params)
+    groups: Dict[Hashable, List[int]] = defaultdict(list)
+    for i, p in enumerate(params):
+        groups[(p.base, tuple(p.base_rpy_deg), p.latitude_deg)].append(i)
+    for members in groups.values():
+        try:
+            results = _group_cycles([params[i] for i in members])
+        except Exception as exc:  # noqa: BLE001 - a group that breaks is each point's result
+            results = [exc] * len(members)
+        for i, r in zip(members, results):
+            out[i] = r
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _cycles(params: EsgParams) -> Tuple[ExactCycle, ...]:
+    (found,) = cycles_batch([params])
+    if isinstance(found, BaseException):
+        raise found
+    return found
 
 
 def cycles(params: EsgParams) -> List[ExactCycle]:
     """Every fixed point of the return map in (-1, 1), ascending in mu.
 
     ``P(mu) - mu`` is scanned on :data:`SCAN_RHO_DEG` and around each
-    first-order cycle; sign changes are bracketed and solved with Brent's
-    method, and local dips of ``|P(mu) - mu|`` are searched for a hidden
+    first-order cycle; sign changes are bracketed and solved to Brent's
+    tolerance (by the Illinois variant of false position, which keeps the
+    bracket), and local dips of ``|P(mu) - mu|`` are searched for a hidden
     pair of zeros.  The multiplier is ``P'(mu*)`` by a central difference;
     ``|P'| < 1`` is stable.  Cycles where the map does not exist (near the
-    poles) are not reported.  Results are cached per parameter set.
+    poles) are not reported.  Results are cached per parameter set.  The turns
+    are :func:`gyro_sim.theory.section_map.turns` (:func:`cycles_batch` searches many sets at once).
     """
     try:
         hash(params)

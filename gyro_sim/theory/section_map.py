@@ -1,0 +1,178 @@
+"""One turn of the full model's return map on the section, for many lanes at once.
+
+The return map of :mod:`gyro_sim.theory.exact` takes sigma, the phase of the
+spin axis around Earth's axis, as the clock: from seed 000 (2.4) and (2.1),
+``dmu/dsigma = mu'/sigma'``, ``dtau/dsigma = 1/sigma'`` and
+``d(int rho dtau)/dsigma = rho/sigma'``, integrated from ``sigma = 0`` to
+``-2 pi`` (:mod:`gyro_sim.theory.exact` for the derivation).  :func:`turns`
+integrates that for an array of lanes, each with its own start and torques
+(one base, latitude and orientation for all), in numpy:
+
+* DOP853 with the error control of scipy's ``solve_ivp``, lane by lane: the
+  tableau of :mod:`gyro_sim.model.dop853_tableau`, the error norm of Hairer,
+  Norsett & Wanner's ``dop853`` over ``atol + rtol |y|``, their initial step
+  (*Solving ODEs I*, II.4) and step-size rule, with scipy's constants (safety
+  0.9, factors 0.2 to 10), each lane with its own step;
+* a lane stops where the map does not exist (the constants below).
+
+So one call serves a whole stage of the cycle search (every scan point of
+every parameter set of a campaign's batch); one lane costs about what
+scipy's ``solve_ivp`` costs, a thousand lanes hardly more than ten.
+The turns agree with ``exact.return_map``'s (``solve_ivp``) to about 1e-13
+in mu (test_exact.py).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence, Tuple
+
+import numpy as np
+
+from gyro_sim.model import dop853_tableau as T
+from gyro_sim.model.esg import EsgParams, spin_rate_array_fn
+
+from . import SECTION_SIGMA
+
+__all__ = ["turns", "RTOL", "ATOL", "SCAN_RTOL", "SCAN_ATOL", "SIGMA_RATE_MIN", "SIN_RHO_MIN", "MAX_EVALUATIONS"]
+
+#: Tolerances of a turn.  The map then agrees with an independent
+#: integration of the vector form in tau with event location to ~1e-12 in mu
+#: (test_exact.py).
+RTOL = 1e-12
+ATOL = 1e-13
+#: Looser tolerances for the scan, which only needs the sign of P(mu) - mu;
+#: every bracket is re-evaluated at RTOL before it is solved.
+SCAN_RTOL = 1e-9
+SCAN_ATOL = 1e-10
+#: The map exists only while sigma' <= -SIGMA_RATE_MIN along the whole turn
+#: (the generating solution has sigma' = -1) ...
+SIGMA_RATE_MIN = 0.1
+#: ... and the axis stays at least this far (sin rho) from the poles.  Body
+#: torques on an equatorial base, whose gimbal locks at the poles, can drive
+#: the axis into a pole in finite time with sigma' still near -1.
+SIN_RHO_MIN = 1e-3
+#: Right-hand-side evaluations allowed for one turn (a smooth turn takes ~400).
+MAX_EVALUATIONS = 20000
+
+_NS = T.N_STAGES
+_A = [np.asarray(T.A[i][:i], dtype=float) for i in range(_NS)]
+_B = np.asarray(T.B, dtype=float)
+_C = np.asarray(T.C[:_NS], dtype=float)
+_E5 = np.asarray(T.E5, dtype=float)
+_E3 = np.asarray(T.E3, dtype=float)
+# scipy's RungeKutta step-size constants, and DOP853's error exponent -1 / (7 + 1)
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+_EXPONENT = -1.0 / 8.0
+_TURN = 2.0 * math.pi
+
+
+def _sigma_rates(base: EsgParams, torques: Sequence[np.ndarray]):
+    """``f(sigma, y) -> (rates, bad)`` of exact's sigma-clocked form for lanes of ``y = (mu, tau, int rho)``,
+    shape ``(3, L)``, each lane with its own torques (``(L,)`` arrays) and sigma."""
+    s = np.asarray(base.matrix)
+    w = spin_rate_array_fn(base, torques)
+
+    def f(sigma: np.ndarray, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        mu = y[0]
+        r = np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
+        bad = ~(r >= SIN_RHO_MIN)
+        cs, ss = np.cos(sigma), np.sin(sigma)
+        wx = s.T @ w(s @ np.stack([r * cs, r * ss, mu]))
+        sigma_rate = (cs * wx[1] - ss * wx[0]) / np.where(bad, 1.0, r)  # seed (2.4), second line
+        bad |= ~(sigma_rate <= -SIGMA_RATE_MIN)  # NaN too
+        dtau = 1.0 / np.where(bad, -1.0, sigma_rate)
+        return np.stack([wx[2] * dtau, dtau, np.arctan2(r, mu) * dtau]), bad
+
+    return f
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt((x * x).sum(axis=0) / x.shape[0])
+
+
+def turns(base: EsgParams, torques: Sequence[np.ndarray], mu0: np.ndarray, rtol: float = RTOL,
+          atol: float = ATOL) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One turn of the return map for each lane: ``(mu_next, period_tau, mean_rho_rad, ok)``.
+
+    ``base``: the base, latitude and orientation all lanes share (its torques are ignored);
+    ``torques``: ``(m11, m12, m21, m22, mc1, mc2)``, each an ``(L,)`` array; ``mu0``: the start on
+    the section.  ``ok`` False where the map does not exist: ``|mu| >= 1``, or the lane comes
+    within ``SIN_RHO_MIN`` of a pole or has ``sigma' > -SIGMA_RATE_MIN`` at any evaluation, needs
+    more than ``MAX_EVALUATIONS`` of them, or a step below the spacing of floats.
+    """
+    mu0 = np.asarray(mu0, dtype=float)
+    n = mu0.size
+    torques = [np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in torques]
+    t_end = SECTION_SIGMA - _TURN
+    t = np.full(n, SECTION_SIGMA)
+    y = np.stack([mu0, np.zeros(n), np.zeros(n)])
+    ok = (mu0 > -1.0) & (mu0 < 1.0)
+    done = np.zeros(n, dtype=bool)
+    h_abs = np.zeros(n)
+    rejected = np.zeros(n, dtype=bool)
+    nfev = np.zeros(n, dtype=int)
+    fy = np.zeros_like(y)
+    with np.errstate(all="ignore"):
+        lanes = np.flatnonzero(ok)
+        if lanes.size:
+            f = _sigma_rates(base, [v[lanes] for v in torques])
+            y_a, t_a = y[:, lanes], t[lanes]
+            f0, bad0 = f(t_a, y_a)
+            # the initial step (Hairer, Norsett & Wanner II.4, as solve_ivp chooses it), backwards in sigma
+            scale = atol + np.abs(y_a) * rtol
+            d0, d1 = _rms(y_a / scale), _rms(f0 / scale)
+            h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.where(d1 > 0.0, d1, 1.0))
+            h0 = np.minimum(h0, _TURN)
+            f1, bad1 = f(t_a - h0, y_a - h0 * f0)
+            d2 = _rms((f1 - f0) / scale) / h0
+            tiny = (d1 <= 1e-15) & (d2 <= 1e-15)
+            h1 = np.where(tiny, np.maximum(1e-6, h0 * 1e-3), (0.01 / np.maximum(d1, d2)) ** (1.0 / 8.0))
+            h_abs[lanes] = np.minimum(np.minimum(100.0 * h0, h1), _TURN)
+            fy[:, lanes] = f0
+            nfev[lanes] = 2
+            ok[lanes[bad0 | bad1]] = False
+        current = None
+        while True:
+            lanes = np.flatnonzero(ok & ~done)
+            if not lanes.size:
+                break
+            if current is None or current.size != lanes.size or np.any(current != lanes):
+                f = _sigma_rates(base, [v[lanes] for v in torques])
+                current = lanes
+            t_a, y_a, h = t[lanes], y[:, lanes], h_abs[lanes]
+            too_small = h < 10.0 * np.abs(np.nextafter(t_a, -np.inf) - t_a)
+            t_new = np.maximum(t_a - h, t_end)
+            hs = t_new - t_a  # negative: sigma decreases
+            k = np.empty((_NS + 1,) + y_a.shape)
+            kf = k.reshape(_NS + 1, -1)  # a view: each stage sum is one matrix-vector product
+            k[0] = fy[:, lanes]
+            bad = np.zeros(lanes.size, dtype=bool)
+            for i in range(1, _NS):
+                k[i], b = f(t_a + _C[i] * hs, y_a + hs * (_A[i] @ kf[:i]).reshape(y_a.shape))
+                bad |= b
+            y_new = y_a + hs * (_B @ kf[:_NS]).reshape(y_a.shape)
+            k[_NS], b = f(t_new, y_new)
+            bad |= b
+            nfev[lanes] += _NS
+            scale = atol + np.maximum(np.abs(y_a), np.abs(y_new)) * rtol
+            e5 = (_E5 @ kf).reshape(y_a.shape) / scale
+            e3 = (_E3 @ kf).reshape(y_a.shape) / scale
+            e5n, e3n = (e5 * e5).sum(axis=0), (e3 * e3).sum(axis=0)
+            zero = (e5n == 0.0) & (e3n == 0.0)
+            err = np.where(zero, 0.0, np.abs(hs) * e5n / np.sqrt((e5n + 0.01 * e3n) * 3.0))
+            accept = err < 1.0
+            grow = np.where(err == 0.0, _MAX_FACTOR, np.minimum(_MAX_FACTOR, _SAFETY * err ** _EXPONENT))
+            grow = np.where(rejected[lanes], np.minimum(1.0, grow), grow)
+            shrink = np.maximum(_MIN_FACTOR, _SAFETY * err ** _EXPONENT)
+            acc = lanes[accept]
+            t[acc], y[:, acc], fy[:, acc] = t_new[accept], y_new[:, accept], k[_NS][:, accept]
+            h_abs[lanes] = np.abs(hs) * np.where(accept, grow, shrink)
+            rejected[lanes] = ~accept
+            done[acc] = t[acc] <= t_end
+            ok[lanes[bad | too_small | (nfev[lanes] > MAX_EVALUATIONS)]] = False
+    mu_next, period, rho_int = y
+    ok &= (mu_next > -1.0) & (mu_next < 1.0) & (period > 0.0) & np.isfinite(y).all(axis=0)
+    with np.errstate(all="ignore"):
+        mean = np.where(ok, rho_int / np.where(ok, period, 1.0), np.nan)
+    return mu_next, period, mean, ok
