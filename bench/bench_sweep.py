@@ -11,14 +11,18 @@
   result (cluster start-up reported apart).  Scaling efficiency = rate(2) / (2 rate(1)).
 * Dask's overhead per point: (1-worker wall - bare wall) / points; and the cost of
   a task that does nothing, from 500 of them on one worker.
-* Peak memory: ``gyro_sweep`` itself (a subprocess, local cluster of 2) on a
-  theory campaign of ``--memory-points`` points, read from ``getrusage``'s
-  ``RUSAGE_CHILDREN`` (the largest process among gyro_sweep and its workers).
-  The points are seed 002's gyrocompass theory (0.04 s each here), so that
-  10,000 of them fit in minutes: the client's memory grows with the number of
-  points and the size of their rows, not with the per-point compute.
+* The exact-cycle search per point: ``exact.cycles`` one set at a time (a batch
+  of one, the cache cleared) against ``exact.cycles_batch`` over batches of 64,
+  the same sets, in the same run.
+* The map: ``gyro_sweep`` itself (a subprocess, local cluster of 2 workers) on
+  the issue's ``theory`` map, ``--map-points`` (m21, m22) points on the polar base
+  at 55.8 deg (m21, m22 from 0.02 to 0.2: cycles, none, and the map's edge),
+  wall time from the command's start to its end, and its peak memory, read from
+  ``getrusage``'s ``RUSAGE_CHILDREN`` (the largest process among gyro_sweep and
+  its workers).
 
-Theory points: polar base, latitude 55.8 deg, m21 and m22 on a grid around 0.1.
+Theory points: polar base, latitude 55.8 deg, m21 and m22 on a grid around 0.1
+(256 by default: a task batches up to 64 of them).
 Sim points: the same base at 36 samples per revolution, at most 30 revolutions,
 rho0 = 45 deg: each runs until the verdict settles (CONVERGED after ~20 revolutions).
 """
@@ -107,10 +111,31 @@ def on_dask(camp: Any, workers: int) -> Dict[str, float]:
         cluster.close()
 
 
+def search(n: int) -> Dict[str, float]:
+    """ms per point of the exact-cycle search, alone and in batches of 64, over the same n sets."""
+    from gyro_sim.model.esg import EsgParams
+    from gyro_sim.theory import exact
+
+    side = max(1, int(round(n ** 0.5)))
+    sets = [EsgParams(m21=0.02 + 0.18 * i / max(1, side - 1), m22=0.02 + 0.18 * j / max(1, n // side - 1))
+            for i in range(side) for j in range(max(1, n // side))]
+    exact.cycles_batch(sets[:2])  # warm
+    t0 = time.perf_counter()
+    for p in sets:
+        exact._cycles.cache_clear()
+        exact.cycles(p)
+    alone = (time.perf_counter() - t0) / len(sets)
+    t0 = time.perf_counter()
+    for i in range(0, len(sets), 64):
+        exact.cycles_batch(sets[i:i + 64])
+    batched = (time.perf_counter() - t0) / len(sets)
+    return {"sets": len(sets), "alone_ms": alone * 1e3, "batch_ms": batched * 1e3}
+
+
 def memory(points: int) -> Dict[str, float]:
-    doc = {"base": {"scenario": "gyrocompass_equator_17h"}, "mode": "theory",
-           "axes": {"alpha0_deg": {"linspace": [-179.0, 179.0, 100]},
-                    "beta0_deg": {"linspace": [-60.0, 60.0, max(1, points // 100)]}}}
+    side = max(1, int(round(points ** 0.5)))
+    doc = {"base": {"scenario": "moscow_stable"}, "mode": "theory",
+           "axes": {"m21": {"linspace": [0.02, 0.2, side]}, "m22": {"linspace": [0.02, 0.2, max(1, points // side)]}}}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mem.yaml"
         path.write_text(yaml.safe_dump(doc))
@@ -130,9 +155,10 @@ def memory(points: int) -> Dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--theory", type=int, default=16, help="theory points (default 16)")
+    ap.add_argument("--theory", type=int, default=256, help="theory points (default 256)")
     ap.add_argument("--sim", type=int, default=6, help="sim points (default 6)")
-    ap.add_argument("--memory-points", type=int, default=10000, help="points of the memory run (default 10000)")
+    ap.add_argument("--search-sets", type=int, default=128, help="sets of the search timing (default 128)")
+    ap.add_argument("--map-points", type=int, default=10000, help="points of the map run (default 10000; 0: none)")
     ap.add_argument("--json", action="store_true", help="JSON rows instead of the table")
     args = ap.parse_args()
     rows: List[Dict[str, Any]] = []
@@ -147,7 +173,8 @@ def main() -> None:
         rows.append({"case": mode, "points": n, "bare_pts_s": n / wall_bare, "dask1_pts_s": r1, "dask2_pts_s": r2,
                      "efficiency": r2 / (2 * r1), "overhead_ms_per_point": (one["wall"] - wall_bare) / n * 1e3,
                      "startup_s": two["startup"], "batch": one["batch"], "noop_task_ms": one.get("noop_ms")})
-    mem = memory(args.memory_points) if args.memory_points else None
+    found = search(args.search_sets) if args.search_sets else None
+    mem = memory(args.map_points) if args.map_points else None
     if args.json:  # run_all.py's rows: benchmark, case, value, unit, note
         units = {"bare_pts_s": "points/s bare", "dask1_pts_s": "points/s 1 worker",
                  "dask2_pts_s": "points/s 2 workers", "efficiency": "scaling efficiency",
@@ -155,9 +182,14 @@ def main() -> None:
                  "startup_s": "s cluster start-up"}
         out = [{"benchmark": "sweep", "case": f"{r['case']} ({r['points']} points)", "value": r[k], "unit": u,
                 "note": ""} for r in rows for k, u in units.items() if r.get(k) is not None]
+        if found:
+            out += [{"benchmark": "sweep", "case": f"exact-cycle search ({found['sets']} sets)", "value": found[k],
+                     "unit": u, "note": ""} for k, u in (("alone_ms", "ms/point alone"),
+                                                         ("batch_ms", "ms/point in batches of 64"))]
         if mem:
-            out.append({"benchmark": "sweep", "case": f"memory ({mem['points']} theory points)",
-                        "value": mem["peak_mib"], "unit": "MiB peak RSS", "note": "gyrocompass theory points"})
+            out += [{"benchmark": "sweep", "case": f"map ({mem['points']} theory points, 2 workers)",
+                     "value": mem[k], "unit": u, "note": "polar base, (m21, m22)"}
+                    for k, u in (("wall", "s wall"), ("peak_mib", "MiB peak RSS"))]
         print(json.dumps(out))
         return
     print(f"{'case':<8} {'points':>6} {'bare pts/s':>10} {'1 worker':>9} {'2 workers':>9} {'efficiency':>10} "
@@ -166,8 +198,11 @@ def main() -> None:
         print(f"{r['case']:<8} {r['points']:>6} {r['bare_pts_s']:>10.3f} {r['dask1_pts_s']:>9.3f} "
               f"{r['dask2_pts_s']:>9.3f} {r['efficiency']:>9.0%} {r['overhead_ms_per_point']:>9.1f} ms "
               f"{r['noop_task_ms']:>7.2f} ms {r['startup_s']:>7.1f} s")
+    if found:
+        print(f"exact-cycle search, {found['sets']} sets: {found['alone_ms']:.1f} ms a set alone, "
+              f"{found['batch_ms']:.1f} ms a set in batches of 64 ({found['alone_ms'] / found['batch_ms']:.1f}x)")
     if mem:
-        print(f"memory: gyro_sweep, theory, {mem['points']} points ({mem['ok']} ok) in {mem['wall']:.0f} s: "
+        print(f"map: gyro_sweep, theory, {mem['points']} points ({mem['ok']} ok), 2 workers, in {mem['wall']:.0f} s: "
               f"peak RSS {mem['peak_mib']:.0f} MiB (largest process), results.parquet {mem['parquet_mib']:.1f} MiB, "
               f"journal {mem['journal_mib']:.1f} MiB")
 

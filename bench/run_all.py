@@ -35,7 +35,8 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_live.py": (["--json"], ["--json", "--quick"], "json"),
     "bench_scale.py": (["--json"], ["--json", "--revolutions", "100", "1000", "3000"], "json"),
     "bench_data_only.py": ([], ["--revolutions", "20", "100"], "table"),
-    "bench_sweep.py": (["--json"], ["--json", "--theory", "4", "--sim", "2", "--memory-points", "1000"], "json"),
+    "bench_sweep.py": (["--json"], ["--json", "--theory", "16", "--sim", "2", "--search-sets", "16",
+                                    "--map-points", "400"], "json"),
 }
 TIMEOUT_S = 1200
 #: run only when named with --only: bench_soak.py starts CPU hogs of its own and takes minutes

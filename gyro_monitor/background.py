@@ -43,19 +43,26 @@ class InlineFitter:
 
         self._fitter = CycleFitter(values, options)
         self._latest: Any = None
+        #: samples added, and how many had been at the last refit (the fitter's own count stops
+        #: growing once its window is full, and a fit skips the samples near gimbal lock)
+        self._added = 0
+        self._fitted_at = -1
 
     def add(self, tau: float, alpha1: float, alpha2: float) -> None:
         self._fitter.add(tau, alpha1, alpha2)
+        self._added += 1
 
     def request(self) -> None:
         self._latest = self._fitter.refit()
+        self._fitted_at = self._added
 
     def latest(self) -> Any:
         return self._latest
 
     def final(self, timeout_s: float = 60.0) -> Any:
-        if self._latest is None or self._latest.samples_used != self._fitter.samples:
-            self._latest = self._fitter.refit()
+        """The fit of every sample added: the last refit's if none came since, else a new one."""
+        if self._latest is None or self._fitted_at != self._added:
+            self.request()
         return self._latest
 
     def reset(self, values: Optional[Mapping[str, Any]] = None) -> None:
@@ -63,6 +70,7 @@ class InlineFitter:
             self._fitter.set_nominal(values)
         self._fitter.reset()
         self._latest = None
+        self._fitted_at = -1
 
     def close(self) -> None:
         pass

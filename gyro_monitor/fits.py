@@ -1,6 +1,5 @@
-"""Data-only fits of the monitor (pure numpy): section returns, drift torques, the polar spiral.
+"""Data-only fits of the monitor (pure numpy): drift torques, the polar spiral.
 
-* :func:`fit_return_map`: ``mu_{n+1} - mu* = q (mu_n - mu*)`` on the section values;
 * :func:`identify_drift_rows` / :class:`LeastSquares`: the per-revolution change of mu
   against the first-order rate f(mu) (seed 000, eqs. 5.1/7.7), linear in the torques;
 * :func:`fit_spiral`: near the pole, ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``
@@ -15,91 +14,11 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from gyro_sim.theory import FirstOrderCycle, rho_deg_of_mu
+from gyro_sim.theory import FirstOrderCycle
 
-__all__ = ["ReturnMapFit", "fit_return_map", "identify_drift_rows", "Identification", "LeastSquares", "SpiralFit",
-           "fit_spiral", "FLAT_MU"]
+__all__ = ["identify_drift_rows", "Identification", "LeastSquares", "SpiralFit", "fit_spiral"]
 
 TWO_PI = 2.0 * math.pi
-#: Below this spread of the section values the return map is flat noise:
-#: keep the last multiplier instead of fitting one to rounding errors.
-FLAT_MU = 1e-9
-
-
-@dataclass(frozen=True)
-class ReturnMapFit:
-    """Data-only cycle: ``mu_{n+1} - mu* = q (mu_n - mu*)`` on the section."""
-
-    multiplier: float
-    section_mu: Optional[float]
-    #: the revolution means extrapolated with the same q
-    mean_rho_deg: Optional[float]
-    returns: int
-
-    @property
-    def section_rho_deg(self) -> Optional[float]:
-        return rho_deg_of_mu(self.section_mu)
-
-    def to_json(self) -> Dict[str, Any]:
-        return {"multiplier": self.multiplier, "section_mu": self.section_mu,
-                "section_rho_deg": self.section_rho_deg, "mean_rho_deg": self.mean_rho_deg,
-                "stable": abs(self.multiplier) < 1.0, "returns": self.returns}
-
-
-def fit_return_map(mu: Sequence[float], starts: Sequence[float] = (), means: Sequence[float] = (),
-                   prev_multiplier: Optional[float] = None) -> Optional[ReturnMapFit]:
-    """Data-only cycle from a chain of consecutive section values ``mu``.
-
-    With 3 returns, least squares ``mu_{n+1} - mu* = q (mu_n - mu*)``.  With
-    4 or more, a curvature term ``+ c (mu_n - mu*)^2`` joins it: far from the
-    cycle the return map is visibly curved (moscow_stable from 60 deg: the
-    local slope grows from 0.63 to 0.77 over the first ten revolutions), and
-    the straight fit then puts the cycle 0.7 deg short after 6 revolutions
-    where the curved one is within 0.1 deg.  ``q`` is the map's slope at the
-    fixed point either way.
-
-    The revolution means (``means[j]`` of the revolution that starts at
-    section value ``starts[j]``) are extrapolated to the cycle the same way:
-    a fit of mean against start value with the same degree, evaluated at mu*.
-    For a straight map this is ``rbar_{n+1} - rbar* = q (rbar_n - rbar*)``.
-
-    None with fewer than 4 values.  Once the chain has settled below
-    :data:`FLAT_MU` the slope is rounding noise: the previous multiplier is
-    kept and the cycle is the chain's end.
-    """
-    if len(mu) < 4:
-        return None
-    returns = len(mu) - 1
-    centre = float(mu[-1])  # polynomial in the offset from the newest value: well conditioned
-    x = np.asarray(mu[:-1], dtype=float) - centre
-    y = np.asarray(mu[1:], dtype=float) - centre
-    if np.ptp(x) < FLAT_MU:
-        q = prev_multiplier if prev_multiplier is not None else 0.0
-        return ReturnMapFit(q, centre, float(means[-1]) if len(means) else None, returns)
-    star: Optional[float] = None
-    q = math.nan
-    for degree in ((2, 1) if len(x) >= 4 else (1,)):
-        coef = np.polyfit(x, y, degree)
-        fixed = coef.copy()
-        fixed[-2] -= 1.0  # P(u) - u = 0
-        roots = np.roots(fixed)
-        roots = roots[np.abs(roots.imag) < 1e-12].real
-        if len(roots) == 0:
-            continue
-        u = float(roots[np.argmin(np.abs(roots))])  # the fixed point the chain is heading for
-        q = float(np.polyval(np.polyder(coef), u))
-        star = centre + u
-        break
-    if star is None:
-        return ReturnMapFit(float(np.polyfit(x, y, 1)[0]), None, None, returns)
-    mean_star: Optional[float] = None
-    if len(means) >= degree + 1:
-        st = np.asarray(starts, dtype=float) - centre
-        r = np.asarray(means, dtype=float)
-        mean_star = float(r[-1]) if np.ptp(st) < FLAT_MU else float(np.polyval(np.polyfit(st, r, degree), u))
-    if not -1.0 <= star <= 1.0:
-        star = None
-    return ReturnMapFit(q, star, mean_star, returns)
 
 
 def _drift_basis(mu: float, latitude_deg: float, base: str) -> Optional[List[float]]:

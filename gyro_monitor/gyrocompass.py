@@ -59,9 +59,13 @@ class GyrocompassEstimator:
     """Estimator (``gyro_monitor.verdict.Estimator``) for ``model: gyrocompass``."""
 
     def __init__(self, values: Mapping[str, Any], options: Mapping[str, Any]):
+        self.set_options(options)
+        self._configure(values)
+
+    def _configure(self, values: Mapping[str, Any]) -> None:
+        """The compass's parameters, their theory, and a fresh run (counters from zero)."""
         self.values = dict(values)
         self.params = compass_params(self.values)
-        self.set_options(options)
         self._dt_ns = sample_period_s(self.values) * 1e9
         #: the theory for the configured start (``gyro_predict --json``'s gyrocompass part)
         self.predicted: Dict[str, Any] = prediction_dict(self.values)
@@ -90,7 +94,7 @@ class GyrocompassEstimator:
         merged = dict(self.values)
         merged.update(values)
         if merged != self.values:
-            self.__init__(merged, self.options)  # type: ignore[misc]
+            self._configure(merged)
 
     # -- the run's state ----------------------------------------------------
     def _new_run(self) -> None:

@@ -129,8 +129,8 @@ def test_interval_calibration_over_seeds():
 
 
 def test_clean_moscow_stable_is_as_good_as_the_exact_section_fit():
-    """Noise-free: the section-crossing fit (gyro_monitor.fits.fit_return_map in EsgEstimator)
-    was 1.4e-5 off in q and 5.3e-6 deg off in the mean after these 20 revolutions; this one
+    """Noise-free: the section-crossing fit this prediction replaced (a linear return map fitted
+    to the section values) was 1.4e-5 off in q and 5.3e-6 deg off in the mean after these 20 revolutions; this one
     was 4e-7 and 3e-7 deg."""
     values = scenario("moscow_stable")
     truth = exact_cycle(values)

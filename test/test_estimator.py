@@ -20,7 +20,7 @@ from support import scenario
 
 from gyro_monitor.esg import EsgEstimator
 from gyro_monitor.estimators import make_estimator
-from gyro_monitor.fits import fit_return_map, fit_spiral
+from gyro_monitor.fits import fit_spiral
 from gyro_monitor.interp import cubic_integral, cubic_root, cubic_value
 from gyro_monitor.verdict import ERROR, OK, WARN
 from gyro_sim.model.esg import k_from_rho_sigma, vector_rhs_numpy
@@ -50,25 +50,6 @@ def test_cubic_pieces_are_exact_for_cubics_on_uneven_points():
     assert cubic_value(x, y, 1.4) == pytest.approx(p(1.4), rel=1e-13)
     q = np.poly1d([1.0, 0.0, 0.0, -1.5])  # root 1.5^(1/3) = 1.1447 between x[1] and x[2]
     assert cubic_root(x, q(x)) == pytest.approx(1.5 ** (1 / 3), abs=1e-13)
-
-
-def test_return_map_fit_recovers_a_known_map():
-    # straight map: any three returns determine q and mu*
-    mu = [0.5]
-    for _ in range(3):
-        mu.append(0.78 + 0.7 * (mu[-1] - 0.78))
-    fit = fit_return_map(mu)
-    assert fit.multiplier == pytest.approx(0.7, abs=1e-12)
-    assert fit.section_mu == pytest.approx(0.78, abs=1e-12)
-    # curved map P(u) = 0.7 u + 2 u^2 about mu* = 0.78: the slope at the fixed point is q
-    mu = [0.6]
-    for _ in range(6):
-        u = mu[-1] - 0.78
-        mu.append(0.78 + 0.7 * u + 2.0 * u * u)
-    fit = fit_return_map(mu)
-    assert fit.multiplier == pytest.approx(0.7, abs=1e-9)
-    assert fit.section_mu == pytest.approx(0.78, abs=1e-12)
-    assert fit_return_map(mu[:3]) is None  # fewer than 3 returns
 
 
 def test_spiral_fit_recovers_eq_8_2():
