@@ -4,7 +4,7 @@
     .venv/bin/python bench/bench_sweep.py [--theory N] [--sim N] [--memory-points N] [--json]
 
 * ``bare``: the points through :func:`gyro_sim.campaign.evaluate.run_points` in
-  this process, one after another: no Dask.
+  this process, batch after batch (the batches of the 1-worker run): no Dask.
 * ``dask, 1 worker`` / ``2 workers``: the same points as gyro_sweep submits them
   (``gyro_sim.app.sweep._task``, its default batch size) to a LocalCluster of
   single-threaded worker processes, timed from the first submission to the last
@@ -33,6 +33,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
 import resource
 import subprocess
 import sys
@@ -43,6 +44,10 @@ from typing import Any, Dict, List
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+# One BLAS thread, as in Dask's workers (their nanny sets these to 1): the bare loop must not
+# get both cores from a threaded matrix product where a worker gets one.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import yaml  # noqa: E402
 
@@ -67,9 +72,12 @@ def campaign(mode: str, n: int) -> Any:
 
 
 def bare(camp: Any) -> float:
+    """The points in this process, in the batches a 1-worker cluster's tasks get (a theory batch
+    searches its exact cycles together, so the batch size matters apart from Dask)."""
     points = [_point_dict(p) for p in camp.points]
+    size = default_batch(camp.mode, len(points), 1)
     t0 = time.perf_counter()
-    rows = run_points(points, camp.mode, camp.monitor)
+    rows = [r for i in range(0, len(points), size) for r in run_points(points[i:i + size], camp.mode, camp.monitor)]
     wall = time.perf_counter() - t0
     assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["error"]]
     return wall
@@ -163,6 +171,8 @@ def main() -> None:
     args = ap.parse_args()
     rows: List[Dict[str, Any]] = []
     for mode, n in (("theory", args.theory), ("sim", args.sim)):
+        if n <= 0:
+            continue
         camp = campaign(mode, n)
         n = len(camp.points)
         bare(dataclasses.replace(camp, points=camp.points[:1]))  # warm, as the workers will be

@@ -60,3 +60,38 @@ FIG1_UNSTABLE_RHO_DEG = 141.8
 #: Fig. 2's zeros |mu|: curve 3 has unstable -0.801 and stable -0.180; curve 4 unstable 0.180, stable 0.801
 FIG2_OUTER_MU = 0.801
 FIG2_INNER_MU = 0.180
+
+
+def vector_rhs_floats(params):
+    """The vector form on the sphere in Earth coordinates (gyro_sim.model.esg.vector_rhs_numpy's
+    equations: ``dk/dtau = -u x k + m_drift + m_body``, no gimbal angles, no charts) in plain
+    floats: the tests' reference integrations call it a million times, where numpy's per-call
+    cost on three-vectors made it the slowest part of the quick tier."""
+    import math
+
+    from gyro_sim.model.esg import U_XI, mat_t_vec
+
+    ux, uy, uz = U_XI
+    hx, hy, hz = params.h_xi
+    ex, ey, ez = mat_t_vec(params.matrix, (1.0, 0.0, 0.0))
+    m11, m12, m21, m22, mc1, mc2 = (params.m11, params.m12, params.m21, params.m22, params.mc1, params.mc2)
+    body = bool(mc1 or mc2)
+
+    def rhs(_tau, k):
+        kx, ky, kz = float(k[0]), float(k[1]), float(k[2])
+        c = hx * kx + hy * ky + hz * kz
+        ax, ay, az = hy * kz - hz * ky, hz * kx - hx * kz, hx * ky - hy * kx  # h x k
+        f1, f2 = m11 - 2.0 * m12 * c, m21 - 2.0 * m22 * c
+        dx = f1 * ax + f2 * (ky * az - kz * ay) - (uy * kz - uz * ky)
+        dy = f1 * ay + f2 * (kz * ax - kx * az) - (uz * kx - ux * kz)
+        dz = f1 * az + f2 * (kx * ay - ky * ax) - (ux * ky - uy * kx)
+        if body:
+            bx, by, bz = ky * ez - kz * ey, kz * ex - kx * ez, kx * ey - ky * ex  # k x e1
+            n = math.sqrt(bx * bx + by * by + bz * bz)
+            bx, by, bz = bx / n, by / n, bz / n  # x2
+            dx += mc1 * (by * kz - bz * ky) + mc2 * bx
+            dy += mc1 * (bz * kx - bx * kz) + mc2 * by
+            dz += mc1 * (bx * ky - by * kx) + mc2 * bz
+        return [dx, dy, dz]
+
+    return rhs

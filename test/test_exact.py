@@ -183,8 +183,8 @@ def test_every_cycle_is_a_fixed_point_of_scipys_return_map(p):
         slope = (exact.return_map(p, c.section_mu + d)[0] - exact.return_map(p, c.section_mu - d)[0]) / (2 * d)
         assert c.multiplier == pytest.approx(slope, abs=1e-6)
         assert c.stable == (abs(c.multiplier) < 1.0)
-    # and none missed: every sign change of scipy's P(mu) - mu on a grid finer than the scan's holds one
-    mus = np.cos(np.radians(np.linspace(1.0, 179.0, 357)))[::-1]
+    # and none missed: every sign change of scipy's P(mu) - mu on a 1 deg grid (the scan's is 2) holds one
+    mus = np.cos(np.radians(np.linspace(1.0, 179.0, 179)))[::-1]
     g = [None if (o := exact.return_map(p, m)) is None else o[0] - m for m in mus]
     changes = [(a, b) for a, b, ga, gb in zip(mus, mus[1:], g, g[1:])
                if ga is not None and gb is not None and ga * gb < 0.0 and max(abs(ga), abs(gb)) > 1e-9]

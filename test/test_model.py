@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from reference import vector_rhs_floats
 from scipy.integrate import solve_ivp
 
 from gyro_sim.model.esg import (
@@ -45,10 +46,11 @@ class ReferenceTooSlow(Exception):
 
 def run_vector(params: EsgParams, rho0_deg: float, sigma0_deg: float, revolutions: int, spr: int = 360,
                rtol: float = 1e-13, max_rhs: int = 2_000_000):
-    """The same grid from the vector form (numpy, scipy DOP853 at a tight tolerance)."""
+    """The same grid from the vector form (scipy DOP853 at a tight tolerance; its right-hand side
+    in plain floats, test_vector_form_in_floats_is_numpys)."""
     k0 = np.array(k_from_rho_sigma(math.radians(rho0_deg), math.radians(sigma0_deg)))
     taus = np.arange(1, revolutions * spr + 1) * TWO_PI / spr
-    rhs, calls = vector_rhs_numpy(params), [0]
+    rhs, calls = vector_rhs_floats(params), [0]
 
     def counted(t, k):
         calls[0] += 1
@@ -72,6 +74,18 @@ CASES = [
     (EsgParams(base="custom", base_rpy_deg=(-70.0, 45.0, 160.0), latitude_deg=-33.9, m12=0.02, m21=-0.05,
                m22=0.08, mc2=0.04), 100.0),
 ]
+
+
+@pytest.mark.parametrize("index", range(len(CASES)))
+def test_vector_form_in_floats_is_numpys(index, rng):
+    """The reference's right-hand side (test/reference.py, floats) is vector_rhs_numpy's, to rounding."""
+    params = CASES[index][0]
+    floats, numpy_form = vector_rhs_floats(params), vector_rhs_numpy(params)
+    gen = np.random.default_rng(rng.seed_value)
+    for _ in range(200):
+        k = gen.normal(size=3)
+        k /= np.linalg.norm(k)
+        assert np.max(np.abs(np.array(floats(0.0, k)) - numpy_form(0.0, k))) < 1e-15
 
 
 @functools.lru_cache(maxsize=None)
