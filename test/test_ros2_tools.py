@@ -286,8 +286,16 @@ def test_ros2_node_list_and_ctrl_c_of_ros2_launch(tools, tmp_path):
     dt_s = sample_period_s(values)
     launch = _launch(tools, tmp_path, "revolutions:=0", f"real_time_factor:={RATE_HZ * dt_s}")
     poll(lambda: "first sample after" in tools.log(launch), TOOL_TIMEOUT_S, "the simulator's first sample")
-    nodes = _nodes(tools)
-    assert {"/gyro_sim", "/gyro_monitor", "/gyro_record"} <= set(nodes), nodes
+    # `ros2 node list` is a new participant, its --spin-time a guess at discovery: under load it
+    # missed two nodes once (CI rehearsal under two hogs; the next announcement is DDS's 3 s later),
+    # so ask again until the graph it sees holds all three, as a user would
+    seen: set = set()
+
+    def all_three() -> bool:
+        seen.update(_nodes(tools))
+        return {"/gyro_sim", "/gyro_monitor", "/gyro_record"} <= seen
+
+    poll(all_three, TOOL_TIMEOUT_S, "ros2 node list to show /gyro_sim, /gyro_monitor and /gyro_record")
     assert tools.interrupt(launch, 60) == 0, tools.log(launch)[-4000:]
     log = tools.log(launch)
     (done,) = re.findall(r"done: (\d+) samples", log)
