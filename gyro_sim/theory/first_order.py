@@ -18,8 +18,9 @@ Limit cycles are the zeros of f in (-1, 1) (6.1); ``df/dmu < 0`` is stable
 
 from __future__ import annotations
 
+import functools
 import math
-from typing import List, Optional, Union, overload
+from typing import List, Optional, Tuple, Union, overload
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
@@ -179,7 +180,8 @@ def _scale(params: EsgParams) -> float:
 
 
 def cycles(params: EsgParams, points: Optional[int] = None) -> List[FirstOrderCycle]:
-    """Every zero of f in (-1, 1), ascending in mu, with its slope (6.1), (6.4).
+    """Every zero of f in (-1, 1), ascending in mu, with its slope (6.1), (6.4); cached per
+    parameter set (the exact search and the predictions both ask for a set's cycles).
 
     Zeros are bracketed by sign changes on a grid uniform in rho and found by
     Brent's method; a zero where f only touches the axis (a double root, the
@@ -189,13 +191,21 @@ def cycles(params: EsgParams, points: Optional[int] = None) -> List[FirstOrderCy
     non-conservative torques) every cone is neutral and there is no isolated
     cycle: the list is empty.
     """
+    try:
+        return list(_cycles(params, points))
+    except TypeError:  # unhashable parameters (e.g. base_rpy_deg given as a list): not cached
+        return list(_cycles.__wrapped__(params, points))
+
+
+@functools.lru_cache(maxsize=256)
+def _cycles(params: EsgParams, points: Optional[int]) -> Tuple[FirstOrderCycle, ...]:
     if points is None:
         points = GRID_POINTS if closed_form_applies(params) else 361
     tol = 1e-12 * max(_scale(params), 1e-300)
     mus = _rho_grid_mu(points)[::-1]  # ascending
     vals = np.asarray(f(params, mus), dtype=float)
     if not np.any(np.abs(vals) > tol):
-        return []
+        return ()
     fn = lambda m: float(f(params, m))  # noqa: E731
     roots: List[float] = []
     tangents: List[float] = []
@@ -226,7 +236,7 @@ def cycles(params: EsgParams, points: Optional[int] = None) -> List[FirstOrderCy
             continue
         out.append(_cycle(params, m, slope(params, m)))
     out.extend(_cycle(params, t, 0.0) for t in tangents)
-    return sorted(out, key=lambda c: c.mu)
+    return tuple(sorted(out, key=lambda c: c.mu))
 
 
 def _cycle(params: EsgParams, mu: float, s: float) -> FirstOrderCycle:
