@@ -122,7 +122,11 @@ def on_dask(camp: Any, workers: int) -> Dict[str, float]:
 def search(n: int) -> Dict[str, float]:
     """ms per point of the exact-cycle search, alone and in batches of 64, over the same n sets."""
     from gyro_sim.model.esg import EsgParams
-    from gyro_sim.theory import exact
+    from gyro_sim.theory import exact, first_order
+
+    def cold() -> None:  # both searches cache per set; each timing starts without either cache
+        exact._cycles.cache_clear()
+        first_order._cycles.cache_clear()
 
     side = max(1, int(round(n ** 0.5)))
     sets = [EsgParams(m21=0.02 + 0.18 * i / max(1, side - 1), m22=0.02 + 0.18 * j / max(1, n // side - 1))
@@ -130,9 +134,10 @@ def search(n: int) -> Dict[str, float]:
     exact.cycles_batch(sets[:2])  # warm
     t0 = time.perf_counter()
     for p in sets:
-        exact._cycles.cache_clear()
+        cold()
         exact.cycles(p)
     alone = (time.perf_counter() - t0) / len(sets)
+    cold()
     t0 = time.perf_counter()
     for i in range(0, len(sets), 64):
         exact.cycles_batch(sets[i:i + 64])

@@ -11,11 +11,15 @@ small module.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, Optional, Sequence, overload
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple, TypeVar, overload
 
-__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA", "predictions_json", "rho_deg_of_mu"]
+__all__ = ["FirstOrderCycle", "ExactCycle", "PolarFocus", "SECTION_SIGMA", "cached_per_parameter_set",
+           "predictions_json", "rho_deg_of_mu"]
+
+_T = TypeVar("_T")
 
 #: The Poincare section used throughout: the half-plane sigma = 0 of the
 #: Earth frame (k2 = 0, k1 > 0), crossed with sigma decreasing.
@@ -36,6 +40,29 @@ def rho_deg_of_mu(mu: Optional[float]) -> Optional[float]:
     if mu is None:
         return None
     return math.degrees(math.acos(max(-1.0, min(1.0, mu))))
+
+
+def cached_per_parameter_set(maxsize: int) -> Callable[[Callable[..., Tuple[_T, ...]]], Callable[..., Tuple[_T, ...]]]:
+    """An LRU cache for a cycle search keyed by its parameter set (the exact search, the
+    predictions and the campaign all ask for a set's cycles). A set that cannot be hashed (e.g.
+    ``base_rpy_deg`` given as a list) is computed uncached. The result is a tuple, so that no
+    caller can change what the cache holds; ``cache_clear`` empties it (for benchmarks)."""
+
+    def decorate(search: Callable[..., Tuple[_T, ...]]) -> Callable[..., Tuple[_T, ...]]:
+        cached = functools.lru_cache(maxsize=maxsize)(search)
+
+        @functools.wraps(search)
+        def call(params: Any, *args: Any) -> Tuple[_T, ...]:
+            try:
+                hash(params)
+            except TypeError:
+                return search(params, *args)
+            return cached(params, *args)
+
+        call.cache_clear = cached.cache_clear  # type: ignore[attr-defined]
+        return call
+
+    return decorate
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,6 @@ about 1e-13 in mu, and every cycle found is checked against
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import defaultdict
 from typing import Callable, Dict, Hashable, Iterable, List, Optional, Sequence, Tuple, Union
@@ -44,7 +43,7 @@ from scipy.optimize import minimize_scalar
 
 from gyro_sim.model.esg import TORQUE_NAMES, EsgParams, EsgRhs, mat_t_vec, mat_vec
 
-from . import SECTION_SIGMA, ExactCycle, first_order, rho_deg_of_mu
+from . import SECTION_SIGMA, ExactCycle, cached_per_parameter_set, first_order, rho_deg_of_mu
 from .section_map import (
     ATOL,
     MAX_EVALUATIONS,
@@ -346,7 +345,7 @@ def cycles_batch(params: Sequence[EsgParams]) -> List[Result]:
     return out
 
 
-@functools.lru_cache(maxsize=64)
+@cached_per_parameter_set(maxsize=64)
 def _cycles(params: EsgParams) -> Tuple[ExactCycle, ...]:
     (found,) = cycles_batch([params])
     if isinstance(found, BaseException):
@@ -366,8 +365,4 @@ def cycles(params: EsgParams) -> List[ExactCycle]:
     poles) are not reported.  Results are cached per parameter set.  The turns
     are :func:`gyro_sim.theory.section_map.turns` (:func:`cycles_batch` searches many sets at once).
     """
-    try:
-        hash(params)
-    except TypeError:  # e.g. base_rpy_deg given as a list
-        return list(_cycles.__wrapped__(params))
     return list(_cycles(params))

@@ -18,7 +18,6 @@ Limit cycles are the zeros of f in (-1, 1) (6.1); ``df/dmu < 0`` is stable
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import List, Optional, Tuple, Union, overload
 
@@ -27,7 +26,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from gyro_sim.model.esg import U_XI, EsgParams, EsgRhs, k_from_rho_sigma, mat_vec
 
-from . import FirstOrderCycle, rho_deg_of_mu
+from . import FirstOrderCycle, cached_per_parameter_set, rho_deg_of_mu
 
 __all__ = [
     "f",
@@ -191,13 +190,10 @@ def cycles(params: EsgParams, points: Optional[int] = None) -> List[FirstOrderCy
     non-conservative torques) every cone is neutral and there is no isolated
     cycle: the list is empty.
     """
-    try:
-        return list(_cycles(params, points))
-    except TypeError:  # unhashable parameters (e.g. base_rpy_deg given as a list): not cached
-        return list(_cycles.__wrapped__(params, points))
+    return list(_cycles(params, points))
 
 
-@functools.lru_cache(maxsize=256)
+@cached_per_parameter_set(maxsize=256)
 def _cycles(params: EsgParams, points: Optional[int]) -> Tuple[FirstOrderCycle, ...]:
     if points is None:
         points = GRID_POINTS if closed_form_applies(params) else 361
