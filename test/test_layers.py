@@ -1,22 +1,30 @@
 """The layers, checked from the source's imports (an AST scan, no import is executed).
 
-* **pure**: everything under ``gyro_sim/`` and ``gyro_monitor/`` outside
-  ``gyro_sim/ros/`` and ``gyro_sim/app/`` (models, theory, estimators, the bag
-  library, the parameter and topic tables).  It imports no rclpy, no rosidl and
-  no message package, and nothing of the two layers above.
-* **ros**: ``gyro_sim/ros/``, the thin adapters (nodes, flow control, in-process
-  hand-over, spinning, rclpy internals).  It imports no front end.
-* **app**: ``gyro_sim/app/``, the front ends.  They sit on top and may import
-  anything.
+The house, from the ground up (:data:`LAYERS`); a module may import its own
+group and any layer below it, never one above, and no two groups of one layer
+import each other:
 
-And no import circle between modules, lazy imports included.
+0. **foundation**: ``gyro_sim.errors`` (the one exception root), ``gyro_sim.stamps``,
+   ``gyro_sim.topics`` (the topic table), ``gyro_sim.resources`` (installed files),
+   and the package faces;
+1. **model**: ``gyro_sim.model``, the equations, the sensor and the integrator;
+2. **params**: ``gyro_sim.params``, the parameter set a params file resolves to;
+3. **theory**: ``gyro_sim.theory``, first-order and exact cycles, the gyrocompass equilibria;
+4. **estimation**: ``gyro_monitor``, the monitor's estimators, fed plain numbers;
+5. **recording**, **campaign** and **cli**: the bag library, Dask campaigns, and the
+   argument parsing the nodes and front ends share;
+6. **ros**: ``gyro_sim.ros``, the thin rclpy adapters;
+7. **app**: ``gyro_sim.app``, the front ends.
+
+Below ``ros`` nothing imports rclpy, rosidl or a message package.  And no import
+circle between modules, lazy imports included.
 """
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
-from typing import Dict, List, Set, Tuple
+from typing import Dict, List, Optional, Set, Tuple
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("gyro_sim", "gyro_monitor")
@@ -25,7 +33,44 @@ ROS_ROOTS = {"rclpy", "rosidl_runtime_py", "rosidl_parser", "rmw", "rcl_interfac
              "rosgraph_msgs", "ament_index_python", "launch", "launch_ros"}
 #: ament_index_python only *finds* installed files (share/): the bag library reads .msg files through it
 PURE_MAY_USE = {"ament_index_python"}
-RANK = {"pure": 0, "ros": 1, "app": 2}
+
+#: the layers, lowest first: each a list of groups, each group the module prefixes it holds
+LAYERS: List[Tuple[str, Dict[str, Tuple[str, ...]]]] = [
+    ("foundation", {"foundation": ("gyro_sim.errors", "gyro_sim.stamps", "gyro_sim.topics",
+                                   "gyro_sim.resources", "gyro_sim")}),
+    ("model", {"model": ("gyro_sim.model",)}),
+    ("params", {"params": ("gyro_sim.params",)}),
+    ("theory", {"theory": ("gyro_sim.theory",)}),
+    ("estimation", {"estimation": ("gyro_monitor",)}),
+    ("recording and campaign", {"recording": ("gyro_sim.recording",), "campaign": ("gyro_sim.campaign",),
+                                "cli": ("gyro_sim.cli",)}),
+    ("ros", {"ros": ("gyro_sim.ros",)}),
+    ("app", {"app": ("gyro_sim.app",)}),
+]
+#: the first layer whose modules may talk ROS
+ROS_FROM = "ros"
+
+
+def _place(module: str) -> Optional[Tuple[int, str]]:
+    """(rank of the layer, group) of ``module``: the group with the longest prefix that holds it."""
+    best: Optional[Tuple[int, int, str]] = None
+    for rank, (_layer_name, groups) in enumerate(LAYERS):
+        for group, prefixes in groups.items():
+            for prefix in prefixes:
+                if module == prefix or (module.startswith(prefix + ".") and prefix != "gyro_sim"):
+                    if best is None or len(prefix) > best[0]:
+                        best = (len(prefix), rank, group)
+    return None if best is None else (best[1], best[2])
+
+
+def _rank(module: str) -> int:
+    place = _place(module)
+    assert place is not None, f"{module} is in no layer of LAYERS (test_layers.py): place it there"
+    return place[0]
+
+
+def _layer(module: str) -> str:
+    return LAYERS[_rank(module)][0]
 
 
 def _module_name(path: Path) -> str:
@@ -34,14 +79,6 @@ def _module_name(path: Path) -> str:
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
-
-
-def _layer(module: str) -> str:
-    if module.startswith("gyro_sim.ros"):
-        return "ros"
-    if module.startswith("gyro_sim.app"):
-        return "app"
-    return "pure"
 
 
 def _sources() -> Dict[str, Path]:
@@ -74,38 +111,67 @@ def _imports(path: Path, module: str) -> List[Tuple[str, int]]:
     return found
 
 
+def _own_module(name: str, sources: Dict[str, Path], exclude: str = "") -> Optional[str]:
+    """The longest prefix of an imported ``name`` that is one of our modules (other than ``exclude``)."""
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        candidate = ".".join(parts[:i])
+        if candidate in sources and candidate != exclude:
+            return candidate
+    return None
+
+
 def _is_ros(name: str) -> bool:
     root = name.split(".")[0]
     return root in ROS_ROOTS or root.endswith("_msgs") or root.endswith("_interfaces")
 
 
-def test_there_are_modules_in_every_layer():
-    layers = {_layer(m) for m in _sources()}
-    assert layers == {"pure", "ros", "app"}
+def test_every_module_has_a_layer_and_every_layer_modules():
+    sources = _sources()
+    unplaced = [m for m in sources if _place(m) is None]
+    assert not unplaced, "modules in no layer of LAYERS: " + ", ".join(unplaced)
+    empty = [name for rank, (name, _) in enumerate(LAYERS) if not any(_rank(m) == rank for m in sources)]
+    assert not empty, f"layers with no module: {empty}"
 
 
-def test_pure_modules_import_no_ros_and_no_upper_layer():
+def test_the_layers_are_in_order():
+    """The order the docs state (docs/architecture.md): model < theory < estimation < recording
+    and campaign < ros < app, with the top-level modules placed in it."""
+    order = [_rank(m) for m in ("gyro_sim.errors", "gyro_sim.stamps", "gyro_sim.topics", "gyro_sim.resources")]
+    assert set(order) == {0}
+    chain = ["gyro_sim.model.esg", "gyro_sim.params", "gyro_sim.theory.exact", "gyro_monitor",
+             "gyro_sim.recording.writer", "gyro_sim.ros.sim_node", "gyro_sim.app.stack"]
+    ranks = [_rank(m) for m in chain]
+    assert ranks == sorted(ranks) and len(set(ranks)) == len(ranks), list(zip(chain, ranks))
+    assert _rank("gyro_sim.campaign.spec") == _rank("gyro_sim.recording.writer") == _rank("gyro_sim.cli")
+
+
+def test_no_module_imports_up_or_across():
+    sources = _sources()
+    bad = []
+    for module, path in sources.items():
+        rank, group = _place(module)
+        for name, line in _imports(path, module):
+            target = _own_module(name, sources, exclude=module)
+            if target is None:
+                continue
+            t_rank, t_group = _place(target)
+            if t_rank > rank or (t_rank == rank and t_group != group):
+                bad.append(f"{path.relative_to(REPO)}:{line} ({LAYERS[rank][0]}/{group}) imports {target} "
+                           f"({LAYERS[t_rank][0]}/{t_group})")
+    assert not bad, "imports that point up or across a layer:\n" + "\n".join(bad)
+
+
+def test_below_ros_nothing_imports_ros():
+    ros_rank = [name for name, _ in LAYERS].index(ROS_FROM)
     bad = []
     for module, path in _sources().items():
-        if _layer(module) != "pure":
+        if _rank(module) >= ros_rank:
             continue
         for name, line in _imports(path, module):
-            root = name.split(".")[0]
-            if _is_ros(name) and root not in PURE_MAY_USE:
+            if _is_ros(name) and name.split(".")[0] not in PURE_MAY_USE:
                 bad.append(f"{path.relative_to(REPO)}:{line} imports {name}")
-            elif root in PACKAGES and _layer(name) != "pure":
-                bad.append(f"{path.relative_to(REPO)}:{line} imports {name} ({_layer(name)} layer)")
-    assert not bad, "pure modules reaching up:\n" + "\n".join(bad)
-
-
-def test_imports_point_down():
-    bad = []
-    for module, path in _sources().items():
-        here = RANK[_layer(module)]
-        for name, line in _imports(path, module):
-            if name.split(".")[0] in PACKAGES and RANK[_layer(name)] > here:
-                bad.append(f"{path.relative_to(REPO)}:{line} ({_layer(module)}) imports {name} ({_layer(name)})")
-    assert not bad, "\n".join(bad)
+    assert not bad, "modules below the ros layer importing ROS:\n" + "\n".join(bad)
 
 
 def test_only_front_ends_import_both_packages_ros_and_app_layers():
@@ -122,16 +188,8 @@ def test_no_import_circle():
     sources = _sources()
     graph: Dict[str, Set[str]] = {}
     for module, path in sources.items():
-        deps = set()
-        for name, _ in _imports(path, module):
-            # the longest prefix that is one of our modules
-            parts = name.split(".")
-            for i in range(len(parts), 0, -1):
-                candidate = ".".join(parts[:i])
-                if candidate in sources and candidate != module:
-                    deps.add(candidate)
-                    break
-        graph[module] = deps
+        graph[module] = {t for t in (_own_module(n, sources, exclude=module) for n, _ in _imports(path, module))
+                         if t is not None}
     # a package's __init__ re-exporting its modules is not a circle through them
     for module in graph:
         graph[module] = {d for d in graph[module] if not module.startswith(d + ".")}
@@ -162,3 +220,12 @@ def test_the_scan_sees_an_upward_import(tmp_path):
     names = [n for n, _ in _imports(src, "gyro_sim.model.probe")]
     assert "rclpy.node" in names and "gyro_sim.model.sibling" in names
     assert _is_ros("sensor_msgs.msg") and _is_ros("rclpy") and not _is_ros("numpy")
+
+
+def test_the_order_refuses_up_and_across():
+    """The placement itself: an estimator importing a node, or the bag library a campaign, is refused."""
+    assert _rank("gyro_monitor.anything") < _rank("gyro_sim.ros.anything")
+    assert _place("gyro_sim.recording.x")[0] == _place("gyro_sim.campaign.y")[0]
+    assert _place("gyro_sim.recording.x")[1] != _place("gyro_sim.campaign.y")[1]
+    assert _place("gyro_sim.errors") == (0, "foundation") and _place("gyro_sim.model") == (1, "model")
+    assert _place("elsewhere") is None
