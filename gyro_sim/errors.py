@@ -3,7 +3,7 @@
 from pathlib import Path
 from typing import Type, Union
 
-__all__ = ["GyroSimError", "ParamsError", "BagError", "ModelError", "read_text"]
+__all__ = ["GyroSimError", "ParamsError", "BagError", "ModelError", "RigDataError", "read_text"]
 
 
 class GyroSimError(Exception):
@@ -20,6 +20,10 @@ class ModelError(GyroSimError):
 
 class BagError(GyroSimError):
     """A bag is missing, truncated, corrupt, or cannot be written."""
+
+
+class RigDataError(GyroSimError, ValueError):
+    """A rig's data (a CSV log, another driver's bag) cannot be read as gimbal angles."""
 
 
 def read_text(path: Union[str, Path], error: Type[GyroSimError], missing: str) -> str:

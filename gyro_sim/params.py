@@ -19,6 +19,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import yaml
 
 from .errors import ParamsError, read_text
+from .model.esg import TORQUE_NAMES
 from .model.integrator import DEFAULT_MAX_STEP
 from .topics import MAX_ACK_WINDOW
 
@@ -73,13 +74,15 @@ class ParamSpec:
     read_only: bool = False
     #: which models read it ("esg", "gyrocompass"); empty means all
     models: Tuple[str, ...] = ()
-    #: array length for list-valued parameters
+    #: array length for number-array parameters (a list default with length 0 is a string array)
     length: int = 0
 
     @property
     def kind(self) -> str:
         if self.length:
             return "double[]"
+        if isinstance(self.default, (list, tuple)):
+            return "string[]"
         if isinstance(self.default, bool):
             return "bool"
         if isinstance(self.default, int):
@@ -100,6 +103,8 @@ class ParamSpec:
                 if reason:
                     return reason
             return None
+        if kind == "string[]":
+            return _check_names(self, value)
         if kind == "string":
             if not isinstance(value, str):
                 return f"{self.name} must be a string, got {type(value).__name__} {value!r}"
@@ -118,6 +123,8 @@ class ParamSpec:
             return float(value)
         if self.kind == "double[]":
             return [float(v) for v in value]
+        if self.kind == "string[]":
+            return list(value)
         return value
 
     def range_text(self) -> str:
@@ -132,6 +139,19 @@ class ParamSpec:
 
 def _fmt(x: float) -> str:
     return f"{x:g}"
+
+
+def _check_names(spec: ParamSpec, value: Any) -> Optional[str]:
+    """A string array: every item a string, one of ``choices`` where there are choices, none twice."""
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        return f"{spec.name} must be a list of names, got {value!r}"
+    for v in value:
+        if spec.choices and v not in spec.choices:
+            return f"{spec.name}: {v!r} is not one of {', '.join(spec.choices)}"
+    twice = sorted({v for v in value if list(value).count(v) > 1})
+    if twice:
+        return f"{spec.name} names {', '.join(twice)} more than once"
+    return None
 
 
 def _check_number(spec: ParamSpec, value: Any, kind: type) -> Optional[str]:
@@ -172,6 +192,10 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               -_T, _T, models=("esg",)),
     ParamSpec("mc1", 0.0, "body torque about platform axis x1 (seed eq. 7.2), dimensionless", -_T, _T, models=("esg",)),
     ParamSpec("mc2", 0.0, "body torque about platform axis x2 (seed eq. 7.2), dimensionless", -_T, _T, models=("esg",)),
+    ParamSpec("unknown_torques", [], "rig data: torques the instrument does not know; their values in the same "
+              "file are not nominal values (an instrument read from it lists them as unknown, at 0); each of "
+              "m11 m12 m21 m22 mc1 mc2 at most once; the simulator itself ignores it",
+              choices=TORQUE_NAMES, read_only=True, models=("esg",)),
     ParamSpec("rho0_deg", 60.0, "initial cone angle of the spin axis around Earth's axis, degrees",
               0.0, 180.0, read_only=True, models=("esg",)),
     ParamSpec("sigma0_deg", 0.0, "initial phase sigma of the spin axis, degrees", -360.0, 360.0,

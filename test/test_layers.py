@@ -11,8 +11,8 @@ import each other:
 2. **params**: ``gyro_sim.params``, the parameter set a params file resolves to;
 3. **theory**: ``gyro_sim.theory``, first-order and exact cycles, the gyrocompass equilibria;
 4. **estimation**: ``gyro_monitor``, the monitor's estimators, fed plain numbers;
-5. **recording**, **campaign** and **cli**: the bag library, Dask campaigns, and the
-   argument parsing the nodes and front ends share;
+5. **recording**, **campaign**, **cli** and **rigdata**: the bag library, Dask campaigns, the
+   argument parsing the nodes and front ends share, and the readers of a rig's own data;
 6. **ros**: ``gyro_sim.ros``, the thin rclpy adapters;
 7. **app**: ``gyro_sim.app``, the front ends.
 
@@ -43,7 +43,7 @@ LAYERS: List[Tuple[str, Dict[str, Tuple[str, ...]]]] = [
     ("theory", {"theory": ("gyro_sim.theory",)}),
     ("estimation", {"estimation": ("gyro_monitor",)}),
     ("recording and campaign", {"recording": ("gyro_sim.recording",), "campaign": ("gyro_sim.campaign",),
-                                "cli": ("gyro_sim.cli",)}),
+                                "cli": ("gyro_sim.cli",), "rigdata": ("gyro_sim.rigdata",)}),
     ("ros", {"ros": ("gyro_sim.ros",)}),
     ("app", {"app": ("gyro_sim.app",)}),
 ]

@@ -33,6 +33,7 @@ _TYPES = {
     "double": Parameter.Type.DOUBLE,
     "string": Parameter.Type.STRING,
     "double[]": Parameter.Type.DOUBLE_ARRAY,
+    "string[]": Parameter.Type.STRING_ARRAY,
 }
 
 
@@ -47,7 +48,9 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
                             type=declared_type(spec).value)
     when = ("read-only: set it at start-up (-p NAME:=VALUE or a params file)" if spec.read_only
             else "may change at runtime: takes effect at the next integration step")
-    if spec.choices:
+    if spec.choices and spec.kind == "string[]":
+        d.additional_constraints = "each, at most once, one of: " + ", ".join(spec.choices) + "; " + when
+    elif spec.choices:
         d.additional_constraints = "one of: " + ", ".join(spec.choices) + "; " + when
     elif spec.kind == "double[]" and spec.range_text():
         d.additional_constraints = f"{spec.length} values in {spec.range_text()}; {when}"
