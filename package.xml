@@ -27,6 +27,10 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
+  <!-- rosbags comes from pip (setup.py install_requires; this is its rosdep pip key): it reads other
+       drivers' rosbag2 bags, MCAP and sqlite3 (gyro_sim.rigdata). pyarrow, for gyro_sweep's Parquet and
+       rig CSV logs, also comes from pip through setup.py. -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -33,8 +33,11 @@ setup(
     # requirements-ros.txt installs them from PyPI for a plain venv.
     install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap>=1.1", "zstandard", "matplotlib",
                       "foxglove-sdk>=0.30",
-                      # gyro_sweep: campaigns on Dask distributed, results as Parquet
-                      "dask[distributed]", "pyarrow"],
+                      # gyro_sweep: campaigns on Dask distributed, results as Parquet; pyarrow also reads
+                      # a rig's CSV logs (gyro_sim.rigdata)
+                      "dask[distributed]", "pyarrow",
+                      # gyro_sim.rigdata: other drivers' rosbag2 bags, MCAP and sqlite3
+                      "rosbags"],
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="gyro_sim developers",

@@ -495,3 +495,16 @@ def test_bag_refusals(tmp_path):
     empty = _write_bag(tmp_path / "silent", "mcap", {"/js": []})
     with pytest.raises(RigDataError, match=r"silent: /js has no messages"):
         read_foreign_bag(empty)
+
+
+def test_the_docs_examples_read_as_they_say(tmp_path):
+    """docs/rig-data.md: its instrument file and its CSV log, as written there."""
+    text = (REPO / "docs" / "rig-data.md").read_text()
+    yaml_block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    csv_block = text.split("```text\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "rig.yaml").write_text(yaml_block)
+    inst = load_instrument(tmp_path / "rig.yaml")
+    assert inst.torques_nominal == {"m21": 0.05} and inst.torques_unknown == ("m11", "m12", "m22", "mc1", "mc2")
+    s = read_csv_log(_csv(tmp_path, csv_block), "time=time,alpha1=-outer_deg,alpha2=inner_deg", units="deg")
+    assert (s.stamps_ns - s.stamps_ns[0]).tolist() == [0, 120 * 10 ** 9] and s.lines.tolist() == [3, 4]
+    assert np.allclose(np.degrees(s.alpha1), [-170.01, -181.07]) and np.allclose(np.degrees(s.alpha2), [10.0, 10.02])
