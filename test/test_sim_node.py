@@ -91,6 +91,23 @@ def test_a_late_configuration_subscriber_still_gets_it(rclpy_node, procs):
     assert sim.poll() is None
 
 
+@pytest.mark.parametrize("listed", [[], ["m21", "mc1"]], ids=["empty", "two"])
+def test_unknown_torques_from_a_params_file_reach_the_configuration(rclpy_node, procs, tmp_path, listed):
+    """A string array with an empty default (gyro_sim.ros.parameters: declared with dynamic typing):
+    rcl reads [] as not set, and a non-empty list must not meet a byte-array declaration."""
+    from std_msgs.msg import String
+
+    path = tmp_path / "rig.yaml"
+    path.write_text(f"gyro_sim:\n  ros__parameters:\n    unknown_torques: [{', '.join(listed)}]\n")
+    sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "--params-file", str(path),
+                                                           "-p", "real_time_factor:=1.0"))
+    configs = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
+    spin_until(rclpy_node, lambda: configs.messages, 20, "the simulator's /gyro/config")
+    config = yaml.safe_load(configs.messages[0].data)[SIM_NODE]["ros__parameters"]
+    assert config["unknown_torques"] == listed
+    assert sim.poll() is None
+
+
 # (values, what the reason must say): rclpy's own range and type checks answer
 # first where the descriptor covers the case, ours for the rest.
 REFUSALS = [
@@ -150,6 +167,7 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
     (["--ros-args", "-p", "m21:=strong"], "m21 must be a number, got str 'strong'"),
     (["--ros-args", "-p", "latitude_deg:=95.0"], "latitude_deg"),
     (["--ros-args", "-p", "base:=tilted"], "base must be one of polar, equatorial, custom"),
+    (["--ros-args", "-p", "unknown_torques:=[m21, m99]"], "unknown_torques: 'm99' is not one of m11, m12, m21"),
 ])
 def test_bad_start_up_input_is_one_line_and_exit_2(ros_env, args, message):
     proc = subprocess.run([sys.executable, "-m", "gyro_sim.ros.sim_node", *args], env=ros_env, capture_output=True,
@@ -166,6 +184,7 @@ def test_bad_start_up_input_is_one_line_and_exit_2(ros_env, args, message):
     ("gyro_sim:\n  ros__parameters:\n    m21: fast\n", "m21 must be a number"),
     ("gyro_sim:\n  ros__parameters:\n    m21:\n", "m21 has no value"),
     ("gyro_sim:\n  params:\n    m21: 0.1\n", "no 'ros__parameters' mapping"),
+    ("gyro_sim:\n  ros__parameters:\n    unknown_torques: [m21, m21]\n", "unknown_torques names m21 more than once"),
 ])
 def test_bad_params_file_is_one_line_and_exit_2(ros_env, tmp_path, content, message):
     path = tmp_path / "bad.yaml"

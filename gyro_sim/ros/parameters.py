@@ -11,6 +11,14 @@ abc`` left ``ros2 param describe`` saying ``Type: string``).  rclpy refuses a
 wrong type before the node's on-set callback runs, with a reason that names
 neither the parameter nor the value, so :class:`TypedParameters` answers
 those requests itself (see there).
+
+One exception: a string array whose default is empty (``unknown_torques``).
+rclpy types a declared value from the value itself and takes ``[]`` for a
+byte array, so such a parameter cannot be declared as a string array and
+still accept a non-empty start-up value; it is declared with dynamic typing
+instead.  Only read-only ones are (checked below), so no value is ever set
+on it while the node runs and its type cannot drift.  rcl reads ``[]`` in a
+params file as "not set": at start-up that is the empty list.
 """
 
 from __future__ import annotations
@@ -46,6 +54,8 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """A ROS parameter descriptor (description, type, ranges, read-only) for one spec."""
     d = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
                             type=declared_type(spec).value)
+    if _untyped_default(spec):
+        d.dynamic_typing = True  # see the module doc
     when = ("read-only: set it at start-up (-p NAME:=VALUE or a params file)" if spec.read_only
             else "may change at runtime: takes effect at the next integration step")
     if spec.choices and spec.kind == "string[]":
@@ -61,6 +71,15 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     elif spec.kind == "integer" and spec.min is not None and spec.max is not None:
         d.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
     return d
+
+
+def _untyped_default(spec: ParamSpec) -> bool:
+    """An empty string-array default, which rclpy cannot declare statically typed (module doc)."""
+    if spec.kind != "string[]" or spec.default:
+        return False
+    if not spec.read_only:
+        raise ValueError(f"{spec.name}: a string array with an empty default must be read-only (module doc)")
+    return True
 
 
 def check_parameters(params: List[Parameter], specs: Mapping[str, ParamSpec],
@@ -127,6 +146,8 @@ class TypedParameters:
             spec = specs.get(name)
             if spec is None:
                 continue
+            if _untyped_default(spec) and p.type_ == Parameter.Type.NOT_SET:
+                p = Parameter(name, value=[])  # rcl's reading of ``[]`` (module doc)
             typed = as_declared_type(p, spec)
             if typed is None:
                 raise ParamsError(spec.check(p.value) or f"{name}: wrong type")
