@@ -23,6 +23,7 @@ from gyro_sim.model.stepper import EsgStepper
 from gyro_sim.params import SIM_PARAMS, load_params_file, resolve
 from gyro_sim.rigdata import (
     Columns,
+    RigSeries,
     Unwrapping,
     free_rotation_change,
     instrument_from_values,
@@ -216,6 +217,19 @@ def test_a_6_hour_gap_takes_the_turn_the_predictor_chooses():
     assert np.allclose(free[after] - truth[after], -2 * math.pi, atol=1e-9)
 
 
+@settings(max_examples=60, deadline=None)
+@given(steps=st.lists(st.floats(min_value=-0.45, max_value=0.45), min_size=1, max_size=60),
+       start=st.floats(min_value=-math.pi, max_value=math.pi), inner=st.floats(min_value=-1.5, max_value=1.5),
+       zero_to_360=st.booleans())
+def test_any_motion_under_half_a_turn_a_step_unwraps_exactly(steps, start, inner, zero_to_360):
+    """Steps of up to 0.45 turn between samples a minute apart (no gap): the nearest turn is the right one."""
+    truth = start + 2 * math.pi * np.concatenate(([0.0], np.cumsum(steps)))
+    t = 60.0 * np.arange(len(truth))
+    a2 = np.full_like(truth, inner)
+    b1, b2 = onto_branch(t, np.radians(_wrap_deg(truth, zero_to_360)), np.radians(_wrap_deg(a2, zero_to_360)))
+    assert np.allclose(b1, truth, atol=1e-9) and np.allclose(b2, a2, atol=1e-12)
+
+
 def test_the_predictor_chooses_the_first_samples_turn():
     how = Unwrapping(predictor=lambda ts: 4 * math.pi + 0.1)
     b1, _ = onto_branch(np.array([0.0, 60.0]), np.array([0.1, 0.2]), np.array([0.0, 0.0]), how)
@@ -237,6 +251,9 @@ def test_a_csv_round_trip_in_radians(tmp_path):
     assert np.allclose(s.alpha1, a1, atol=1e-12) and np.allclose(s.alpha2, a2, atol=1e-12)
     assert s.samples_skipped == 0 and s.lines.tolist() == list(range(2, len(t) + 2))
     assert s.stamps_ns.dtype == np.int64 and s.source == f"{path} (time=time,alpha1=alpha1,alpha2=alpha2, rad)"
+    assert np.allclose(s.t_s, t - t[0], atol=1e-9)
+    with pytest.raises(ValueError, match="stamps, angles and lines differ in length"):
+        RigSeries(s.stamps_ns, s.alpha1[:-1], s.alpha2, 0, "x")
 
 
 def test_comments_other_columns_degrees_negated_columns_and_missing_cells(tmp_path):
@@ -316,6 +333,7 @@ BAD_CSVS = {
     "only comments": ("# nothing\n# here\n", r"only comments"),
     "no rows": ("# c\ntime,alpha1,alpha2\n", r"no data rows after the header \(line 2\)"),
     "no header": ("0,0.1,0.2\n1,0.1,0.2\n", r"no column 'time' \(time\) in the header \(line 1\)"),
+    "open quote": ('time,"alpha1,alpha2\n0,1,2\n', r"not a CSV pyarrow can read: CSV parse error"),
 }
 
 

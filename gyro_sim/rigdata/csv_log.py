@@ -92,7 +92,7 @@ def read_csv_log(path: Union[str, Path], columns: Union[str, Columns, None] = No
     if units not in UNITS:
         raise RigDataError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
     log = _Log(Path(path))
-    names = log.header_names()
+    names = log.names
     for role in _ROLES:
         col = getattr(cols, role)
         if col not in names:
@@ -148,30 +148,28 @@ class _Log:
         #: the 1-based file line of each data row
         self.row_lines = np.asarray(kept[1:], dtype=np.int64) + 1
         self._body = b"\n".join(lines[i] for i in kept) + b"\n"
+        self._raw_names = self._read(lines[kept[0]] + b"\n").column_names
+        #: the header's column names, spaces around them dropped
+        self.names = [n.strip() for n in self._raw_names]
 
-    def header_names(self) -> List[str]:
-        header = pacsv.read_csv(pa.BufferReader(self._lines[self._kept[0]] + b"\n"),
-                                convert_options=pacsv.ConvertOptions(column_types={}))
-        return [n.strip() for n in header.column_names]
+    def _read(self, body: bytes, **options) -> pa.Table:
+        try:
+            return pacsv.read_csv(pa.BufferReader(body), **options)
+        except pa.ArrowInvalid as exc:
+            raise RigDataError(f"{self.path}: not a CSV pyarrow can read: {' '.join(str(exc).split())}") from None
 
     def table(self, wanted: List[str]) -> pa.Table:
         """The wanted columns, as text (our own conversion names the line of a bad cell)."""
-        raw = pacsv.read_csv(pa.BufferReader(self._lines[self._kept[0]] + b"\n")).column_names
-        actual = [next(r for r in raw if r.strip() == w) for w in wanted]
+        actual = [next(r for r in self._raw_names if r.strip() == w) for w in wanted]
         bad: List[Tuple[str, int, int]] = []
 
         def invalid(row: pacsv.InvalidRow) -> str:
             bad.append((row.text, row.expected_columns, row.actual_columns))
             return "skip"
 
-        try:
-            table = pacsv.read_csv(
-                pa.BufferReader(self._body),
-                parse_options=pacsv.ParseOptions(invalid_row_handler=invalid),
-                convert_options=pacsv.ConvertOptions(include_columns=actual, column_types=dict.fromkeys(actual,
-                                                     pa.string()), strings_can_be_null=False))
-        except pa.ArrowInvalid as exc:
-            raise RigDataError(f"{self.path}: not a CSV pyarrow can read: {' '.join(str(exc).split())}") from None
+        table = self._read(self._body, parse_options=pacsv.ParseOptions(invalid_row_handler=invalid),
+                           convert_options=pacsv.ConvertOptions(include_columns=actual, strings_can_be_null=False,
+                                                                column_types=dict.fromkeys(actual, pa.string())))
         if bad:
             text, expected, got = bad[0]
             line = next(i for i in self._kept[1:] if self._lines[i].rstrip(b"\r") == text.encode().rstrip(b"\r"))

@@ -23,6 +23,7 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
 
 from gyro_sim.errors import BagError, RigDataError
@@ -96,7 +97,8 @@ def read_foreign_bag(path: Union[str, Path], topic: Optional[str] = None,
                      source=f"{path} topic {chosen} joints {names[0]}, {names[1]}")
 
 
-def _samples(reader, conns, names: Tuple[str, str]):
+def _samples(reader: AnyReader, conns: List[Connection], names: Tuple[str, str]
+             ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, int, List[Tuple[str, ...]]]:
     """Stamps (ns) and the two joints' positions of every message that has both, the count of
     those that do not, and the joint-name lists seen."""
     stamps: List[int] = []

@@ -42,7 +42,7 @@ class RigSeries:
 
     @property
     def t_s(self) -> np.ndarray:
-        """The stamps in seconds from the first sample (float64: ns resolution over years is not needed)."""
+        """The stamps in seconds from the first sample, float64 (relative, so no epoch-sized rounding)."""
         if not len(self.stamps_ns):
             return np.zeros(0)
         return (self.stamps_ns - self.stamps_ns[0]).astype(np.float64) * 1e-9
