@@ -21,7 +21,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
-from gyro_monitor.verdict import SETTLED_STATES, Held, settled
+from gyro_monitor.verdict import SETTLED_STATES, Z95, Held, settled
 from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.params import SIM_NODE, load_params_file, resolve
@@ -265,7 +265,7 @@ def format_table(r: StackResult) -> str:
         rows.append(("fitted cycle (full model)", _interval_text(fit, "ci95_deg", "multiplier_ci95")
                      if fit.get("status") == "ok" else f"{fit.get('status')}: {fit.get('message')}"))
         if fit.get("status") in ("ok", "no_cycle") and fit.get("noise_rad") is not None:
-            torques = ", ".join(f"{k} = {v:.5f} ± {1.96 * fit['torques_sd'].get(k, 0.0):.5f}"
+            torques = ", ".join(f"{k} = {v:.5f} ± {Z95 * fit['torques_sd'].get(k, 0.0):.5f}"
                                 for k, v in fit.get("torques", {}).items())
             rows.append(("fitted torques (95%)", torques))
             rows.append(("fitted noise, bias", f"{fit['noise_rad']:.3g} rad; "
