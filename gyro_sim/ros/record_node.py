@@ -11,7 +11,7 @@ topics that appear later are recorded too.  Log time = receive time,
 publish time = the message's leading header stamp / Time (sim time) or,
 for unstamped types, the publisher's send time.
 
-Lossless flow control (:mod:`gyro_sim.ros.flow`): the recorder acknowledges on
+Lossless flow control (:mod:`gyro_sim.flow_control`): the recorder acknowledges on
 /gyro/ack the least, over the simulator's per-sample topics it records and
 that have a publisher, of the last stamp written, so the simulator never
 outruns it.  SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and
@@ -26,6 +26,7 @@ other processes' publishers on those topics are then not recorded.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections import deque
@@ -42,7 +43,7 @@ from gyro_sim.recording.writer import BagWriter
 from gyro_sim.ros.messages import message_class, type_name_of
 from gyro_sim.ros.spinning import Stopping, WindDown, teardown
 
-# Recorder comes from the module's __getattr__ (built on first use: it needs rclpy)
+# Recorder comes from the module's __getattr__ (built once, on first use: it needs rclpy)
 __all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPICS", "parse_args"]  # noqa: F822
 
 PROG = "gyro_record"
@@ -101,8 +102,10 @@ def qos_of(profile) -> QosProfile:
     )
 
 
+@functools.lru_cache(maxsize=None)
 def _make_node_class():
-    """The Node subclass, defined once rclpy is importable (parsing never needs it)."""
+    """The Node subclass, defined on first use (parsing never needs rclpy), once: every use
+    gets the same class."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
@@ -330,7 +333,7 @@ def _make_node_class():
 def __getattr__(name: str):
     # ``Recorder`` needs rclpy; build it on first use so --help and --recover never import it.
     if name == "Recorder":
-        return _make_node_class()
+        return _make_node_class()  # the one class (cached), whichever way it is reached
     raise AttributeError(name)
 
 
