@@ -31,6 +31,7 @@ __all__ = [
     "check_document",
     "check_value",
     "check_values",
+    "config_yaml",
     "load_params_file",
     "load_yaml",
     "node_section",
@@ -363,6 +364,12 @@ def load_params_file(path: "str | Path", node: str = SIM_NODE,
     if reason:
         raise ParamsError(f"{path}: {reason}")
     return values
+
+
+def config_yaml(values: Mapping[str, Any]) -> str:
+    """The full parameter set as a ROS params file (the inverse of :func:`load_params_file`):
+    the simulator's /gyro/config, so that a bag's configuration replays as one."""
+    return yaml.safe_dump({SIM_NODE: {"ros__parameters": dict(values)}}, sort_keys=False)
 
 
 def spec_table(specs: Iterable[ParamSpec] = SIM_PARAMS) -> List[Tuple[str, str, str, str, str]]:

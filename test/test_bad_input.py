@@ -296,7 +296,7 @@ def _write_real_bag(path: Path, revolutions: int, spr: int, chunk_bytes: int = 4
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from gyro_sim.ros.sim_node import config_yaml
+    from gyro_sim.params import config_yaml
     from gyro_sim.stamps import to_time
 
     values = scenario("moscow_stable", samples_per_revolution=spr)

@@ -34,7 +34,7 @@ from support import Collector, keep_all_qos, poll_until, remove_stale_shm, scena
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.recording import BagReader
-from gyro_sim.ros.sim_node import EXIT_SHORT
+from gyro_sim.sim_cli import EXIT_SHORT
 
 RECORD = "gyro_sim.ros.record_node"
 MONITOR = "gyro_sim.app.monitor"

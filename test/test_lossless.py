@@ -21,7 +21,7 @@ from gyro_sim.params import load_params_file, resolve
 from gyro_sim.resources import scenario_file
 from gyro_sim.ros.flow import Acker
 from gyro_sim.ros.qos import DATA_QOS
-from gyro_sim.ros.sim_node import EXIT_SHORT
+from gyro_sim.sim_cli import EXIT_SHORT
 from gyro_sim.stamps import stamp_ns
 
 SIM = "gyro_sim.ros.sim_node"

@@ -21,8 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from support import scenario
 
+from gyro_sim.params import config_yaml
 from gyro_sim.recording.writer import BagWriter
-from gyro_sim.ros.sim_node import config_yaml
 from gyro_sim.stamps import to_time
 
 pytestmark = pytest.mark.ros  # every test runs gyro_monitor --bag as a subprocess

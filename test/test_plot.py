@@ -38,8 +38,8 @@ from std_msgs.msg import String
 from support import scenario
 
 from gyro_sim.model.stepper import make_stepper, sample_period_s, sample_stamp_ns
+from gyro_sim.params import config_yaml
 from gyro_sim.recording.writer import BagWriter
-from gyro_sim.ros.sim_node import config_yaml
 from gyro_sim.stamps import to_time
 
 REPO = Path(__file__).resolve().parent.parent

@@ -5,7 +5,7 @@ They hand each other their messages directly (:mod:`gyro_sim.ros.local`, what
 rclcpp's intra-process communication does), and every topic still goes out
 over DDS, where other processes' subscribers see it as they would see the
 separate executables' (and an acknowledging one, say a second recorder,
-is waited for as ``gyro_sim.ros.flow`` says).  The run ends when the verdict
+is waited for as ``gyro_sim.flow_control`` says).  The run ends when the verdict
 settles (CONVERGED held, or DIVERGING / NO_CYCLE / GIMBAL_LOCK held for
 ``hold_revolutions`` revolutions) or after ``--revolutions``; then the
 bag is closed, a figure is drawn, and a table (or JSON) is printed.
@@ -24,8 +24,10 @@ from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 from gyro_monitor.verdict import SETTLED_STATES, Z95, Held, settled
 from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
+from gyro_sim.flow_control.shortfall import short_error
 from gyro_sim.params import SIM_NODE, load_params_file, resolve
 from gyro_sim.ros.spinning import spin_until_done, teardown
+from gyro_sim.sim_cli import EXIT_SHORT
 
 __all__ = ["main", "StackResult", "run_stack", "SETTLED_STATES", "format_table"]
 
@@ -353,8 +355,6 @@ def _main_body(args, ros: Sequence[str]) -> int:
         print(json.dumps(json_safe(result), indent=2, allow_nan=False))
     else:
         print(format_table(result))
-    from gyro_sim.ros.sim_node import EXIT_SHORT, short_error
-
     error = short_error(result["short_acknowledgers"])
     if error:
         print(f"gyro_stack: error: {error}", file=sys.stderr)

@@ -21,7 +21,7 @@ A listener that subscribes late gets the last message of each latched
 Delivery is synchronous, so nothing can be lost or fall behind between the
 nodes on the bus and no flow control is needed among them; subscribers in
 other processes are flow-controlled by ``/gyro/ack`` as before
-(:mod:`gyro_sim.ros.flow`).
+(:mod:`gyro_sim.flow_control`).
 """
 
 from __future__ import annotations

@@ -91,7 +91,7 @@ class GyroMonitorNode(Node, Outputs):
         self._pub_diag = publisher(DiagnosticArray, topics.DIAGNOSTICS.name, profile(topics.DIAGNOSTICS))
         self._pub_markers = publisher(MarkerArray, topics.MARKERS.name, profile(topics.MARKERS))
         self._gimbal_sub = None
-        # ready to be waited for once /gyro/gimbal has matched a publisher (gyro_sim.ros.flow)
+        # ready to be waited for once /gyro/gimbal has matched a publisher (gyro_sim.flow_control)
         self.acker = Acker(self, ready=lambda: [self._gimbal_sub.get_publisher_count() if self._gimbal_sub else 0]) \
             if bus is None else None
         # Wall-clock timers: diagnostics must flow while sim time stands still.

@@ -1,7 +1,7 @@
 """The QoS profiles of :mod:`gyro_sim.topics`' kinds, chosen on purpose.
 
 * ``data``: every per-sample topic; reliable, keep last :data:`~gyro_sim.topics.DATA_DEPTH`
-  (deeper than the largest ``ack_window``, see :mod:`gyro_sim.ros.flow`);
+  (deeper than the largest ``ack_window``, see :mod:`gyro_sim.flow_control`);
 * ``latched``: configuration and verdict flag; transient local, depth 1, so a
   late subscriber still gets the last one;
 * ``ack``: the flow-control acknowledgements;

@@ -10,7 +10,7 @@ re-serialisation), at the recorded receive timing scaled by ``--rate``
 ``/clock`` is republished, so a monitor on sim time follows the bag; a bag
 without /clock gets one synthesised from the messages' header stamps.
 
-Lossless for acknowledging subscribers (:mod:`gyro_sim.ros.flow`), at any
+Lossless for acknowledging subscribers (:mod:`gyro_sim.flow_control`), at any
 rate: like the simulator, the player tracks every node publishing on
 /gyro/ack and never runs more than ``ACK_WINDOW`` samples ahead of the
 slowest.  The bag is opened and checked completely before DDS starts: a
