@@ -43,7 +43,8 @@ LAYERS: List[Tuple[str, Dict[str, Tuple[str, ...]]]] = [
     ("theory", {"theory": ("gyro_sim.theory",)}),
     ("estimation", {"estimation": ("gyro_monitor",)}),
     ("recording and campaign", {"recording": ("gyro_sim.recording",), "campaign": ("gyro_sim.campaign",),
-                                "cli": ("gyro_sim.cli",), "rigdata": ("gyro_sim.rigdata",)}),
+                                "cli": ("gyro_sim.cli", "gyro_sim.sim_cli"), "rigdata": ("gyro_sim.rigdata",),
+                                "flow_control": ("gyro_sim.flow_control",)}),
     ("ros", {"ros": ("gyro_sim.ros",)}),
     ("app", {"app": ("gyro_sim.app",)}),
 ]
