@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Cost of the data-only prediction (gyro_monitor.data_only) against revolutions used.
+"""Cost of the data-only prediction (gyro_monitor.data_only_cycle) against revolutions used.
 
     .venv/bin/python bench/bench_data_only.py [--revolutions 20 50 100 200 400] [--sigma 1e-3]
 
@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from gyro_monitor.data_only import DataOnlyPredictor  # noqa: E402
+from gyro_monitor.data_only_cycle import DataOnlyPredictor  # noqa: E402
 from gyro_sim.model.stepper import make_stepper, sample_period_s  # noqa: E402
 from gyro_sim.params import load_params_file, resolve  # noqa: E402
 from gyro_sim.resources import scenario_file  # noqa: E402

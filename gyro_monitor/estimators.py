@@ -7,8 +7,8 @@ from typing import Any, Mapping
 from gyro_sim.model.gyrocompass import GyrocompassStepper
 from gyro_sim.model.stepper import EsgStepper
 
-from .esg import EsgEstimator
-from .gyrocompass import GyrocompassEstimator
+from .compass_estimator import GyrocompassEstimator
+from .esg_estimator import EsgEstimator
 from .verdict import Estimator
 
 __all__ = ["make_estimator", "ESTIMATORS", "JOINTS"]

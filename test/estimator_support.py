@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 from typing import Any, Dict, List, Tuple
 
-from gyro_monitor.esg import EsgEstimator
+from gyro_monitor.esg_estimator import EsgEstimator
 from gyro_monitor.predictions import Predictions, predict
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
 

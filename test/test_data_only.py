@@ -1,4 +1,4 @@
-"""The data-only prediction (gyro_monitor.data_only) on noisy angles from the real model.
+"""The data-only prediction (gyro_monitor.data_only_cycle) on noisy angles from the real model.
 
 Trajectories come from the simulator's own stepper on its sample grid
 (``make_stepper(values)``, one ``advance(sample_period_s(values))`` per
@@ -21,7 +21,7 @@ from estimator_support import values_key
 from reference import MOSCOW_STABLE
 from support import scenario
 
-from gyro_monitor.data_only import (
+from gyro_monitor.data_only_cycle import (
     STATUS_NOT_ENOUGH_DATA,
     STATUS_OK,
     DataOnlyOptions,

@@ -18,7 +18,7 @@ from reference import EQUATORIAL_FIG2_4, MOSCOW_BODY_TORQUE, MOSCOW_REALISTIC, M
 from scipy.integrate import solve_ivp
 from support import scenario
 
-from gyro_monitor.esg import EsgEstimator
+from gyro_monitor.esg_estimator import EsgEstimator
 from gyro_monitor.estimators import make_estimator
 from gyro_monitor.fits import fit_spiral
 from gyro_monitor.interp import cubic_integral, cubic_root, cubic_value

@@ -16,7 +16,7 @@ import pytest
 from estimator_support import cached_predict, samples
 from support import scenario
 
-from gyro_monitor.esg import EsgEstimator
+from gyro_monitor.esg_estimator import EsgEstimator
 
 REVS = 30
 SPR = 360

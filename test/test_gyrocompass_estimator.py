@@ -13,15 +13,15 @@ import math
 import pytest
 from support import scenario
 
+from gyro_monitor.compass_estimator import GyrocompassEstimator
 from gyro_monitor.estimators import make_estimator
-from gyro_monitor.gyrocompass import GyrocompassEstimator
 from gyro_monitor.verdict import OK, WARN
 from gyro_sim.errors import ParamsError
 from gyro_sim.model.gyrocompass import GyrocompassStepper
 from gyro_sim.model.stepper import make_stepper, sample_period_s
 from gyro_sim.params import resolve
 from gyro_sim.resources import scenario_file
-from gyro_sim.theory.gyrocompass import period_north_s, prediction_dict
+from gyro_sim.theory.compass_equilibria import period_north_s, prediction_dict
 
 W = 7.292115e-5
 EQUATOR = {"model": "gyrocompass", "latitude_deg": 0.0, "k": 0.5 * W, "h": W, "samples_per_revolution": 96}

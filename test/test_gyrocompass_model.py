@@ -30,7 +30,7 @@ from gyro_sim.model.gyrocompass import (
 from gyro_sim.model.integrator import STAGES
 from gyro_sim.model.stepper import make_stepper, sample_period_s
 from gyro_sim.params import resolve
-from gyro_sim.theory.gyrocompass import period_north_s
+from gyro_sim.theory.compass_equilibria import period_north_s
 
 W = 7.292115e-5
 SCENARIOS = ("gyrocompass_equator_17h", "gyrocompass_normal", "gyrocompass_latitude_15")

@@ -20,7 +20,7 @@ from scipy.optimize import root
 
 from gyro_sim.model.gyrocompass import CompassParams, CompassRhs, k_from_period
 from gyro_sim.params import resolve
-from gyro_sim.theory.gyrocompass import (
+from gyro_sim.theory.compass_equilibria import (
     KINDS,
     angular_distance,
     classify,

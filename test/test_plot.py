@@ -333,8 +333,8 @@ def test_phase_portrait_at_the_equator(tmp_path, compass_bag):
 def test_traced_separatrices_are_the_seeds_great_circles_at_the_equator():
     """The backward-integrated stable manifolds used off the equator, checked where seed 002 has them in closed form."""
     from gyro_sim.model.gyrocompass import compass_params
+    from gyro_sim.theory.compass_equilibria import separatrix_alpha
     from gyro_sim.theory.compass_phase import saddle_separatrices
-    from gyro_sim.theory.gyrocompass import separatrix_alpha
 
     p = compass_params(scenario("gyrocompass_equator_17h"))
     a_sep = separatrix_alpha(p)

@@ -128,8 +128,9 @@ def test_gyrocompass_is_delegated():
 
 def test_gyrocompass_theory_missing_is_one_line():
     # an interpreter in which the module cannot be imported
-    out = _run("--scenario", "gyrocompass_normal", pre="import sys; sys.modules['gyro_sim.theory.gyrocompass'] = None")
-    _refused(out, "gyro_sim.theory.gyrocompass is not installed")
+    out = _run("--scenario", "gyrocompass_normal",
+               pre="import sys; sys.modules['gyro_sim.theory.compass_equilibria'] = None")
+    _refused(out, "gyro_sim.theory.compass_equilibria is not installed")
 
 
 def test_unknown_scenario():

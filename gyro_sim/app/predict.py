@@ -4,7 +4,7 @@ For seed 000's gyroscope: the first-order cycles (zeros of f, eqs. 5.1,
 6.2, 7.7), the full model's closed orbits (fixed points of the return map),
 the gap between the two, and on a polar base the focus of section 8.  For
 the gyrocompass (seed 002) it hands over to
-:mod:`gyro_sim.theory.gyrocompass`.
+:mod:`gyro_sim.theory.compass_equilibria`.
 
 ``--json`` prints the keys listed in docs/outputs.md (``first_order.cycles[]``,
 ``exact.cycles[]``, ``polar_focus``) plus the resolved parameters under
@@ -31,7 +31,7 @@ __all__ = ["main", "prediction_dict", "esg_prediction_dict", "format_esg", "DEFA
 
 PROG = "gyro_predict"
 DEFAULT_SCENARIO = "moscow_stable"
-_GYROCOMPASS_MODULE = "gyro_sim.theory.gyrocompass"
+_GYROCOMPASS_MODULE = "gyro_sim.theory.compass_equilibria"
 
 
 def _focus_exact(params: EsgParams) -> Optional[PolarFocus]:

@@ -39,9 +39,9 @@ def _theory_one(values: Mapping[str, Any], cycles: Optional[Sequence[Any]] = Non
     (seed 000; ``cycles``: its exact cycles if already found) or the gyrocompass theory
     (seed 002), what gyro_predict --json prints."""
     if values["model"] == "gyrocompass":
-        from gyro_sim.theory import gyrocompass
+        from gyro_sim.theory import compass_equilibria
 
-        return dict(gyrocompass.prediction_dict(values))
+        return dict(compass_equilibria.prediction_dict(values))
     from gyro_monitor.predictions import predict
 
     pred = predict(values, cycles=cycles)

@@ -15,7 +15,7 @@ import numpy as np
 from gyro_sim.errors import ModelError
 from gyro_sim.model.gyrocompass import CompassParams, CompassRhs, integrate
 
-from .gyrocompass import Equilibrium, angular_distance, equilibria
+from .compass_equilibria import Equilibrium, angular_distance, equilibria
 
 __all__ = ["Backward", "trajectory", "time_scales", "saddle_separatrices", "BETA_LIMIT"]
 

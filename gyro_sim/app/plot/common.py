@@ -17,7 +17,7 @@ from gyro_monitor.verdict import LEVEL_NAMES
 from gyro_sim.errors import GyroSimError, ParamsError
 from gyro_sim.model.esg import TORQUE_NAMES
 from gyro_sim.model.gyrocompass import CompassParams
-from gyro_sim.theory.gyrocompass import (
+from gyro_sim.theory.compass_equilibria import (
     critical_period_s,
     period_north_s,
 )

@@ -13,14 +13,14 @@ from matplotlib.figure import Figure
 from gyro_sim.errors import ParamsError
 from gyro_sim.model.gyrocompass import CompassParams, CompassRhs, compass_params
 from gyro_sim.params import resolve
-from gyro_sim.theory.compass_phase import saddle_separatrices, time_scales, trajectory
-from gyro_sim.theory.gyrocompass import (
+from gyro_sim.theory.compass_equilibria import (
     Equilibrium,
     angular_distance,
     equilibria,
     separatrix_alpha,
     wrap_angle,
 )
+from gyro_sim.theory.compass_phase import saddle_separatrices, time_scales, trajectory
 
 from .bag import (
     _analyse,

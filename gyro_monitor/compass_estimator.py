@@ -4,7 +4,7 @@ Fed the joint positions ``(alpha, beta)`` of ``/gyro/gimbal``, it decides
 which equilibrium the compass is heading for and whether it has settled:
 
 * the **attractor** is the stable equilibrium whose basin holds the state
-  (:func:`gyro_sim.theory.gyrocompass.end_state`: the separatrices at the
+  (:func:`gyro_sim.theory.compass_equilibria.end_state`: the separatrices at the
   equator, integration of the model elsewhere), found from the first sample
   of a run and re-checked on every sample: a state inside the capture
   radius of another stable equilibrium (a runtime change of ``k`` or ``h``)
@@ -39,7 +39,7 @@ from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple
 
 from gyro_sim.model.gyrocompass import compass_params
 from gyro_sim.model.stepper import sample_period_s
-from gyro_sim.theory.gyrocompass import (
+from gyro_sim.theory.compass_equilibria import (
     EndState,
     Equilibrium,
     angular_distance,
