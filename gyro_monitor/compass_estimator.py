@@ -50,6 +50,7 @@ from gyro_sim.theory.compass_equilibria import (
 )
 
 from .params import resolve_options
+from .sample_check import DUPLICATE, OUT_OF_ORDER, RESET, BadSample, read_sample, stamp_order
 from .verdict import OK, WARN, MarkerCycle, Verdict
 
 __all__ = ["GyrocompassEstimator"]
@@ -117,29 +118,25 @@ class GyrocompassEstimator:
     # -- Estimator ------------------------------------------------------------
     def update(self, t_ns: int, positions: Tuple[float, float]) -> bool:
         try:
-            if isinstance(t_ns, bool):
-                raise TypeError("bool stamp")
-            t = int(t_ns)
-            if t != t_ns:
-                raise ValueError("stamp is not an integer number of ns")
-            alpha, beta = float(positions[0]), float(positions[1])
-        except (TypeError, ValueError, IndexError, OverflowError):
+            stamp, alpha, beta = read_sample(t_ns, positions, stamp_ns=True)
+        except BadSample:
             self.bad_samples += 1
             return False
-        if not (math.isfinite(alpha) and math.isfinite(beta)) or abs(beta) > math.pi / 2:
+        t = int(stamp)
+        if abs(beta) > math.pi / 2:
             self.bad_samples += 1
             return False
-        if self._last_ns is not None:
-            if t == self._last_ns:
-                self.duplicate_stamps += 1
-                return False
-            if t < self._last_ns:
-                if self._last_ns - t <= self.options["reset_jump_samples"] * self._dt_ns:
-                    self.out_of_order_stamps += 1
-                    return False
-                # time jumped back: a replay restarted or the sim was reset
-                self.resets += 1
-                self._new_run()
+        order = stamp_order(self._last_ns, t, self.options["reset_jump_samples"] * self._dt_ns)
+        if order == DUPLICATE:
+            self.duplicate_stamps += 1
+            return False
+        if order == OUT_OF_ORDER:
+            self.out_of_order_stamps += 1
+            return False
+        if order == RESET:
+            # time jumped back: a replay restarted or the sim was reset
+            self.resets += 1
+            self._new_run()
         self.samples += 1
         if self._t0_ns is None:
             self._t0_ns = t

@@ -2,19 +2,9 @@
 
 No torque, no model: the cycle is read off the sequence of revolutions.
 
-* **Revolutions** are cut where the spin axis crosses the Poincare section
-  ``sigma = SECTION_SIGMA`` (half-plane ``k2 = 0, k1 > 0`` of the Earth frame,
-  crossed with sigma decreasing, as :mod:`gyro_sim.theory.exact` uses).  The
-  phase is tracked unwrapped (``theta = -sigma``, growing by ~2 pi per
-  revolution); boundary ``m`` is declared only once ``theta`` is past
-  ``2 pi m`` by :attr:`DataOnlyOptions.window_rad`, so noise jittering about
-  the section cannot make a double crossing.  Its time and section value
-  ``mu = cos rho`` come from least-squares fits over every sample within the
-  window, not from the two samples that bracket it.
-* **Per revolution** the time-weighted mean of rho uses all its samples
-  (trapezoid in tau); its standard error comes from the residual scatter of
-  rho (each sample against the cubic through its four neighbours) and the
-  jitter of the two boundaries.
+* **Revolutions** come from :class:`~gyro_monitor.revolution_cutter.PhaseCutter`: boundaries
+  where the unwrapped phase passes the Poincare section, placed by window fits robust to noise,
+  and per revolution the time-weighted mean of rho with its standard error.
 * **Across revolutions**: the revolution means ``R_n = M(mu_n)`` are a smooth
   function of the state at the section, so they obey a one-dimensional map
   ``R_{n+1} = P(R_n)`` conjugate to the section's return map: its fixed point
@@ -44,17 +34,17 @@ arrays.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, fields, replace
-from typing import Any, Deque, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from scipy.linalg import solveh_banded
 from scipy.stats import chi2
 
-from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
-from gyro_sim.theory import SECTION_SIGMA, rho_deg_of_mu
+from gyro_sim.theory import rho_deg_of_mu
 
+from .revolution_cutter import PhaseCutter, RevolutionSummary, SectionFrame
+from .sample_check import DUPLICATE, INVALID, OUT_OF_ORDER, BadSample, read_sample, stamp_order
 from .verdict import Z95
 
 __all__ = [
@@ -70,7 +60,6 @@ __all__ = [
     "predict_from_samples",
 ]
 
-TWO_PI = 2.0 * math.pi
 STATUS_OK = "ok"
 STATUS_NOT_ENOUGH_DATA = "not_enough_data"
 
@@ -125,29 +114,6 @@ class DataOnlyOptions:
 
 
 @dataclass(frozen=True)
-class RevolutionSummary:
-    """One revolution between two section crossings (``index`` counts boundaries within a chain)."""
-
-    chain: int
-    index: int
-    tau_start: float
-    tau_end: float
-    #: time-weighted mean of rho and its standard error, rad (NaN: incomplete)
-    mean_rho: float
-    mean_rho_se: float
-    #: mu = cos rho at the start crossing and its standard error (NaN: unknown)
-    section_mu: float
-    section_mu_se: float
-    #: residual scatter of the instantaneous rho, rad
-    noise_rad: float
-    samples: int
-
-    @property
-    def complete(self) -> bool:
-        return math.isfinite(self.mean_rho)
-
-
-@dataclass(frozen=True)
 class DataOnlyPrediction:
     """The cycle read off the revolutions, or why there is none."""
 
@@ -195,78 +161,6 @@ class DataOnlyPrediction:
         }
 
 
-# -- per revolution --------------------------------------------------------
-def _poly_at_zero(x: np.ndarray, y: np.ndarray, degree: int) -> Tuple[float, float]:
-    """Least-squares polynomial of ``y`` in ``x``: its value at x = 0 and that value's standard error."""
-    a = np.vander(x, degree + 1, increasing=True)
-    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
-    dof = len(x) - degree - 1
-    res = y - a @ coef
-    s2 = float(res @ res) / dof if dof > 0 else math.inf
-    cov = np.linalg.pinv(a.T @ a) * s2
-    return float(coef[0]), math.sqrt(max(0.0, float(cov[0, 0])))
-
-
-def _scatter(t: np.ndarray, y: np.ndarray) -> float:
-    """Standard deviation of the noise on ``y``: each sample against the cubic through its
-    two neighbours on either side (uneven spacing allowed), scaled by the variance that
-    prediction adds.  Smooth signal leaks in only as h^4 y''''."""
-    if len(t) < 5:
-        return math.nan
-    c = np.arange(2, len(t) - 2)
-    nb = np.stack([c - 2, c - 1, c + 1, c + 2], axis=1)
-    tn, yn, tc = t[nb], y[nb], t[c]
-    w = np.ones_like(tn)
-    for j in range(4):
-        for k in range(4):
-            if j != k:
-                w[:, j] *= (tc - tn[:, k]) / (tn[:, j] - tn[:, k])
-    e = y[c] - np.sum(w * yn, axis=1)
-    gain = 1.0 + np.sum(w * w, axis=1)
-    return math.sqrt(float(np.mean(e * e / gain)))
-
-
-def _revolution_mean(t: np.ndarray, rho: np.ndarray, ta: float, tb: float) -> Tuple[float, np.ndarray, np.ndarray]:
-    """Trapezoid mean of rho over [ta, tb], ends interpolated: (mean, sample indices, their weights).
-
-    Returned as weights on the samples so that the noise's variance is sigma^2 sum w^2.
-    """
-    lo = int(np.searchsorted(t, ta, side="right"))  # first sample after ta
-    hi = int(np.searchsorted(t, tb, side="left"))  # first sample at or after tb
-    idx = np.arange(max(lo - 1, 0), min(hi + 1, len(t)))
-    w = np.zeros(len(idx))
-    # nodes: ta, t[lo..hi-1], tb
-    nodes = np.concatenate([[ta], t[lo:hi], [tb]])
-    tw = np.zeros(len(nodes))
-    tw[:-1] += 0.5 * np.diff(nodes)
-    tw[1:] += 0.5 * np.diff(nodes)
-    off = lo - idx[0]
-    w[off:off + hi - lo] += tw[1:-1]
-    for node_t, weight, left in ((ta, tw[0], lo - 1), (tb, tw[-1], hi - 1)):
-        # linear interpolation between samples left and left + 1
-        t0, t1 = t[left], t[left + 1]
-        lam = (t1 - node_t) / (t1 - t0)
-        w[left - idx[0]] += weight * lam
-        w[left + 1 - idx[0]] += weight * (1.0 - lam)
-    w /= tb - ta
-    return float(w @ rho[idx]), idx, w
-
-
-class _Track:
-    """Samples of the revolution under way, from one window before its start crossing."""
-
-    def __init__(self, chain: int):
-        self.chain = chain
-        self.tau: List[float] = []
-        self.theta: List[float] = []
-        self.rho: List[float] = []
-        self.mu: List[float] = []
-        #: next boundary to look for (theta = 2 pi * next_m)
-        self.next_m: Optional[int] = None
-        #: the last boundary found: index, tau (NaN unknown), its variance, section mu, its se
-        self.last: Optional[Tuple[int, float, float, float, float]] = None
-
-
 class DataOnlyPredictor:
     """Incremental data-only prediction; see the module docstring.
 
@@ -279,145 +173,50 @@ class DataOnlyPredictor:
 
     def __init__(self, values: Mapping[str, Any], options: Union[None, DataOnlyOptions, Mapping[str, Any]] = None):
         self.options = DataOnlyOptions.of(options)
-        self._s = base_matrix(values["base"], tuple(values.get("base_rpy_deg", (0.0, 0.0, 0.0))))
-        self.dtau = TWO_PI / float(values["samples_per_revolution"])
-        self._cs, self._ss = math.cos(SECTION_SIGMA), math.sin(SECTION_SIGMA)
+        frame = SectionFrame(values["base"], tuple(values.get("base_rpy_deg", (0.0, 0.0, 0.0))))
         self.counters: Dict[str, int] = {name: 0 for name in COUNTERS}
-        #: the last exception a boundary fit raised (counted in ``fit_errors``)
-        self.last_error: Optional[str] = None
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget everything but the counters (time jumped back, torques changed)."""
-        self._chain = 0
-        self._track = _Track(self._chain)
-        self._revs: Deque[RevolutionSummary] = deque(maxlen=int(self.options.max_revolutions))
-        self._last_tau: Optional[float] = None
+        self._cutter = PhaseCutter(frame, int(values["samples_per_revolution"]), self.options, self.counters)
         self._cached: Optional[DataOnlyPrediction] = None
 
     @property
-    def revolutions(self) -> Tuple[RevolutionSummary, ...]:
-        return tuple(self._revs)
+    def last_error(self) -> Optional[str]:
+        """The last exception a boundary fit raised (counted in ``fit_errors``)."""
+        return self._cutter.last_error
 
-    def _break_chain(self) -> None:
-        self.counters["chain_breaks"] += 1
-        self._chain += 1
-        self._track = _Track(self._chain)
+    def reset(self) -> None:
+        """Forget everything but the counters (time jumped back, torques changed)."""
+        self._cutter.reset()
+        self._cached = None
+
+    @property
+    def revolutions(self) -> Tuple[RevolutionSummary, ...]:
+        return tuple(self._cutter.summaries)
+
+    @property
+    def buffered_samples(self) -> int:
+        """Samples held for the revolution under way (the memory that grows with a revolution)."""
+        return self._cutter.buffered_samples
 
     def add(self, tau: float, alpha1: float, alpha2: float) -> None:
         c = self.counters
         c["samples_received"] += 1
         try:
-            tau, a1, a2 = float(tau), float(alpha1), float(alpha2)
-        except (TypeError, ValueError, OverflowError):
-            c["invalid_samples"] += 1
+            tau, a1, a2 = read_sample(tau, (alpha1, alpha2), stamp_ns=False)
+        except BadSample as bad:
+            c["invalid_samples" if bad.reason == INVALID else "nan_samples"] += 1
             return
-        if not (math.isfinite(tau) and math.isfinite(a1) and math.isfinite(a2)):
-            c["nan_samples"] += 1
-            return
-        if self._last_tau is not None and tau <= self._last_tau:
+        if stamp_order(self._cutter.last_tau, tau, math.inf) in (DUPLICATE, OUT_OF_ORDER):
             c["out_of_order_samples"] += 1
             return
-        k = mat_t_vec(self._s, k_from_alpha(a1, a2))  # seed 000 eq. (7.4), k_zeta = S k_xi
-        k1 = self._cs * k[0] + self._ss * k[1]
-        k2 = self._cs * k[1] - self._ss * k[0]
-        sin_rho = math.hypot(k1, k2)
-        if sin_rho < self.options.min_sin_rho:
-            c["near_pole_samples"] += 1
-            return
-        c["samples_used"] += 1
-        tr = self._track
-        if self._last_tau is not None:
-            step = tau - self._last_tau
-            if step > 1.5 * self.dtau:
-                c["missing_samples"] += max(1, int(round(step / self.dtau)) - 1)
-            if step > self.options.max_gap_tau:
-                self._break_chain()
-                tr = self._track
-        self._last_tau = tau
-        sigma = math.atan2(k2, k1)
-        if tr.theta:
-            # unwrap about the expected advance (sigma' ~ -1): robust to short holes
-            step = tau - tr.tau[-1]
-            theta = tr.theta[-1] + step + math.remainder(-sigma - tr.theta[-1] - step, TWO_PI)
-        else:
-            theta = -sigma
-        tr.tau.append(tau)
-        tr.theta.append(theta)
-        tr.rho.append(math.atan2(sin_rho, k[2]))  # eq. (2.2)
-        tr.mu.append(k[2])
-        w = self.options.window_rad
-        if tr.next_m is None:
-            tr.next_m = math.ceil((theta + w) / TWO_PI)  # first boundary whose window is whole
-        if theta > TWO_PI * tr.next_m + w:
-            try:
-                self._boundary()
-            except Exception as exc:  # noqa: BLE001 - a monitor counts a failed fit, it does not die of it
-                c["fit_errors"] += 1
-                self.last_error = f"{type(exc).__name__}: {exc}"
-                self._break_chain()
-        elif tau - tr.tau[0] > 2.0 * TWO_PI:
-            # the buffer starts one window before the last boundary: no return for a
-            # revolution and more, the axis stopped winding round Earth's axis
-            self._break_chain()
-
-    def _boundary(self) -> None:
-        """Boundary ``next_m`` is behind us with its whole window: fit it, close the revolution."""
-        o = self.options
-        tr = self._track
-        m = tr.next_m
-        assert m is not None
-        tau = np.asarray(tr.tau)
-        theta = np.asarray(tr.theta) - TWO_PI * m
-        sel = np.abs(theta) <= o.window_rad
-        t_b, var_b, mu_b, mu_se = math.nan, math.nan, math.nan, math.nan
-        if int(sel.sum()) >= o.min_window_samples:
-            # tau and mu as smooth functions of the phase, read at the section
-            t_b, se_t = _poly_at_zero(theta[sel], tau[sel], 2)
-            var_b = se_t * se_t
-            mu_b, mu_se = _poly_at_zero(theta[sel], np.asarray(tr.mu)[sel], 2)
-        if tr.last is not None:
-            m_a, t_a, var_a, mu_a, mu_a_se = tr.last
-            self._close(tr, m_a, t_a, var_a, mu_a, mu_a_se, t_b, var_b)
-        tr.last = (m, t_b, var_b, mu_b, mu_se)
-        tr.next_m = m + 1
-        # keep from one window before this boundary
-        keep = int(np.argmax(theta > -o.window_rad - 0.05))
-        if keep > 0:
-            for buf in (tr.tau, tr.theta, tr.rho, tr.mu):
-                del buf[:keep]
-
-    def _close(self, tr: _Track, m: int, t_a: float, var_a: float, mu_a: float, mu_a_se: float,
-               t_b: float, var_b: float) -> None:
-        o = self.options
-        tau = np.asarray(tr.tau)
-        rho = np.asarray(tr.rho)
-        mean, se, noise, n = math.nan, math.nan, math.nan, 0
-        if math.isfinite(t_a) and math.isfinite(t_b) and t_b > t_a and tau[0] < t_a and tau[-1] > t_b:
-            inside = (tau >= t_a) & (tau <= t_b)
-            n = int(inside.sum())
-            lo = max(int(np.argmax(inside)) - 1, 0)
-            hi = min(lo + n + 2, len(tau))
-            span = tau[lo:hi]
-            if n >= 5 and float(np.max(np.diff(span))) <= (o.max_gap_samples + 0.5) * self.dtau:
-                mean, idx, w = _revolution_mean(tau, rho, t_a, t_b)
-                noise = _scatter(span, rho[lo:hi])
-                duration = t_b - t_a
-                ra = float(np.interp(t_a, tau, rho))
-                rb = float(np.interp(t_b, tau, rho))
-                # boundary jitter moves the mean by (rho_end - mean) dtau_end / T
-                jitter = ((rb - mean) ** 2 * var_b + (ra - mean) ** 2 * var_a) / duration ** 2
-                var = noise * noise * float(w @ w) + jitter
-                se = max(math.sqrt(var), o.se_floor_rad)
-        if not math.isfinite(mean):
-            self.counters["incomplete_revolutions"] += 1
-        self._revs.append(RevolutionSummary(tr.chain, m, t_a, t_b, mean, se, mu_a, mu_a_se, noise, n))
-        self._cached = None
+        closed = self._cutter.closed
+        self._cutter.add(tau, a1, a2)
+        if self._cutter.closed != closed:
+            self._cached = None
 
     def prediction(self) -> DataOnlyPrediction:
         """The fit over the latest chain of revolutions (cached until a revolution closes)."""
         if self._cached is None:
-            self._cached = fit_cycle(self._revs, self.options)
+            self._cached = fit_cycle(self._cutter.summaries, self.options)
         return self._cached
 
 

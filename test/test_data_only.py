@@ -314,7 +314,7 @@ def test_memory_is_bounded_and_json_has_the_keys():
     assert before.status == STATUS_NOT_ENOUGH_DATA
     for t, (a1, a2) in zip(tau, alpha):
         pred.add(t, a1, a2)
-        longest = max(longest, len(pred._track.tau))
+        longest = max(longest, pred.buffered_samples)
     assert len(pred.revolutions) == 8
     assert longest < 1.3 * values["samples_per_revolution"]  # one revolution and two windows
     out = pred.prediction().to_json()
@@ -367,4 +367,4 @@ def test_garbage_never_raises():
     p = pred.prediction()
     assert p.status == STATUS_NOT_ENOUGH_DATA and p.multiplier is None, p.message
     assert pred.counters["out_of_order_samples"] > 0 and pred.counters["fit_errors"] == 0
-    assert len(pred._track.tau) < 3 * 360  # the buffer stays bounded
+    assert pred.buffered_samples < 3 * 360  # the buffer stays bounded

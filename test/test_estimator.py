@@ -20,8 +20,8 @@ from support import scenario
 
 from gyro_monitor.esg_estimator import EsgEstimator
 from gyro_monitor.estimators import make_estimator
-from gyro_monitor.fits import fit_spiral
 from gyro_monitor.interp import cubic_integral, cubic_root, cubic_value
+from gyro_monitor.polar_regime import fit_spiral
 from gyro_monitor.verdict import ERROR, OK, WARN
 from gyro_sim.model.esg import k_from_rho_sigma, vector_rhs_numpy
 from gyro_sim.model.stepper import EsgStepper, esg_params, sample_period_s

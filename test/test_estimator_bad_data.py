@@ -116,9 +116,11 @@ def test_invalid_samples(clean):
     values, data, ref = clean
     i = mid_index(ref, data, 12)
     bad = list(data)
-    bad[i:i] = [(data[i][0], (1.0,)), (data[i][0], None), ("soon", (0.1, 0.2)), (data[i][0], ("a", "b"))]
+    # a stamp is integer ns: a fraction of a ns or a bool is as invalid as a missing angle
+    bad[i:i] = [(data[i][0], (1.0,)), (data[i][0], None), ("soon", (0.1, 0.2)), (data[i][0], ("a", "b")),
+                (data[i][0] - 0.5, data[i][1]), (True, data[i][1])]
     est = feed(values, bad)
-    assert est.counters["invalid_samples"] == 4
+    assert est.counters["invalid_samples"] == 6 and "invalid_samples 6" in est.verdict().message
     assert est.counters["incomplete_revolutions"] == 0
     assert means(est) == means(ref)
     assert_final_unchanged(est, ref)

@@ -10,10 +10,14 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import yaml
+from estimator_support import run_estimator, samples
+from support import scenario
 
 from gyro_monitor.session import MonitorSession
+from gyro_monitor.verdict import Z95
 from gyro_sim.model.sensor import SensedStepper
 from gyro_sim.model.stepper import make_stepper, sample_period_s
 from gyro_sim.params import SIM_NODE, load_params_file, resolve
@@ -119,3 +123,38 @@ def test_the_json_carries_the_fitted_cycle():
     assert out["noise_rad"] == pytest.approx(1e-3, rel=0.1)
     assert set(out["torques"]) == {"m11", "m12", "m21", "m22", "mc1", "mc2"}
     assert math.isfinite(out["ci95_deg"][0]) and out["ci95_deg"][0] < out["mean_rho_deg"] < out["ci95_deg"][1]
+
+
+def test_judged_uncertainty_is_this_revolutions_own_and_calibrated():
+    """``judged_uncertainty_deg`` is the 95% uncertainty of the revolution just judged: when the
+    noise grows tenfold mid-revolution, that very revolution's uncertainty grows (it once came
+    from the data-only summary of the revolution before, which had not seen the change); and
+    afterwards the means' scatter about the noise-free run's means is what it claims."""
+    values = scenario("moscow_stable")
+    clean = samples(values, 30)
+    spr = values["samples_per_revolution"]
+    rng = np.random.default_rng(1)
+    switch = 10 * spr + spr // 2  # within the 10th revolution (each is slightly longer than 2 pi)
+    noisy = []
+    for i, (t_ns, (a1, a2)) in enumerate(clean):
+        e = rng.normal(0.0, 1e-4 if i < switch else 1e-3, 2)
+        noisy.append((t_ns, (a1 + e[0], a2 + e[1])))
+    judged = {}
+
+    def record(est):
+        judged[est.revolutions] = (est.history[-1], est.verdict().values["judged_uncertainty_deg"])
+
+    run_estimator(values, noisy, every_revolution=record)
+    t_switch_s = noisy[switch][0] * 1e-9
+    straddling = next(n for n, (rev, _) in judged.items() if rev.start_s < t_switch_s < rev.end_s)
+    before = [u for rev, u in judged.values() if rev.end_s < t_switch_s]
+    print(f"u before {np.median(before):.5f} deg, revolution {straddling} (the switch) {judged[straddling][1]:.5f}")
+    assert judged[straddling][1] > 3.0 * max(before)
+    # calibration: the noise alone moves each mean by about u / Z95
+    reference = {r.index: r.mean_rho_deg for r in run_estimator(values, clean).history}
+    after = [(rev, u) for rev, u in judged.values() if rev.start_s > t_switch_s]
+    deviation = np.array([rev.mean_rho_deg - reference[rev.index] for rev, _ in after])
+    claimed = float(np.median([u for _, u in after])) / Z95
+    ratio = math.sqrt(float(np.mean(deviation ** 2))) / claimed
+    print(f"{len(after)} revolutions: scatter / claimed standard error = {ratio:.2f}")
+    assert len(after) >= 15 and 0.6 < ratio < 1.6

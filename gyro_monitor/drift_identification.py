@@ -1,24 +1,22 @@
-"""Data-only fits of the monitor (pure numpy): drift torques, the polar spiral.
+"""Identification of the drift torques from the section returns (pure numpy).
 
-* :func:`identify_drift_rows` / :class:`LeastSquares`: the per-revolution change of mu
-  against the first-order rate f(mu) (seed 000, eqs. 5.1/7.7), linear in the torques;
-* :func:`fit_spiral`: near the pole, ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``
-  (seed 000, section 8, eq. 8.2).
+The per-revolution change of mu against the first-order rate f(mu) (seed 000, eqs. 5.1/7.7)
+is linear in the torques: :func:`identify_drift_rows` makes one regression row per return,
+:class:`LeastSquares` accumulates them, :class:`DriftIdentifier` solves and asks the theory for
+the cycles the identified torques predict (:class:`Identification`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
 from gyro_sim.theory import FirstOrderCycle
 
-__all__ = ["identify_drift_rows", "Identification", "LeastSquares", "SpiralFit", "fit_spiral"]
-
-TWO_PI = 2.0 * math.pi
+__all__ = ["identify_drift_rows", "Identification", "LeastSquares", "DriftIdentifier"]
 
 
 def _drift_basis(mu: float, latitude_deg: float, base: str) -> Optional[List[float]]:
@@ -96,43 +94,36 @@ class LeastSquares:
         return x, math.sqrt(sse / self.rows)
 
 
-@dataclass(frozen=True)
-class SpiralFit:
-    """Seed 000 section 8: the spiral around the focus, fitted to the gimbal samples."""
+class DriftIdentifier:
+    """The torques (m21, m22 on a polar base; and mc1 on an equatorial one) from the returns of one
+    chain; ``predictor`` is the estimator's theory (:func:`gyro_monitor.predictions.predict`)."""
 
-    alpha1c: float
-    alpha2c: float
-    lam: float
-    nu: float
-    multiplier: complex
-    samples: int
+    def __init__(self, base: str, predictor: Callable[..., Any]):
+        n = {"polar": 2, "equatorial": 3}.get(base)
+        self._ls = LeastSquares(n) if n else None
+        self._predictor = predictor
 
-    def to_json(self) -> Dict[str, Any]:
-        return {"alpha1c": self.alpha1c, "alpha2c": self.alpha2c, "lambda": self.lam, "nu": self.nu,
-                "samples": self.samples}
+    def add(self, mu_a: float, mu_b: float, duration_tau: float, values: Mapping[str, Any]) -> None:
+        """One plausible return from ``mu_a`` to ``mu_b`` (``values``: latitude and base)."""
+        if self._ls is None:
+            return
+        row = identify_drift_rows(mu_a, mu_b, duration_tau, values["latitude_deg"], values["base"])
+        if row is not None:
+            self._ls.add(row, mu_b - mu_a)
 
-
-def fit_spiral(alpha1: Sequence[float], alpha2: Sequence[float], dtau: float,
-               pair_ok: Optional[Sequence[bool]] = None) -> Optional[SpiralFit]:
-    """Linear least squares of ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``.
-
-    The solution (8.2) is ``z - z_c = A exp((-lambda - i nu) tau)``, so the
-    centre is ``d / (1 - q)``, ``lambda = -ln|q| / dtau`` and ``nu = -arg(q) / dtau``.
-    ``pair_ok[j]`` says whether samples j and j+1 are consecutive (no gap).
-    """
-    z = np.asarray(alpha1, dtype=float) + 1j * np.asarray(alpha2, dtype=float)
-    if len(z) < 3:
-        return None
-    zn, zn1 = z[:-1], z[1:]
-    if pair_ok is not None:
-        ok = np.asarray(pair_ok, dtype=bool)[: len(zn)]
-        zn, zn1 = zn[ok], zn1[ok]
-    if len(zn) < 3:
-        return None
-    a = np.column_stack([zn, np.ones_like(zn)])
-    (q, d), *_ = np.linalg.lstsq(a, zn1, rcond=None)
-    if q == 0 or abs(1.0 - q) < 1e-15:
-        return None
-    zc = d / (1.0 - q)
-    return SpiralFit(float(zc.real), float(zc.imag), float(-math.log(abs(q)) / dtau),
-                     float(-np.angle(q) / dtau), complex(q), int(len(zn)))
+    def identify(self, values: Mapping[str, Any]) -> Optional[Identification]:
+        """The torques solved from the rows so far and their first-order cycles (None: too few rows)."""
+        if self._ls is None:
+            return None
+        sol = self._ls.solve()
+        if sol is None:
+            return None
+        x, residual = sol
+        names = ("m21", "m22", "mc1")[: len(x)]
+        trial = dict(values)
+        trial.update(dict(zip(names, (float(v) for v in x))))
+        try:
+            cycles = self._predictor(trial, exact=False).first_order
+        except Exception:  # noqa: BLE001 - identified values may be absurd early on
+            cycles = ()
+        return Identification(names, tuple(float(v) for v in x), residual, self._ls.rows, tuple(cycles))
