@@ -56,6 +56,9 @@ class _Run:
     """Everything that a reset (time jumping back) starts afresh."""
 
     cutter: CrossingCutter
+    #: the data-only (model-free) prediction, fed every sample
+    data_only_predictor: DataOnlyPredictor
+    identifier: DriftIdentifier
     machine: ConvergenceMachine = field(default_factory=ConvergenceMachine)
     last_ns: Optional[int] = None
     history: Deque[Revolution] = field(default_factory=lambda: deque(maxlen=1000))
@@ -63,12 +66,10 @@ class _Run:
     last_mean_deg: Optional[float] = None
     last_section_mu: Optional[float] = None
     last_duration_tau: Optional[float] = None
-    #: the data-only (model-free) prediction, fed every sample, and its latest answer
-    data_only_predictor: Optional[DataOnlyPredictor] = None
+    #: the data-only prediction's latest answer
     data_only: Optional[DataOnlyPrediction] = None
     #: the fitted cycle's latest answer
     fitted: Optional[FittedCycle] = None
-    identifier: Optional[DriftIdentifier] = None
     identification: Optional[Identification] = None
     #: the polar regime (polar base only) and the early sign of heading for a pole
     polar: Optional[PolarRegime] = None
@@ -124,7 +125,9 @@ class EsgEstimator:
 
     def _new_run(self) -> _Run:
         polar = PolarRegime(self.samples_per_revolution, self.dtau) if self.values["base"] == "polar" else None
-        return _Run(CrossingCutter(self.samples_per_revolution, self.earth_rate), polar=polar)
+        return _Run(CrossingCutter(self.samples_per_revolution, self.earth_rate),
+                    DataOnlyPredictor(self.values, self.options), DriftIdentifier(self.values["base"], self._predictor),
+                    polar=polar)
 
     def set_options(self, options: Mapping[str, Any]) -> None:
         """New monitor parameters (tolerance, hold, margins); take effect from the next sample."""
@@ -238,7 +241,6 @@ class EsgEstimator:
             c["gimbal_lock_samples"] += 1
             machine.lock(t_ns * 1e-9)
         tau = t_ns * 1e-9 * self.earth_rate
-        assert run.data_only_predictor is not None
         run.data_only_predictor.add(tau, a1, a2)
         if self._fitter is not None:
             self._fitter.add(tau, a1, a2)
@@ -264,7 +266,7 @@ class EsgEstimator:
         run.history.append(rev)
         run.last_section_mu = rev.mu_end
         run.last_duration_tau = rev.duration_tau
-        if rev.returns_ok and run.identifier is not None:
+        if rev.returns_ok:
             run.identifier.add(rev.mu_start, rev.mu_end, rev.duration_tau, self.values)
         if rev.complete:
             run.last_mean_deg = rev.mean_rho_deg
@@ -276,17 +278,15 @@ class EsgEstimator:
 
     def _refit(self) -> None:
         run = self._run
-        assert run.data_only_predictor is not None
         run.data_only = run.data_only_predictor.prediction()
         if self._fitter is not None:
             self._fitter.request()
             fit = self._fitter.latest()
             if fit is not None:
                 run.fitted = fit
-        if run.identifier is not None:
-            ident = run.identifier.identify(self.values)
-            if ident is not None:
-                run.identification = ident
+        ident = run.identifier.identify(self.values)
+        if ident is not None:
+            run.identification = ident
 
     # -- results ----------------------------------------------------------
     @property
