@@ -30,9 +30,7 @@ rho0 = 45 deg: each runs until the verdict settles (CONVERGED after ~20 revoluti
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import logging
 import os
 import resource
 import subprocess
@@ -51,7 +49,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import yaml  # noqa: E402
 
-from gyro_sim.app.sweep import _point_dict, _task, default_batch  # noqa: E402
+from gyro_sim.app.sweep import _client, _point_dict, _task, default_batch  # noqa: E402
 from gyro_sim.campaign.evaluate import run_points  # noqa: E402
 from gyro_sim.campaign.spec import parse_campaign  # noqa: E402
 
@@ -71,10 +69,13 @@ def campaign(mode: str, n: int) -> Any:
     return parse_campaign(yaml.safe_dump(doc), f"bench {mode}", REPO)
 
 
-def bare(camp: Any) -> float:
+def point_dicts(camp: Any) -> List[Dict[str, Any]]:
+    return [_point_dict(p) for p in camp.iter_points()]
+
+
+def bare(camp: Any, points: List[Dict[str, Any]]) -> float:
     """The points in this process, in the batches a 1-worker cluster's tasks get (a theory batch
     searches its exact cycles together, so the batch size matters apart from Dask)."""
-    points = [_point_dict(p) for p in camp.points]
     size = default_batch(camp.mode, len(points), 1)
     t0 = time.perf_counter()
     rows = [r for i in range(0, len(points), size) for r in run_points(points[i:i + size], camp.mode, camp.monitor)]
@@ -84,16 +85,15 @@ def bare(camp: Any) -> float:
 
 
 def on_dask(camp: Any, workers: int) -> Dict[str, float]:
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     t0 = time.perf_counter()
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
-    client = Client(cluster)
+    client, _where = _client(None, workers)  # gyro_sweep's own local cluster
+    cluster = client.cluster
     client.wait_for_workers(workers)
     startup = time.perf_counter() - t0
     try:
-        points = [_point_dict(p) for p in camp.points]
+        points = point_dicts(camp)
         # warm: every worker has run one point (imports, scipy's first calls) before the clock starts
         client.run(run_points, points[:1], camp.mode, camp.monitor)
         size = default_batch(camp.mode, len(points), workers)
@@ -179,9 +179,10 @@ def main() -> None:
         if n <= 0:
             continue
         camp = campaign(mode, n)
-        n = len(camp.points)
-        bare(dataclasses.replace(camp, points=camp.points[:1]))  # warm, as the workers will be
-        wall_bare = bare(camp)
+        points = point_dicts(camp)
+        n = len(points)
+        bare(camp, points[:1])  # warm, as the workers will be
+        wall_bare = bare(camp, points)
         one = on_dask(camp, 1)
         two = on_dask(camp, 2)
         r1, r2 = n / one["wall"], n / two["wall"]

@@ -217,7 +217,7 @@ def compass_campaign(path: Path, mode: str, alphas: Sequence[float], periods: Se
 def test_resume_after_sigkill_keeps_every_point_once(tmp_path):
     alphas = [float(a) for a in range(-170, 171, 20)]  # 18 points
     camp = compass_campaign(tmp_path / "c.yaml", "sim", alphas)
-    n = len(load_campaign(camp).points)
+    n = load_campaign(camp).size
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
                              "--workers", "1"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -287,7 +287,7 @@ def test_real_scheduler_survives_a_killed_worker(tmp_path):
         victim_address = worker_names()["w0"]
         alphas = [float(a) for a in range(-170, 171, 20)]
         camp = compass_campaign(tmp_path / "c.yaml", "both", alphas, periods=[0.0, 61200.0])
-        n = len(load_campaign(camp).points)
+        n = load_campaign(camp).size
         out = tmp_path / "out"
         proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
                                  "--json", "--scheduler", address], cwd=REPO, stdout=subprocess.PIPE,

@@ -1,24 +1,31 @@
 """``gyro_sweep``: a campaign of parameter sets on Dask distributed, resumable.
 
-    gyro_sweep CAMPAIGN.yaml -o DIR [--scheduler tcp://HOST:PORT] [--workers N] [--json]
+    gyro_sweep CAMPAIGN.yaml -o DIR [--scheduler tcp://HOST:PORT] [--workers N] [--max-points N] [--json]
 
 The campaign file (:mod:`gyro_sim.campaign.spec`, ``docs/campaigns.md``) is
-checked and every point resolved before anything starts; a bad one is one
-line on stderr and exit status 2.  Points go to the workers in batches
-(:func:`gyro_sim.campaign.evaluate.run_points`); each batch's rows are
-journaled durably as it comes back (:mod:`gyro_sim.campaign.store`), so the
-same command on the same DIR resumes where a killed run stopped, and
+checked before anything starts: its size, counted from its axes, against
+``--max-points``, then every axis value and draw; a bad one is one line on
+stderr and exit status 2, with nothing written.  Points are made as the run
+goes and go to the workers in batches (:func:`gyro_sim.campaign.evaluate.run_points`),
+at most :data:`IN_FLIGHT_PER_WORKER` batches a worker submitted at once, so
+memory is what is in flight whatever the campaign's size; each batch's rows
+are journaled durably as it comes back (:mod:`gyro_sim.campaign.store`), so the
+same command on the same DIR resumes where a killed run stopped (points
+already journaled are skipped as the stream passes them), and
 ``DIR/results.parquet`` is rewritten from the journal at the end.
 
 Without ``--scheduler`` (or ``DASK_SCHEDULER_ADDRESS``) a ``LocalCluster``
-runs one single-threaded worker process per core (``--workers``).  Dask
-reruns the tasks of a worker that dies; a task that keeps killing workers
-comes back as ``KilledWorker`` and its points are recorded as errors.
+runs one single-threaded worker process per core (``--workers``), scheduler,
+workers and dashboard on 127.0.0.1; the dashboard's address is one line on
+stderr at the start.  Dask reruns the tasks of a worker that dies; a task
+that keeps killing workers comes back as ``KilledWorker`` and its points are
+recorded as errors.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import math
@@ -26,20 +33,31 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, TextIO
+from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, TextIO
 
 from gyro_sim.campaign.evaluate import run_points
-from gyro_sim.campaign.spec import Campaign, load_campaign
+from gyro_sim.campaign.spec import Campaign, Point, load_campaign
 from gyro_sim.campaign.store import ResultsDir
 from gyro_sim.cli import ArgumentParser, json_safe, run
 from gyro_sim.errors import GyroSimError, ParamsError
 
-__all__ = ["main", "run_campaign", "SweepProgress", "default_batch"]
+__all__ = ["main", "run_campaign", "SweepProgress", "default_batch", "DEFAULT_MAX_POINTS", "IN_FLIGHT_PER_WORKER",
+           "LOCAL_HOST"]
 
 PROG = "gyro_sweep"
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: seconds to reach an existing scheduler before giving up
 CONNECT_TIMEOUT_S = 20
+#: the local cluster's scheduler, workers and dashboard listen here only
+LOCAL_HOST = "127.0.0.1"
+#: --max-points' default.  A run holds only what is in flight and each done point's id and status
+#: (about 0.2 kB), but results.parquet is built from every row at the end: about 16 kB a theory
+#: point in memory then (bench_sweep.py's map), so 4 GB here, a sim point's larger summary a few
+#: times that -- within a 2-core 24 GB machine beside its two workers.
+DEFAULT_MAX_POINTS = 250_000
+#: batches submitted and not yet back, per worker: enough that a worker never waits for the
+#: client to make its next batch (64 theory points take ~5 ms to make, ~0.6 s to run)
+IN_FLIGHT_PER_WORKER = 3
 
 
 def _parser() -> ArgumentParser:
@@ -56,6 +74,9 @@ def _parser() -> ArgumentParser:
                    help=f"an existing Dask scheduler (default: ${SCHEDULER_ENV}, else a local cluster)")
     p.add_argument("--workers", type=int, metavar="N", default=None,
                    help="local cluster: worker processes (default: one per core)")
+    p.add_argument("--max-points", type=int, metavar="N", default=DEFAULT_MAX_POINTS,
+                   help=f"refuse a campaign of more points, counted from the file before anything is built "
+                        f"(default {DEFAULT_MAX_POINTS:,}: what a 2-core 24 GB machine holds at the end)")
     p.add_argument("--json", action="store_true", help="print a summary as JSON at the end")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     return p
@@ -140,7 +161,8 @@ def _failed_rows(batch: Sequence[Mapping[str, Any]], exc: BaseException) -> List
 
 
 def _client(scheduler: Optional[str], workers: Optional[int]):
-    """A Dask client: to ``scheduler``, else to a new LocalCluster of ``workers`` processes."""
+    """A Dask client: to ``scheduler``, else to a new LocalCluster of ``workers`` processes
+    whose scheduler, workers and dashboard listen on :data:`LOCAL_HOST` only."""
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -149,9 +171,45 @@ def _client(scheduler: Optional[str], workers: Optional[int]):
         except (OSError, TimeoutError) as exc:
             raise GyroSimError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    # dashboard_address ":0" would bind every interface whatever host says
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOCAL_HOST,
+                           dashboard_address=f"{LOCAL_HOST}:0", silence_logs=logging.ERROR)
     return Client(cluster), f"local cluster, {n} worker processes"
+
+
+def dashboard_line(client: Any) -> str:
+    """The line gyro_sweep prints at the start: where the scheduler's dashboard answers."""
+    try:
+        link = client.dashboard_link
+    except KeyError:  # a scheduler started with --no-dashboard has no such service
+        link = None
+    return f"{PROG}: Dask dashboard at {link}" if link else f"{PROG}: the Dask scheduler has no dashboard"
+
+
+class _Todo:
+    """The campaign's points not journaled yet, in batches of ``size``, made as they are asked for;
+    the points already done are counted as the stream passes them."""
+
+    def __init__(self, points: Iterator[Point], done: Mapping[str, str], size: int):
+        self.points, self.done, self.size = points, done, size
+        self.done_before = 0
+        self.passed = 0  # points of the stream looked at so far
+        self.seen_done: set = set()  # ids journaled before that are points of this campaign
+
+    def __iter__(self) -> Iterator[List[Dict[str, Any]]]:
+        batch: List[Dict[str, Any]] = []
+        for p in self.points:
+            self.passed += 1
+            if p.id in self.done:
+                self.done_before += 1
+                self.seen_done.add(p.id)
+                continue
+            batch.append(_point_dict(p))
+            if len(batch) == self.size:
+                yield batch
+                batch = []
+        if batch:
+            yield batch
 
 
 def run_campaign(camp: Campaign, text: str, out: Path, scheduler: Optional[str] = None,
@@ -159,57 +217,105 @@ def run_campaign(camp: Campaign, text: str, out: Path, scheduler: Optional[str] 
     """Run what is not done yet of ``camp`` into ``out``; return the summary ``--json`` prints."""
     t0 = time.monotonic()
     results = ResultsDir(out, text)
-    done_before = len(results.done() & {p.id for p in camp.points})
-    todo = [_point_dict(p) for p in camp.points if p.id not in results.done()]
-    where = "nothing to run"
-    n_workers = 0
-    progress = SweepProgress(progress_stream or sys.stderr, len(camp.points), done_before,
-                             enabled=progress_stream is not None)
-    try:
-        if todo:
-            from distributed import as_completed
+    done = dict(results.status)  # journaled before this run
+    total = camp.size
+    progress = SweepProgress(progress_stream or sys.stderr, total, len(done), enabled=progress_stream is not None)
+    todo: Optional[_Todo] = None
+    client, where, n_workers = None, "nothing to run", 0
 
-            client, where = _client(scheduler, workers)
-            try:
-                n_workers = len(client.scheduler_info()["workers"]) or (workers or os.cpu_count() or 1)
-                size = camp.batch or default_batch(camp.mode, len(todo), n_workers)
-                batches = [todo[i:i + size] for i in range(0, len(todo), size)]
-                futures = {client.submit(_task, b, camp.mode, camp.monitor, pure=False): b for b in batches}
-                for fut in as_completed(futures):
-                    try:
-                        rows = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - KilledWorker and the like: recorded, not fatal
-                        rows = _failed_rows(futures[fut], exc)
-                    new = results.append(rows)
-                    progress.update(new, sum(1 for r in rows if r["status"] != "ok"))
-                    fut.release()
-            finally:
+    def connect() -> None:
+        nonlocal client, where, n_workers
+        client, where = _client(scheduler, workers)
+        if progress_stream is not None:
+            print(dashboard_line(client), file=progress_stream, flush=True)
+        n_workers = len(client.scheduler_info()["workers"]) or (workers or os.cpu_count() or 1)
+
+    try:
+        try:
+            if total > len(done):
+                connect()
+            # the batch rule sees the points to run, as when they were listed first
+            size = camp.batch or default_batch(camp.mode, total - len(done),
+                                               n_workers or workers or os.cpu_count() or 1)
+            todo = _Todo(camp.iter_points(), done, size)
+            batches = iter(todo)
+            if client is None:  # every point looked journaled: the stream says whether one is not
+                first = next(batches, None)
+                if first is None:
+                    batches = iter(())
+                else:
+                    connect()
+                    batches = itertools.chain([first], batches)
+            if client is not None:
+                _submit_all(client, batches, camp, n_workers * IN_FLIGHT_PER_WORKER, results, progress)
+        finally:
+            if client is not None:
                 client.close()
                 cluster = getattr(client, "cluster", None)
                 if cluster is not None:
                     cluster.close()
         progress.update(0, 0, final=True)
     finally:
-        table = results.compact(camp.metadata(), order=[p.id for p in camp.points])
+        passed = todo.passed if todo is not None else 0
+        seen = todo.seen_done if todo is not None else frozenset()
+
+        def keep(row: Mapping[str, Any]) -> bool:
+            """A point of this campaign: run now, or journaled before and met in the stream, or
+            beyond where an interrupted stream stopped (kept as it was)."""
+            return row["id"] not in done or row["id"] in seen or passed <= row["index"] < total
+
+        table = results.compact(camp.metadata(), keep=keep)
         results.close()
-    rows = [results.rows[p.id] for p in camp.points if p.id in results.rows]
+    counts = {"ok": 0, "error": 0}
+    for pid, status in results.status.items():
+        if pid not in done or pid in todo.seen_done:
+            counts["ok" if status == "ok" else "error"] += 1
     ran = progress.done
     wall = time.monotonic() - t0
     return {
         "campaign": str(camp.source),
         "mode": camp.mode,
-        "points": len(camp.points),
-        "done_before": done_before,
+        "points": total,
+        "done_before": todo.done_before,
         "ran": ran,
-        "ok": sum(1 for r in rows if r["status"] == "ok"),
-        "error": sum(1 for r in rows if r["status"] != "ok"),
-        "missing": len(camp.points) - len(rows),
+        "ok": counts["ok"],
+        "error": counts["error"],
+        "missing": total - counts["ok"] - counts["error"],
         "wall_s": wall,
         "points_per_s": ran / wall if wall > 0 else math.nan,
         "scheduler": where,
         "workers": n_workers,
         "results": str(table),
     }
+
+
+def _submit_all(client: Any, batches: Iterator[List[Dict[str, Any]]], camp: Campaign, in_flight: int,
+                results: ResultsDir, progress: SweepProgress) -> None:
+    """Submit ``batches`` keeping at most ``in_flight`` of them out; journal each as it comes back."""
+    from distributed import as_completed
+
+    pending: Dict[Any, List[Dict[str, Any]]] = {}
+    queue = as_completed()
+
+    def submit_next() -> None:
+        batch = next(batches, None)
+        if batch is not None:
+            fut = client.submit(_task, batch, camp.mode, camp.monitor, pure=False)
+            pending[fut] = batch
+            queue.add(fut)
+
+    for _ in range(in_flight):
+        submit_next()
+    for fut in queue:
+        batch = pending.pop(fut)
+        try:
+            rows = fut.result()
+        except Exception as exc:  # noqa: BLE001 - KilledWorker and the like: recorded, not fatal
+            rows = _failed_rows(batch, exc)
+        new = results.append(rows)
+        progress.update(new, sum(1 for r in rows if r["status"] != "ok"))
+        fut.release()
+        submit_next()
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
@@ -228,7 +334,9 @@ def _body(args: argparse.Namespace) -> int:
     scheduler = args.scheduler or os.environ.get(SCHEDULER_ENV) or None
     if scheduler and args.workers is not None:
         raise ParamsError("--workers is for the local cluster; an existing scheduler has its own workers")
-    camp = load_campaign(args.campaign)
+    if args.max_points < 1:
+        raise ParamsError(f"--max-points must be a positive number, got {args.max_points}")
+    camp = load_campaign(args.campaign, max_points=args.max_points)
     text = args.campaign.read_text(encoding="utf-8")
     summary = run_campaign(camp, text, args.output, scheduler, args.workers,
                            progress_stream=None if args.quiet else sys.stderr)

@@ -16,22 +16,27 @@ A campaign is a YAML mapping (``docs/campaigns.md`` is the user's page)::
     batch: 4                          # points per task (optional)
 
 Every point is the base, then ``set``, then its axis values, resolved with
-:func:`gyro_sim.params.resolve`: a value out of range anywhere refuses the
-whole campaign (:class:`~gyro_sim.errors.ParamsError`, one line) before any
-work starts.  A point's identity is a hash of what decides its result: its
-resolved parameters, the monitor's resolved options, the mode and the
-revolution limit.
+:func:`gyro_sim.params.resolve`.  The campaign's size is known from the file
+(:func:`gyro_sim.campaign.points.size`) and checked against a limit before any
+value is made; below it, every axis value and every draw is checked against
+its parameter's range (a point's validity is its values' validity, one by one),
+so a value out of range anywhere refuses the whole campaign
+(:class:`~gyro_sim.errors.ParamsError`, one line naming the first point it
+spoils) before any work starts, and the points themselves are made one at a
+time as the run needs them (:meth:`Campaign.iter_points`).  A point's identity
+is a hash of what decides its result: its resolved parameters, the monitor's
+resolved options, the mode and the revolution limit.
 """
 
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Dict, Iterator, List, Mapping, Optional, Tuple
 
 import numpy as np
 import yaml
@@ -41,34 +46,16 @@ from gyro_sim.errors import ParamsError
 from gyro_sim.params import SIM_NODE, SIM_PARAMS, load_params_file, resolve
 from gyro_sim.resources import scenario_file
 
+from .points import GRID_KINDS, RANDOM_KINDS, Axis, Draws, grid_combos, size, strides
+
 __all__ = ["Campaign", "Point", "Axis", "load_campaign", "parse_campaign", "point_id", "MODES", "GRID_KINDS",
            "RANDOM_KINDS", "DEFAULT_MAX_REVOLUTIONS"]
 
 MODES = ("theory", "sim", "both")
-GRID_KINDS = ("linspace", "list")
-RANDOM_KINDS = ("uniform", "normal")
 TOP_KEYS = ("base", "set", "monitor", "mode", "revolutions", "axes", "monte_carlo", "batch")
 #: as gyro_stack: without a revolution limit anywhere, a run stops after this many
 DEFAULT_MAX_REVOLUTIONS = 200
 _SPECS = {s.name: s for s in SIM_PARAMS}
-
-
-@dataclass(frozen=True)
-class Axis:
-    """One swept parameter: a grid (``values``) or a random draw (``low/high`` or ``mean/std``)."""
-
-    name: str
-    kind: str
-    values: Tuple[Any, ...] = ()
-    #: uniform: (low, high); normal: (mean, standard deviation)
-    args: Tuple[float, float] = (0.0, 0.0)
-
-    @property
-    def random(self) -> bool:
-        return self.kind in RANDOM_KINDS
-
-    def to_json(self) -> Dict[str, Any]:
-        return {"name": self.name, "kind": self.kind, "values": list(self.values), "args": list(self.args)}
 
 
 @dataclass(frozen=True)
@@ -94,7 +81,9 @@ class Campaign:
     count: int
     seed: Optional[int]
     batch: Optional[int]
-    points: List[Point] = field(default_factory=list)
+    #: the base's simulator values, under ``set`` and the axes in every point
+    base_values: Dict[str, Any] = field(default_factory=dict)
+    draws: Optional[Draws] = field(default=None, repr=False)
 
     @property
     def grid_axes(self) -> Tuple[Axis, ...]:
@@ -104,10 +93,49 @@ class Campaign:
     def random_axes(self) -> Tuple[Axis, ...]:
         return tuple(a for a in self.axes if a.random)
 
+    @property
+    def size(self) -> int:
+        """How many points the campaign has (from its axes; nothing is made)."""
+        return size(self.grid_axes, self.count)
+
+    def iter_points(self) -> Iterator[Point]:
+        """The points in order, made one at a time."""
+        count = self.count or 1
+        streams = [self.draws.stream(k) for k in range(len(self.random_axes))] if self.draws else []
+        names = [a.name for a in self.grid_axes]
+        index = 0
+        for combo in grid_combos(self.grid_axes):
+            for _ in range(count):
+                axes = dict(zip(names, combo))
+                for a, stream in zip(self.random_axes, streams):
+                    axes[a.name] = next(stream)
+                yield self._make(index, axes)
+                index += 1
+
+    def point(self, index: int) -> Point:
+        """The point at ``index``, made alone."""
+        grid = self.grid_axes
+        axes = {a.name: a.value(index // stride % a.length) for a, stride in zip(grid, strides(grid, self.count))}
+        for k, a in enumerate(self.random_axes):
+            axes[a.name] = next(self.draws.stream(k, index))
+        return self._make(index, axes)
+
+    def _make(self, index: int, axes: Dict[str, Any]) -> Point:
+        overrides = dict(self.base_values)
+        overrides.update(self.fixed)
+        overrides.update(axes)
+        try:
+            values = resolve(overrides)
+        except ParamsError as exc:
+            where = ", ".join(f"{k}={v!r}" for k, v in axes.items())
+            raise _fail(self.source, f"point {index} ({where}): {exc}") from None
+        revs = int(self.revolutions or values["revolutions"] or DEFAULT_MAX_REVOLUTIONS)
+        return Point(point_id(values, self.monitor, self.mode, revs), index, axes, values, revs)
+
     def metadata(self) -> Dict[str, Any]:
         """What a results table carries about its campaign (``gyro_plot sweep`` reads it)."""
         return {"mode": self.mode, "axes": [a.to_json() for a in self.axes], "count": self.count,
-                "seed": self.seed, "points": len(self.points), "monitor": self.monitor}
+                "seed": self.seed, "points": self.size, "monitor": self.monitor}
 
 
 def _fail(source: str, text: str) -> ParamsError:
@@ -150,7 +178,7 @@ def _axis(source: str, name: Any, body: Any) -> Axis:
         n = arg[2]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise _fail(source, f"{where}: n must be a positive integer, got {n!r}")
-        values = tuple(_as_param(name, float(v)) for v in np.linspace(start, stop, n))
+        return Axis(name, kind, (), (start, stop), n, partial(_as_param, name))
     elif kind == "list":
         if not isinstance(arg, (list, tuple)) or not arg:
             raise _fail(source, f"{where} must be a non-empty list, got {arg!r}")
@@ -174,6 +202,59 @@ def _axis(source: str, name: Any, body: Any) -> Axis:
             raise _fail(source, f"{where} gives {v!r} twice: a point would be run twice")
         seen.add(key)
     return Axis(name, kind, values)
+
+
+def _check_values(camp: Campaign) -> None:
+    """Refuse the campaign at its first point with a value out of range or the same parameters as
+    an earlier one, looking at each axis value and draw once (a point is valid if its base, ``set``
+    and each of its values are: :func:`gyro_sim.params.resolve` checks them one by one)."""
+    grid = camp.grid_axes
+    first_bad: List[int] = []
+    for a, stride in zip(grid, strides(grid, camp.count)):
+        spec = _SPECS[a.name]
+        seen: Dict[str, int] = {}
+        previous = None
+        for i, v in enumerate(a.grid_values()):
+            if spec.check(v) is not None:
+                first_bad.append(i * stride)
+                break
+            key = json.dumps(spec.coerce(v))
+            if a.kind == "linspace" and key == previous:  # linspace values are monotonic: repeats are neighbours
+                raise _fail(camp.source, f"axes.{a.name}.linspace gives {v!r} twice: a point would be run twice")
+            earlier = seen.get(key) if a.kind == "list" else None
+            if earlier is not None:
+                raise _fail(camp.source, f"points {earlier * stride} and {i * stride} have the same parameters")
+            if a.kind == "list":
+                seen[key] = i
+            previous = key
+
+    random = camp.random_axes
+
+    def check(k: int, start: int, chunk: np.ndarray) -> None:
+        spec = _SPECS[random[k].name]
+        bad = np.zeros(chunk.shape, bool)
+        if spec.min is not None:
+            bad |= chunk < spec.min
+        if spec.max is not None:
+            bad |= chunk > spec.max
+        if bad.any():
+            first_bad.append(start + int(np.argmax(bad)))
+
+    if random:
+        camp.draws = Draws(random, camp.seed, camp.size, check)
+    if _spoilt(camp, 0):  # the base or set is out of range: every point is
+        first_bad.append(0)
+    if first_bad:
+        camp.point(min(first_bad))  # raises, naming the point and its first bad value
+        raise AssertionError("a value was found out of range that resolve accepts")  # pragma: no cover
+
+
+def _spoilt(camp: Campaign, index: int) -> bool:
+    try:
+        camp.point(index)
+    except ParamsError:
+        return True
+    return False
 
 
 def _mapping(source: str, doc: Mapping[str, Any], key: str) -> Dict[str, Any]:
@@ -206,8 +287,11 @@ def point_id(values: Mapping[str, Any], options: Mapping[str, Any], mode: str, r
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def parse_campaign(text: str, source: str = "campaign", here: Path = Path(".")) -> Campaign:
-    """Check a campaign document and expand its points (ParamsError: one line naming the problem)."""
+def parse_campaign(text: str, source: str = "campaign", here: Path = Path("."),
+                   max_points: Optional[int] = None) -> Campaign:
+    """Check a campaign document (ParamsError: one line naming the problem); its points are made
+    by :meth:`Campaign.iter_points`.  ``max_points``: refuse a campaign of more points, counted
+    from the axes before any value is made."""
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -266,54 +350,18 @@ def parse_campaign(text: str, source: str = "campaign", here: Path = Path(".")) 
     elif mc:
         raise _fail(source, "monte_carlo needs at least one random axis (uniform or normal)")
     camp = Campaign(source=source, mode=mode, base=base, fixed=fixed, monitor=options,
-                    revolutions=revolutions, axes=axes, count=int(count or 0), seed=seed, batch=batch)
-    camp.points = _expand(camp, base_values)
+                    revolutions=revolutions, axes=axes, count=int(count or 0), seed=seed, batch=batch,
+                    base_values=dict(base_values))
+    if max_points is not None and camp.size > max_points:
+        raise _fail(source, f"{camp.size:,} points, more than the limit of {max_points:,} "
+                            f"(gyro_sweep --max-points N raises it)")
+    _check_values(camp)
     return camp
 
 
-def _expand(camp: Campaign, base_values: Mapping[str, Any]) -> List[Point]:
-    """The cartesian product of the grid axes, times ``count`` draws of the random axes.
-
-    Draws: one generator ``numpy.random.default_rng(seed)``; for each random axis in
-    file order an array of shape (grid points, count), so a point's draw depends only
-    on the seed, the axes and its place in the grid.
-    """
-    grid = camp.grid_axes
-    combos = list(itertools.product(*(a.values for a in grid))) if grid else [()]
-    count = camp.count or 1
-    draws: Dict[str, np.ndarray] = {}
-    if camp.random_axes:
-        rng = np.random.default_rng(camp.seed)
-        for a in camp.random_axes:
-            lo, hi = a.args
-            shape = (len(combos), count)
-            draws[a.name] = rng.uniform(lo, hi, shape) if a.kind == "uniform" else rng.normal(lo, hi, shape)
-    points: List[Point] = []
-    seen: Dict[str, int] = {}
-    for gi, combo in enumerate(combos):
-        for j in range(count):
-            axes: Dict[str, Any] = dict(zip((a.name for a in grid), combo))
-            for name, arr in draws.items():
-                axes[name] = float(arr[gi, j])
-            overrides = dict(base_values)
-            overrides.update(camp.fixed)
-            overrides.update(axes)
-            try:
-                values = resolve(overrides)
-            except ParamsError as exc:
-                where = ", ".join(f"{k}={v!r}" for k, v in axes.items())
-                raise _fail(camp.source, f"point {len(points)} ({where}): {exc}") from None
-            revs = int(camp.revolutions or values["revolutions"] or DEFAULT_MAX_REVOLUTIONS)
-            pid = point_id(values, camp.monitor, camp.mode, revs)
-            if pid in seen:
-                raise _fail(camp.source, f"points {seen[pid]} and {len(points)} have the same parameters")
-            seen[pid] = len(points)
-            points.append(Point(pid, len(points), axes, values, revs))
-    return points
-
-
-def load_campaign(path: "str | Path") -> Campaign:
-    """Read and check a campaign file (ParamsError: one line naming the file and the problem)."""
+def load_campaign(path: "str | Path", max_points: Optional[int] = None) -> Campaign:
+    """Read and check a campaign file (ParamsError: one line naming the file and the problem);
+    ``max_points`` as :func:`parse_campaign`'s."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -321,4 +369,4 @@ def load_campaign(path: "str | Path") -> Campaign:
         raise ParamsError(f"{path}: no such campaign file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ParamsError(f"{path}: cannot read: {exc}") from None
-    return parse_campaign(text, str(path), path.resolve().parent)
+    return parse_campaign(text, str(path), path.resolve().parent, max_points)

@@ -3,9 +3,11 @@
 ``DIR/journal.jsonl`` gets one JSON line per finished point, written and
 fsync'd as each batch comes back: a campaign killed with SIGKILL loses at most
 the points in flight and, at worst, a half-written last line, which the next
-open cuts off.  ``DIR/results.parquet`` is the journal compacted (one row per
-point, first record of an id wins, in point order), rewritten atomically at the
-end of every run; ``DIR/campaign.yaml`` is the campaign file as given.
+open cuts off.  While a campaign runs only each point's id and status are held
+here (the rows are on disk); ``DIR/results.parquet`` is the journal compacted
+(one row per point, first record of an id wins, in point order), read back and
+rewritten atomically at the end of every run; ``DIR/campaign.yaml`` is the
+campaign file as given.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, Iterable, Iterator, List, Mapping, Optional, Sequence
 
 from gyro_sim.errors import ParamsError
 
@@ -46,41 +48,45 @@ class ResultsDir:
             tmp.write_text(campaign_text, encoding="utf-8")
             os.replace(tmp, copy)
         self.journal = self.path / JOURNAL
-        self.rows: Dict[str, Dict[str, Any]] = {}
-        self._load()
+        #: id -> status ("ok" | "error") of every point journaled
+        self.status: Dict[str, str] = {}
+        for row in self._journaled(cut=True):
+            self.status.setdefault(row["id"], row["status"])
         self._fh = open(self.journal, "a", encoding="utf-8")
 
-    def _load(self) -> None:
-        """Rows already journaled; a torn last line (SIGKILL mid-write) is cut off."""
+    def _journaled(self, cut: bool = False) -> Iterator[Dict[str, Any]]:
+        """The journal's rows, line by line; ``cut``: a torn last line (SIGKILL mid-write) is cut off."""
         if not self.journal.exists():
             return
-        data = self.journal.read_bytes()
         good = 0
-        for line in data.splitlines(keepends=True):
-            if not line.endswith(b"\n"):
-                break
-            try:
-                row = json.loads(line)
-            except ValueError:
-                break
-            self.rows.setdefault(row["id"], row)
-            good += len(line)
-        if good != len(data):
+        with open(self.journal, "rb") as fh:
+            for line in fh:
+                if not line.endswith(b"\n"):
+                    break
+                try:
+                    row = json.loads(line)
+                except ValueError:
+                    break
+                good += len(line)
+                yield row
+            torn = fh.tell() if cut else good
+        if torn != good:
             with open(self.journal, "r+b") as fh:
                 fh.truncate(good)
 
     def done(self) -> frozenset:
-        return frozenset(self.rows)
+        return frozenset(self.status)
 
     def append(self, rows: Iterable[Mapping[str, Any]]) -> int:
         """Journal ``rows`` durably (write, flush, fsync); returns how many were new."""
         new = 0
         text = []
         for row in rows:
-            if row["id"] in self.rows:
+            if row["id"] in self.status:
                 continue  # a retried task that had finished already
-            self.rows[row["id"]] = dict(row)
-            text.append(json.dumps(row, sort_keys=True) + "\n")
+            self.status[row["id"]] = row["status"]
+            # in the row's own key order: results.parquet's columns come out in that order
+            text.append(json.dumps(row) + "\n")
             new += 1
         if text:
             self._fh.write("".join(text))
@@ -91,14 +97,16 @@ class ResultsDir:
     def close(self) -> None:
         self._fh.close()
 
-    def compact(self, metadata: Mapping[str, Any], order: Optional[Sequence[str]] = None) -> Path:
-        """Write ``results.parquet`` from the journal (atomically); ``order``: ids in point order."""
-        rows = list(self.rows.values())
-        if order is not None:
-            rank = {pid: i for i, pid in enumerate(order)}
-            rows = [r for r in rows if r["id"] in rank]
-            rows.sort(key=lambda r: rank[r["id"]])
-        table = rows_to_table(rows, metadata)
+    def compact(self, metadata: Mapping[str, Any], keep: Optional[Callable[[Mapping[str, Any]], bool]] = None) -> Path:
+        """Write ``results.parquet`` from the journal (atomically): the first row of each id that
+        ``keep`` accepts (a point of the campaign), in point order (``index``)."""
+        self._fh.flush()
+        rows: Dict[str, Dict[str, Any]] = {}
+        for row in self._journaled():
+            if row["id"] not in rows and (keep is None or keep(row)):
+                rows[row["id"]] = row
+        table = rows_to_table(sorted(rows.values(), key=lambda r: r["index"]), metadata)
+        del rows
         import pyarrow.parquet as pq
 
         out = self.path / RESULTS
