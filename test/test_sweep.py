@@ -10,20 +10,28 @@
 * a real ``dask scheduler`` and two ``dask worker`` processes, one SIGKILLed
   mid-run: the campaign completes with every point, a failing point (a bad
   parameter combination) is recorded with its error text;
-* a malformed campaign is refused with one line, exit 2, before any work.
+* a malformed campaign is refused with one line, exit 2, before any work; so is one of more
+  points than ``--max-points``, counted from the file without making a point or an array;
+* the points made one at a time equal the campaign expanded whole (the old way, kept here as the
+  reference), and gyro_sweep's results.parquet for small versions of the example campaigns equals
+  the rows of those points run in this process in the same batches;
+* the local cluster's dashboard, like its scheduler and workers, listens on 127.0.0.1 only.
 
-Every test here but the quantile check starts subprocesses (gyro_sweep, Dask's scheduler and
-workers), so they are in the ``ros`` tier; only the gyro_stack comparison uses DDS.
+Every test here but the quantile check, the point expansion and the counting starts subprocesses
+(gyro_sweep, Dask's scheduler and workers), so they are in the ``ros`` tier; only the gyro_stack
+comparison uses DDS.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+import tracemalloc
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -31,9 +39,12 @@ import numpy as np
 import pytest
 import yaml
 
-from gyro_sim.campaign.evaluate import flatten
-from gyro_sim.campaign.spec import load_campaign
-from gyro_sim.campaign.store import JOURNAL, read_results
+from gyro_sim.app.sweep import DEFAULT_MAX_POINTS, _point_dict, default_batch
+from gyro_sim.campaign.evaluate import flatten, run_points
+from gyro_sim.campaign.spec import DEFAULT_MAX_REVOLUTIONS, load_campaign, parse_campaign, point_id
+from gyro_sim.campaign.store import JOURNAL, read_results, rows_to_table
+from gyro_sim.errors import ParamsError
+from gyro_sim.params import resolve
 from gyro_sim.theory.first_order import existence_ratio
 
 REPO = Path(__file__).resolve().parent.parent
@@ -73,6 +84,13 @@ def wait_for(predicate, timeout: float, what: str) -> None:
             return
         time.sleep(0.1)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def same_rows(a: List[Dict[str, Any]], b: List[Dict[str, Any]]) -> bool:
+    """Rows equal but for where and how long each point ran (NaN equal to NaN)."""
+    def key(r: Dict[str, Any]) -> str:
+        return json.dumps({k: v for k, v in r.items() if k not in ("wall_s", "worker")}, sort_keys=True)
+    return [key(r) for r in a] == [key(r) for r in b]
 
 
 def journal_lines(out: Path) -> int:
@@ -252,6 +270,10 @@ def test_resume_after_sigkill_keeps_every_point_once(tmp_path):
     # a third run has nothing to do
     again = sweep(camp, out, "--workers", "1")
     assert again.returncode == 0 and json.loads(again.stdout)["ran"] == 0
+    # and the killed-and-resumed campaign's table is the one a run from start to end writes
+    whole = sweep(camp, tmp_path / "whole", "--workers", "1")
+    assert whole.returncode == 0, whole.stderr
+    assert same_rows(rows(out), rows(tmp_path / "whole"))
 
 
 # -- a real scheduler, a killed worker ------------------------------------------------------
@@ -347,6 +369,187 @@ def test_malformed_campaign_is_refused_with_one_line(tmp_path, doc, needle):
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("gyro_sweep: error: ")
     assert needle in proc.stderr
     assert not out.exists()  # refused before any work
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("axes,args,needle", [
+    # the issue's typo: a billion points, refused at once at the default limit
+    ({"m21": {"linspace": [0, 1, 1_000_000_000]}}, (),
+     f"1,000,000,000 points, more than the limit of {DEFAULT_MAX_POINTS:,} (gyro_sweep --max-points N raises it)"),
+    ({"m21": {"linspace": [0, 0.1, 4]}, "m22": {"list": [0.1, 0.2, 0.3]}}, ("--max-points", "11"),
+     "12 points, more than the limit of 11"),
+    ({"m21": {"list": [0.1]}}, ("--max-points", "0"), "--max-points must be a positive number, got 0"),
+])
+def test_campaign_above_the_point_limit_is_refused_with_its_count(tmp_path, axes, args, needle):
+    camp = write_yaml(tmp_path / "big.yaml", {"base": {"scenario": "moscow_stable"}, "mode": "theory", "axes": axes})
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    proc = sweep(camp, out, "--workers", "1", *args, timeout=120)
+    wall = time.monotonic() - t0
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("gyro_sweep: error: ")
+    assert needle in proc.stderr
+    assert not out.exists()  # nothing written
+    assert wall < 60  # an interpreter's start and the file's checks (a billion points made would take days)
+
+
+@pytest.mark.parametrize("body", [
+    {"axes": {"m21": {"linspace": [0, 1, 1_000_000_000]}}},
+    {"axes": {"m21": {"linspace": [0, 0.1, 100_000]}, "m22": {"linspace": [0, 0.1, 100_000]}}},
+    {"axes": {"m21": {"normal": [0.1, 0.01]}}, "monte_carlo": {"count": 10**9, "seed": 1}},
+])
+def test_the_count_is_made_without_making_points_or_arrays(body):
+    """Refused from the axes alone: the Python heap's peak while the file is read and refused
+    stays under 1 MB (a billion float64 would be 8 GB; one point's resolved dict is about 5 kB)."""
+    text = yaml.safe_dump({"base": {"scenario": "moscow_stable"}, "mode": "theory", **body})
+    parse_campaign(text.replace("1000000000", "3").replace("100000", "3"), "warm")  # imports, caches
+    tracemalloc.start()
+    try:
+        with pytest.raises(ParamsError, match=r"points, more than the limit of 1,000,000 "):
+            parse_campaign(text, "big", max_points=1_000_000)
+        _now, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 1_000_000, peak
+
+
+def eager_points(camp) -> List[tuple]:
+    """The campaign expanded whole, as gyro_sweep did before it made points one at a time: the
+    product of the grid axes' values (numpy.linspace, the list), then for each random axis in file
+    order one default_rng(seed) array of shape (grid points, count)."""
+    grid = camp.grid_axes
+    values = []
+    for a in grid:
+        if a.kind == "linspace":
+            start, stop = a.args
+            values.append([a.convert(float(v)) for v in np.linspace(start, stop, a.n)])
+        else:
+            values.append(list(a.values))
+    combos = list(itertools.product(*values)) if grid else [()]
+    count = camp.count or 1
+    draws = {}
+    rng = np.random.default_rng(camp.seed)
+    for a in camp.random_axes:
+        lo, hi = a.args
+        shape = (len(combos), count)
+        draws[a.name] = rng.uniform(lo, hi, shape) if a.kind == "uniform" else rng.normal(lo, hi, shape)
+    out = []
+    for gi, combo in enumerate(combos):
+        for j in range(count):
+            axes = dict(zip((a.name for a in grid), combo))
+            axes.update({name: float(arr[gi, j]) for name, arr in draws.items()})
+            resolved = resolve({**camp.base_values, **camp.fixed, **axes})
+            revs = int(camp.revolutions or resolved["revolutions"] or DEFAULT_MAX_REVOLUTIONS)
+            out.append((point_id(resolved, camp.monitor, camp.mode, revs), len(out), axes, resolved, revs))
+    return out
+
+
+@pytest.mark.parametrize("doc", [
+    {"mode": "theory", "axes": {"m21": {"linspace": [-0.1, 0.1, 11]}, "m22": {"linspace": [-0.1, 0.1, 11]}}},
+    # across the draws' chunks (4096): 2 x 2,500 points of two random axes, a normal one first
+    {"mode": "both", "set": {"samples_per_revolution": 60},
+     "axes": {"m22": {"list": [0.1, 0.12]}, "m21": {"normal": [0.1, 0.01]}, "mc1": {"uniform": [-1e-3, 1e-3]}},
+     "monte_carlo": {"count": 2500, "seed": 7}},
+    # integral linspace values of an integer parameter, a one-value linspace, a list
+    {"mode": "sim", "axes": {"samples_per_revolution": {"linspace": [30, 90, 3]}, "m21": {"linspace": [0.05, 0.05, 1]},
+                             "m22": {"list": [0.1, -0.1]}}},
+])
+def test_points_made_one_at_a_time_equal_the_campaign_expanded_whole(doc):
+    camp = parse_campaign(yaml.safe_dump({"base": {"scenario": "moscow_stable"}, **doc}), "camp")
+    made = [(p.id, p.index, p.axes, p.values, p.revolutions) for p in camp.iter_points()]
+    whole = eager_points(camp)
+    assert len(made) == camp.size == len(whole)
+    assert made == whole
+    for i in (0, 1, camp.size // 2, camp.size - 1):
+        p = camp.point(i)
+        assert (p.id, p.index, p.axes, p.values, p.revolutions) == whole[i]
+
+
+def example(name: str, tmp_path: Path, **changes: Any) -> Path:
+    """An example campaign with some of its axes made smaller (run whole they take minutes here)."""
+    doc = yaml.safe_load((REPO / "examples" / name).read_text())
+    for key, value in changes.items():
+        if key in doc["axes"]:
+            doc["axes"][key] = value
+        else:
+            doc[key] = value
+    return write_yaml(tmp_path / name, doc)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("name,changes", [
+    ("polar_m21_m22.yaml", {"m21": {"linspace": [-0.1, 0.1, 3]}, "m22": {"linspace": [-0.1, 0.1, 6]}}),
+    ("polar_tolerance_mc.yaml", {"monte_carlo": {"count": 10, "seed": 1}}),
+])
+def test_streamed_results_equal_the_points_run_whole(tmp_path, name, changes):
+    """gyro_sweep's results.parquet (points made and submitted as the run goes, a few batches in
+    flight) against the campaign expanded whole and run in this process in the batches gyro_sweep
+    used to make of its list: the same rows, columns and metadata, but for wall_s and worker."""
+    camp_file = example(name, tmp_path, **changes)
+    camp = load_campaign(camp_file)
+    proc = sweep(camp_file, tmp_path / "out", "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    points = [{"id": pid, "index": i, "axes": axes, "values": values, "revolutions": revs}
+              for pid, i, axes, values, revs in eager_points(camp)]
+    assert points == [_point_dict(p) for p in camp.iter_points()]
+    size = default_batch(camp.mode, len(points), 2)
+    expected = [r for i in range(0, len(points), size) for r in run_points(points[i:i + size], camp.mode, camp.monitor)]
+    reference = rows_to_table(expected, camp.metadata())
+    table, meta = read_results(tmp_path / "out")
+    assert table.column_names == reference.column_names
+    assert meta == json.loads(reference.schema.metadata[b"gyro_sweep"])
+    assert same_rows(table.to_pylist(), reference.to_pylist())
+    assert all(r["status"] == "ok" for r in expected)
+
+
+def listening(pid: int) -> List[Any]:
+    """The listening TCP sockets of a process and its children (psutil)."""
+    import psutil
+
+    parent = psutil.Process(pid)
+    out = []
+    for p in [parent, *parent.children(recursive=True)]:
+        try:
+            out += [c.laddr for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+@pytest.mark.ros
+def test_local_cluster_dashboard_listens_on_loopback_only(tmp_path):
+    """The dashboard's address is printed at the start; it and every other socket the campaign's
+    processes listen on (scheduler, workers, nannies) are on 127.0.0.1."""
+    import urllib.request
+
+    camp = compass_campaign(tmp_path / "c.yaml", "sim", [float(a) for a in range(-170, 171, 20)])
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(tmp_path / "out"),
+                                 "--workers", "1"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+    try:
+        wait_for(lambda: "dashboard" in err_path.read_text() or proc.poll() is not None, TIMEOUT_S,
+                 "the dashboard line")
+        assert proc.poll() is None, err_path.read_text()
+        first = err_path.read_text().splitlines()[0]
+        assert first.startswith("gyro_sweep: Dask dashboard at http://127.0.0.1:"), first
+        port = int(first.split("http://127.0.0.1:")[1].split("/")[0])
+        sockets = listening(proc.pid)
+        assert any(a.port == port for a in sockets), (port, sockets)
+        assert sockets and all(a.ip == "127.0.0.1" for a in sockets), sockets
+        # it is the scheduler's HTTP server (its pages need bokeh; /health answers without)
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=30) as reply:
+            assert reply.read() == b"ok"
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=30)
+    assert proc.returncode == 130  # Ctrl-C: journal compacted, cluster closed
 
 
 @pytest.mark.ros
