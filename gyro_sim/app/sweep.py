@@ -51,10 +51,10 @@ CONNECT_TIMEOUT_S = 20
 #: the local cluster's scheduler, workers and dashboard listen here only
 LOCAL_HOST = "127.0.0.1"
 #: --max-points' default.  A run holds only what is in flight and each done point's id and status
-#: (about 0.2 kB), but results.parquet is built from every row at the end: about 16 kB a theory
-#: point in memory then (bench_sweep.py's map), so 4 GB here, a sim point's larger summary a few
-#: times that -- within a 2-core 24 GB machine beside its two workers.
-DEFAULT_MAX_POINTS = 250_000
+#: (about 0.2 kB), but results.parquet is built from every row at the end: measured here, a peak of
+#: about 16 kB a theory point and 85 kB a point of mode both (its sim summary) while the table is
+#: made, so 1.6 and 8.5 GB at this limit -- within a 2-core 24 GB machine beside its two workers.
+DEFAULT_MAX_POINTS = 100_000
 #: batches submitted and not yet back, per worker: enough that a worker never waits for the
 #: client to make its next batch (64 theory points take ~5 ms to make, ~0.6 s to run)
 IN_FLIGHT_PER_WORKER = 3

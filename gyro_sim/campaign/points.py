@@ -25,7 +25,7 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tupl
 
 import numpy as np
 
-__all__ = ["Axis", "Draws", "size", "grid_combos", "strides", "CHUNK"]
+__all__ = ["Axis", "Draws", "size", "grid_combos", "strides", "CHUNK", "GRID_KINDS", "RANDOM_KINDS"]
 
 GRID_KINDS = ("linspace", "list")
 RANDOM_KINDS = ("uniform", "normal")
