@@ -37,6 +37,7 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_data_only.py": ([], ["--revolutions", "20", "100"], "table"),
     "bench_sweep.py": (["--json"], ["--json", "--theory", "16", "--sim", "2", "--search-sets", "16",
                                     "--map-points", "400"], "json"),
+    "bench_sweep_memory.py": (["--json"], ["--json", "--big", "100000", "--window", "20", "--small", "400"], "json"),
 }
 TIMEOUT_S = 1200
 #: run only when named with --only: bench_soak.py starts CPU hogs of its own and takes minutes
