@@ -230,3 +230,14 @@ def test_the_order_refuses_up_and_across():
     assert _place("gyro_sim.recording.x")[1] != _place("gyro_sim.campaign.y")[1]
     assert _place("gyro_sim.errors") == (0, "foundation") and _place("gyro_sim.model") == (1, "model")
     assert _place("elsewhere") is None
+
+
+def test_the_architecture_page_names_every_subpackage_and_layer():
+    """docs/architecture.md names every subpackage (``model/``, ``cycle_fit/``, ...) and every layer of LAYERS."""
+    page = (REPO / "docs" / "architecture.md").read_text(encoding="utf-8")
+    packages = sorted({init.parent.relative_to(REPO).as_posix()
+                       for pkg in PACKAGES for init in (REPO / pkg).rglob("__init__.py")})
+    missing = [d for d in packages if f"{d.split('/')[-1]}/" not in page and f"`{d}`" not in page]
+    assert not missing, f"docs/architecture.md does not name: {missing}"
+    unnamed = [name for name, _ in LAYERS if name.split(" and ")[0] not in page]
+    assert not unnamed, f"docs/architecture.md does not name the layers {unnamed}"
