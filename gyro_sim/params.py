@@ -235,6 +235,14 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "the reading is rounded to the nearest multiple", 0.0, 0.1),
     ParamSpec("bias_rad", [0.0, 0.0], "sensor: constant bias added to each measured angle, rad", -0.1, 0.1,
               length=2),
+    ParamSpec("bias_random_walk", [0.0, 0.0], "sensor: density N of a random-walk bias on each measured "
+              "angle, rad/sqrt(s): starts at 0, b(t + dt) = b(t) + N sqrt(dt) w, w ~ N(0, 1) (variance N^2 t)",
+              0.0, 1e-3, length=2),
+    ParamSpec("bias_instability", [0.0, 0.0], "sensor: standard deviation s of a first-order Gauss-Markov bias "
+              "on each measured angle, rad (stationary: variance s^2, correlation exp(-dt / bias_correlation_s)); "
+              "not IEEE's flat-floor bias instability coefficient", 0.0, 0.1, length=2),
+    ParamSpec("bias_correlation_s", 3600.0, "sensor: correlation time T of the Gauss-Markov bias "
+              "(bias_instability), s; positive (from 1 ms)", 1e-3, 1e9),
     ParamSpec("drop_probability", 0.0, "sensor: probability that a sample is lost (not published on "
               "/gyro/gimbal; /clock, /gyro/spin_axis and /gyro/gimbal_truth still are)", 0.0, 0.5),
     ParamSpec("drift_noise_density", 0.0, "random drift torque: density D of the white noise added to each of "

@@ -7,12 +7,14 @@ Statistical checks use bounds of 4.5 standard errors of the estimate (a false fa
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import pytest
 
+from gyro_sim.errors import ParamsError
 from gyro_sim.model.sensor import DRIFT_TORQUES, SensedStepper, Sensor, sensor_active
 from gyro_sim.model.stepper import make_stepper, sample_period_s
 from gyro_sim.params import RUNTIME_PARAMS, SIM_PARAMS, load_params_file, resolve
@@ -60,9 +62,13 @@ def test_sensor_parameters_are_in_the_table_with_their_kinds_and_runtime_flags()
     assert specs["noise_seed"].kind == "integer" and specs["noise_seed"].read_only
     assert specs["publish_velocity"].kind == "bool" and specs["publish_velocity"].default is True
     assert specs["drift_noise_density"].models == ("esg",)
+    for name in ("bias_random_walk", "bias_instability"):
+        assert specs[name].kind == "double[]" and specs[name].length == 2 and specs[name].default == [0.0, 0.0]
+    assert specs["bias_correlation_s"].kind == "double" and specs["bias_correlation_s"].min > 0.0
     # one source of truth: the runtime set is what the table does not mark read-only
     assert RUNTIME_PARAMS == {s.name for s in SIM_PARAMS if not s.read_only}
     assert {"noise_sigma_rad", "quantization_rad", "bias_rad", "drop_probability", "drift_noise_density",
+            "bias_random_walk", "bias_instability", "bias_correlation_s",
             "publish_velocity", "m21", "real_time_factor", "k"} <= RUNTIME_PARAMS
     assert "noise_seed" not in RUNTIME_PARAMS and "latitude_deg" not in RUNTIME_PARAMS
     defaults = resolve({})
@@ -78,11 +84,28 @@ def test_sensor_parameters_are_in_the_table_with_their_kinds_and_runtime_flags()
     ("noise_seed", 1.5, "an integer"),
     ("publish_velocity", 1, "true or false"),
     ("drift_noise_density", float("nan"), "finite"),
+    ("bias_random_walk", [-1e-7, 0.0], ">= 0"),
+    ("bias_random_walk", [0.0, float("nan")], "finite"),
+    ("bias_random_walk", [1e-7], "list of 2 numbers"),
+    ("bias_random_walk", 1e-7, "list of 2 numbers"),
+    ("bias_instability", [1e-5, -1e-5], ">= 0"),
+    ("bias_instability", [float("nan"), 0.0], "finite"),
+    ("bias_instability", [1e-5, 1e-5, 1e-5], "list of 2 numbers"),
+    ("bias_correlation_s", 0.0, ">= 0.001"),
+    ("bias_correlation_s", -3600.0, ">= 0.001"),
+    ("bias_correlation_s", float("nan"), "finite"),
 ])
 def test_bad_sensor_values_are_refused_with_the_reason(name, value, words):
     spec = {s.name: s for s in SIM_PARAMS}[name]
     reason = spec.check(value)
     assert reason is not None and name in reason and words in reason, reason
+
+
+@pytest.mark.parametrize("correlation_s", [0.0, -1.0])
+def test_a_gauss_markov_bias_without_a_positive_correlation_time_is_refused(correlation_s):
+    """Refused wherever parameters come in (resolve serves the CLIs, the node's files, the campaigns)."""
+    with pytest.raises(ParamsError, match=r"bias_correlation_s must be >= 0.001, got -?[01]\.0"):
+        resolve({"bias_instability": [1e-5, 1e-5], "bias_correlation_s": correlation_s})
 
 
 # -- every term at zero ---------------------------------------------------------------------------------------
@@ -91,7 +114,9 @@ def test_bad_sensor_values_are_refused_with_the_reason(name, value, words):
 def test_with_every_term_at_zero_nothing_is_drawn_and_the_numbers_are_the_bare_steppers(scenario):
     values = _values(scenario, noise_seed=12345)
     bare, sensed = make_stepper(values), SensedStepper(make_stepper(values), values)
-    states = [g.bit_generator.state for g in (sensed.sensor._noise_rng, sensed.sensor._drop_rng, sensed._drift_rng)]
+    rngs = (sensed.sensor._noise_rng, sensed.sensor._drop_rng, sensed._drift_rng, sensed.sensor._walk_rng,
+            sensed.sensor._markov_rng)
+    states = [g.bit_generator.state for g in rngs]
     dt = sample_period_s(values)
     assert not sensed.active
     for _ in range(2 * int(values["samples_per_revolution"])):
@@ -102,8 +127,7 @@ def test_with_every_term_at_zero_nothing_is_drawn_and_the_numbers_are_the_bare_s
         assert sensed.velocities() == bare.velocities()
         assert sensed.spin_axis() == bare.spin_axis()
     assert sensed.calls == bare.calls
-    assert [g.bit_generator.state for g in (sensed.sensor._noise_rng, sensed.sensor._drop_rng,
-                                            sensed._drift_rng)] == states
+    assert [g.bit_generator.state for g in rngs] == states
 
 
 def test_drift_noise_on_the_gyrocompass_draws_nothing_and_changes_nothing():
@@ -117,8 +141,32 @@ def test_drift_noise_on_the_gyrocompass_draws_nothing_and_changes_nothing():
 
 # -- reproducibility ------------------------------------------------------------------------------------------
 
-ALL_TERMS = dict(noise_sigma_rad=[1e-4, 2e-4], quantization_rad=1e-5, bias_rad=[1e-4, -1e-4],
+OLD_TERMS = dict(noise_sigma_rad=[1e-4, 2e-4], quantization_rad=1e-5, bias_rad=[1e-4, -1e-4],
                  drop_probability=0.1, drift_noise_density=1e-7)
+ALL_TERMS = dict(OLD_TERMS, bias_random_walk=[2e-7, 1e-7], bias_instability=[3e-5, 1e-5], bias_correlation_s=2e4)
+
+
+def _digest(rows: Any) -> str:
+    return hashlib.sha256(np.ascontiguousarray(rows, dtype=float).tobytes()).hexdigest()
+
+
+def test_the_older_terms_give_the_samples_they_gave_before_the_wandering_biases_came():
+    """Digests written with the sensor before bias_random_walk and bias_instability existed (same seed,
+    every older term on): with the new terms at 0 the realisation is bit for bit the same.  The sensor alone
+    on a made-up truth, and the drawn drift torques (neither depends on the integrator's last bits)."""
+    sensor = Sensor(resolve(dict(OLD_TERMS, noise_seed=7)))
+    measured = []
+    for k in range(2000):
+        m = sensor.measure((1e-3 * k, 0.5 - 2e-3 * k), 239.0)
+        measured.append(m if m is not None else (math.nan, math.nan))
+    assert _digest(measured) == "b6b1553db4d826aa33962fe9da931c6538a1c79b45ad94c68e51fc11b7f71b9e"
+    values = _values("moscow_realistic_noisy", noise_seed=7, **OLD_TERMS)
+    sensed = SensedStepper(make_stepper(values), values)
+    torques = []
+    for _ in range(200):
+        sensed.advance(sample_period_s(values))
+        torques.append([getattr(sensed.stepper.params, name) for name in DRIFT_TORQUES])
+    assert _digest(torques) == "0973df6655f20877873b8ff7d1511c46495da0ade016aec70a8468b961acf93d"
 
 
 def test_same_seed_and_parameters_give_the_same_samples_bit_for_bit():
@@ -224,7 +272,117 @@ def test_runtime_changes_of_the_levels_act_from_the_next_sample():
 def test_a_sensor_alone_measures_the_angles_it_is_given():
     sensor = Sensor(resolve({"bias_rad": [0.01, 0.02], "quantization_rad": 0.001}))
     # 1.0104 -> 1010 steps, 0.0176 -> 18 steps; a reading is a whole number of steps times the step
-    assert sensor.measure((1.0004, -0.0024)) == (1010 * 0.001, 18 * 0.001)
+    assert sensor.measure((1.0004, -0.0024), 239.0) == (1010 * 0.001, 18 * 0.001)
+
+
+# -- the wandering biases ------------------------------------------------------------------------------------
+
+def _biases(values: Dict[str, Any], dts: np.ndarray) -> np.ndarray:
+    """The sensor alone on a zero truth, one sample per interval of ``dts`` (s): its readings (n x 2)."""
+    sensor = Sensor(values)
+    return np.array([sensor.measure((0.0, 0.0), float(dt)) for dt in dts])
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_random_walk_bias_has_increments_of_variance_density_squared_dt(seed):
+    """b(t + dt) - b(t) = N sqrt(dt) w: the increments over intervals of 60 s and 240 s, scaled by sqrt(dt),
+    have variance N^2, independently of each other; the walk starts at 0 (first sample: one step)."""
+    density = np.array([2e-7, 5e-8])
+    n = 20000
+    dts = np.where(np.arange(n) % 2 == 0, 60.0, 240.0)
+    b = _biases(resolve({"noise_seed": seed, "bias_random_walk": list(density)}), dts)
+    steps = np.diff(np.vstack([np.zeros(2), b]), axis=0) / np.sqrt(dts)[:, None]
+    var = np.mean(steps ** 2, axis=0)  # mean zero by construction: the mean of n squared normals
+    assert np.all(np.abs(var / density ** 2 - 1.0) <= Z * math.sqrt(2.0 / n)), f"seed {seed}: {var}"
+    for dt in (60.0, 240.0):
+        part = steps[dts == dt]
+        assert np.all(np.abs(np.mean(part ** 2, axis=0) / density ** 2 - 1.0) <= Z * math.sqrt(2.0 / len(part))), \
+            f"seed {seed}, dt {dt}"
+    z = steps / density
+    r_lag = [float(np.mean(z[1:, i] * z[:-1, i])) for i in range(2)]
+    assert max(map(abs, r_lag)) <= Z / math.sqrt(n) and abs(float(np.mean(z[:, 0] * z[:, 1]))) <= Z / math.sqrt(n)
+
+
+def test_the_random_walk_is_drawn_from_its_own_stream_beside_the_white_noise():
+    """The walk comes from stream 3 of the seed, two normals per sample; the white noise is the same with it."""
+    seed, density, sigma = 31, [3e-7, 1e-7], [1e-4, 1e-4]
+    values = _values(noise_seed=seed, noise_sigma_rad=sigma)
+    white = _run(values, 500)
+    walking = _run(dict(values, bias_random_walk=density), 500)
+    assert np.array_equal(white[0], walking[0])  # the truth is untouched
+    dt = sample_period_s(values)
+    z = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(3,)))).standard_normal((500, 2))
+    walk = np.cumsum(np.array(density) * math.sqrt(dt) * z, axis=0)
+    assert np.allclose(np.array(walking[1]) - np.array(white[1]), walk, rtol=0.0, atol=1e-15), f"seed {seed}"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_gauss_markov_bias_has_variance_s_squared_and_lag_correlation_exp_minus_dt_over_t(seed):
+    """Exact discretisation: stationary, variance s^2, correlation exp(-dt/T) over whatever interval (60 s and
+    240 s alternate here).  An AR(1) of coefficient phi: the sample variance's relative standard error is
+    sqrt(2 (1 + phi^2) / ((1 - phi^2) n)), a lag correlation r's about sqrt((1 - r^2) / n)."""
+    s, corr_s, n = np.array([1e-4, 3e-5]), 1500.0, 40000
+    dts = np.where(np.arange(n) % 2 == 0, 60.0, 240.0)
+    g = _biases(resolve({"noise_seed": seed, "bias_instability": list(s), "bias_correlation_s": corr_s}), dts) / s
+    phi = math.exp(-150.0 / corr_s)  # the mean interval: a bound for the variance's error
+    se_var = math.sqrt(2.0 * (1.0 + phi ** 2) / ((1.0 - phi ** 2) * n))
+    var = np.mean(g ** 2, axis=0)
+    assert np.all(np.abs(var - 1.0) <= Z * se_var), f"seed {seed}: variance / s^2 = {var}"
+    for dt in (60.0, 240.0):
+        # g[k] follows g[k - 1] after dts[k]
+        k = np.arange(1, n)[dts[1:] == dt]
+        r = np.mean(g[k] * g[k - 1], axis=0) / var
+        want = math.exp(-dt / corr_s)
+        assert np.all(np.abs(r - want) <= Z * se_var * want + Z * math.sqrt((1 - want ** 2) / len(k))), \
+            f"seed {seed}, dt {dt}: r = {r}, want {want}"
+
+
+def test_the_gauss_markov_bias_starts_stationary():
+    """The first sample over many seeds: variance s^2 already (no transient from 0)."""
+    s, runs = 2e-5, 3000
+    values = resolve({"bias_instability": [s, s], "bias_correlation_s": 1e5})
+    first = np.array([Sensor(dict(values, noise_seed=seed)).measure((0.0, 0.0), 10.0) for seed in range(runs)]) / s
+    var = np.mean(first ** 2, axis=0)
+    assert np.all(np.abs(var - 1.0) <= Z * math.sqrt(2.0 / runs)), f"seeds 0..{runs - 1}: {var}"
+
+
+def test_runtime_changes_of_the_wandering_biases_act_from_the_next_sample():
+    values = _values(noise_seed=9)
+    sensed = SensedStepper(make_stepper(values), values)
+    dt = sample_period_s(values)
+
+    def error() -> Tuple[float, float]:
+        t, m = sensed.positions(), sensed.measurement()
+        return m[0] - t[0], m[1] - t[1]
+
+    sensed.advance(dt)
+    assert sensed.measurement() == sensed.positions()
+    sensed.set_values({"bias_random_walk": [1e-6, 0.0]})
+    assert sensed.active
+    walked = []
+    for _ in range(20):
+        sensed.advance(dt)
+        walked.append(error())
+    assert walked[0][0] != 0.0 and all(e[1] == 0.0 for e in walked) and len({e[0] for e in walked}) == 20
+    sensed.set_values({"bias_random_walk": [2e-6, 0.0]})  # a new density continues the walk from where it is
+    sensed.advance(dt)
+    assert abs(error()[0] - walked[-1][0]) < 5 * 2e-6 * math.sqrt(dt)
+    sensed.set_values({"bias_random_walk": [0.0, 0.0]})  # off: its bias is gone
+    sensed.advance(dt)
+    assert sensed.measurement() == sensed.positions() and not sensed.active
+    sensed.set_values({"bias_instability": [0.0, 1e-4], "bias_correlation_s": 1e7})
+    sensed.advance(dt)
+    first = error()
+    assert first[0] == 0.0 and first[1] != 0.0 and sensed.active
+    sensed.set_values({"bias_instability": [0.0, 2e-4]})  # a new level rescales the same process
+    sensed.advance(dt)
+    assert abs(error()[1] / (2.0 * first[1]) - 1.0) < 0.05
+    sensed.set_values({"bias_correlation_s": 1e-3})  # no memory left: a fresh draw of sd 2e-4 each sample
+    sensed.advance(dt)
+    assert abs(error()[1]) < Z * 2e-4 and sensed.sensor._markov is not None
+    sensed.set_values({"bias_instability": [0.0, 0.0]})
+    sensed.advance(dt)
+    assert sensed.measurement() == sensed.positions() and sensed.sensor._markov is None
 
 
 # -- the random drift torque ---------------------------------------------------------------------------------

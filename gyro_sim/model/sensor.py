@@ -6,9 +6,10 @@ kinds of terms, therefore:
 
 * **Measurement terms** act on the published angles only; the motion (the
   *truth*) is untouched.  For each angle ``i`` (``alpha1, alpha2``; the
-  gyrocompass's ``alpha, beta``) and each sample::
+  gyrocompass's ``alpha, beta``) and each sample (``w_i``, ``g_i``: the
+  wandering biases below)::
 
-      y_i = Q(alpha_i + bias_rad[i] + noise_sigma_rad[i] * z_i),   z_i ~ N(0, 1)
+      y_i = Q(alpha_i + w_i + g_i + bias_rad[i] + noise_sigma_rad[i] * z_i),   z_i ~ N(0, 1)
 
   with ``Q(x) = q * floor(x / q + 1/2)`` for ``quantization_rad = q > 0``
   (the identity for ``q = 0``).  ``Q`` acts on the continuous (unwrapped)
@@ -17,6 +18,30 @@ kinds of terms, therefore:
   ``q / sqrt(12)``) once the noise or the motion spreads the angle over
   many steps.  A sample is dropped (not measured at all) with probability
   ``drop_probability``, independently of the others.
+* **Wandering biases**, two more measurement terms added to ``bias_rad``
+  inside ``Q``: what real readouts have, the analogues on the angle of the
+  rate random walk and bias instability of IEEE Std 952-1997 and 1431-2004
+  (docs/noise.md reads them off an Allan deviation):
+
+  - ``bias_random_walk = N`` (rad/sqrt(s)): a bias ``w_i`` that starts at 0
+    and does a random walk, ``w_i(t + dt) = w_i(t) + N_i sqrt(dt) z``,
+    ``z ~ N(0, 1)``: its variance grows as ``N_i^2 t`` whatever the steps;
+  - ``bias_instability = s`` (rad) with ``bias_correlation_s = T`` (s): a
+    first-order Gauss-Markov bias ``g_i = s_i x_i`` with ``x_i`` of unit
+    variance, discretised exactly over each step,
+    ``x <- x e^{-dt/T} + sqrt(1 - e^{-2 dt/T}) z``, and started stationary,
+    ``x ~ N(0, 1)``, when the term comes on: so ``g_i`` has variance
+    ``s_i^2`` at every sample and lag correlation ``e^{-dt/T}``, whatever
+    the sample interval.
+
+  Both move from the previous sample to this one before it is measured (the
+  first sample's random walk has taken one step).  Runtime changes act
+  from the next sample: a new ``N`` continues the walk from where it is, a
+  new ``s`` rescales the unit process (still stationary), a new ``T``
+  changes its memory from the next step on.  Switching a term off (every
+  level 0) removes its bias, and switching it on again starts afresh (a
+  walk at 0, a Gauss-Markov process from a new stationary draw), so the
+  measurement is the truth again whenever :func:`sensor_active` says so.
 * **The random drift torque** acts on the gyroscope itself, so the truth
   changes: white noise ``w_j(tau)`` is added to each drift torque
   ``m_j``, ``j = 11, 12, 21, 22`` (seed 000 (Gubarenko & Kuzmenko 1993),
@@ -35,7 +60,8 @@ kinds of terms, therefore:
 
 Reproducibility: each term has its own random stream, numpy's PCG64 seeded
 by ``SeedSequence(noise_seed, spawn_key=(stream,))``; a stream is drawn
-only while its term is on, once per sample interval, in a fixed order.  So
+only while its term is on, once per sample interval, in a fixed order (the
+Gauss-Markov bias draws its stationary start first when it comes on).  So
 the same seed and the same parameter history give the same samples bit
 for bit, one term's setting never changes another's realisation (the
 noise on a sample is the same whether or not it is dropped), and with
@@ -58,14 +84,14 @@ from .stepper import Stepper
 __all__ = ["SENSOR_PARAMS", "DRIFT_TORQUES", "Sensor", "SensedStepper", "sensor_active"]
 
 #: The sensor's parameters (gyro_sim.params.SIM_PARAMS describes each).
-SENSOR_PARAMS = ("noise_sigma_rad", "quantization_rad", "bias_rad", "drop_probability", "drift_noise_density",
-                 "noise_seed", "publish_velocity")
+SENSOR_PARAMS = ("noise_sigma_rad", "quantization_rad", "bias_rad", "bias_random_walk", "bias_instability",
+                 "bias_correlation_s", "drop_probability", "drift_noise_density", "noise_seed", "publish_velocity")
 #: The torques the random drift torque is added to: the drift torques of seed 000, eq. 4.2
 #: (m11, m12, m21, m22), not the body torques mc1, mc2 of eq. 7.2.
 DRIFT_TORQUES = TORQUE_NAMES[:4]
 
 #: spawn keys of the random streams, one per term
-_STREAM_NOISE, _STREAM_DROP, _STREAM_DRIFT = 0, 1, 2
+_STREAM_NOISE, _STREAM_DROP, _STREAM_DRIFT, _STREAM_WALK, _STREAM_MARKOV = 0, 1, 2, 3, 4
 
 
 def _rng(seed: int, stream: int) -> np.random.Generator:
@@ -81,7 +107,11 @@ def sensor_active(values: Mapping[str, Any]) -> bool:
     simulator publishes beside it.  ``publish_velocity`` is not a term (it changes no number)."""
     return (any(float(v) != 0.0 for v in values["noise_sigma_rad"]) or float(values["quantization_rad"]) > 0.0
             or any(float(v) != 0.0 for v in values["bias_rad"]) or float(values["drop_probability"]) > 0.0
-            or _drift_on(values))
+            or _any(values["bias_random_walk"]) or _any(values["bias_instability"]) or _drift_on(values))
+
+
+def _any(levels: Any) -> bool:
+    return any(float(v) != 0.0 for v in levels)
 
 
 class Sensor:
@@ -91,6 +121,12 @@ class Sensor:
         seed = int(values["noise_seed"])
         self._noise_rng = _rng(seed, _STREAM_NOISE)
         self._drop_rng = _rng(seed, _STREAM_DROP)
+        self._walk_rng = _rng(seed, _STREAM_WALK)
+        self._markov_rng = _rng(seed, _STREAM_MARKOV)
+        #: the random walk's bias of each angle (rad): 0 while the term is off
+        self.walk = (0.0, 0.0)
+        #: the Gauss-Markov process of unit variance, ``None`` while the term is off (rad / s_i)
+        self._markov: Optional[Tuple[float, float]] = None
         self.set_values(values)
 
     def set_values(self, values: Mapping[str, Any]) -> None:
@@ -103,10 +139,45 @@ class Sensor:
             self.step = float(values["quantization_rad"])
         if "drop_probability" in values:
             self.p_drop = float(values["drop_probability"])
+        if "bias_random_walk" in values:
+            self.walk_density: Tuple[float, float] = tuple(float(v) for v in values["bias_random_walk"])  # type: ignore
+        if "bias_instability" in values:
+            self.instability: Tuple[float, float] = tuple(float(v) for v in values["bias_instability"])  # type: ignore
+        if "bias_correlation_s" in values:
+            self.correlation_s = float(values["bias_correlation_s"])
 
-    def measure(self, truth: Tuple[float, float]) -> Optional[Tuple[float, float]]:
-        """This sample's measurement of ``truth``, or ``None`` if it is dropped.  Call once per sample."""
+    def wandering_bias(self, dt_s: float) -> Tuple[float, float]:
+        """The wandering biases moved on by ``dt_s`` (s): random walk plus Gauss-Markov, rad per angle.
+        Draws only from the streams of the terms that are on; both 0 when neither is."""
+        n1, n2 = self.walk_density
+        if n1 != 0.0 or n2 != 0.0:
+            root = math.sqrt(dt_s)
+            z0 = self._walk_rng.standard_normal()
+            z1 = self._walk_rng.standard_normal()
+            self.walk = (self.walk[0] + n1 * root * z0, self.walk[1] + n2 * root * z1)
+        else:
+            self.walk = (0.0, 0.0)
+        s1, s2 = self.instability
+        if s1 != 0.0 or s2 != 0.0:
+            if self._markov is None:  # stationary start
+                self._markov = (self._markov_rng.standard_normal(), self._markov_rng.standard_normal())
+            decay = math.exp(-dt_s / self.correlation_s)
+            spread = math.sqrt(-math.expm1(-2.0 * dt_s / self.correlation_s))  # sqrt(1 - e^{-2 dt/T})
+            z0 = self._markov_rng.standard_normal()
+            z1 = self._markov_rng.standard_normal()
+            x = (self._markov[0] * decay + spread * z0, self._markov[1] * decay + spread * z1)
+            self._markov = x
+            return self.walk[0] + s1 * x[0], self.walk[1] + s2 * x[1]
+        self._markov = None
+        return self.walk
+
+    def measure(self, truth: Tuple[float, float], dt_s: float) -> Optional[Tuple[float, float]]:
+        """This sample's measurement of ``truth``, ``dt_s`` (s) after the previous one, or ``None`` if it
+        is dropped.  Call once per sample."""
         y = truth
+        w = self.wandering_bias(dt_s)
+        if w[0] != 0.0 or w[1] != 0.0:
+            y = (y[0] + w[0], y[1] + w[1])
         if self.sigma[0] != 0.0 or self.sigma[1] != 0.0:
             # drawn before the drop decision: a sample's noise does not depend on drop_probability
             z0 = self._noise_rng.standard_normal()
@@ -161,7 +232,7 @@ class SensedStepper:
             self.stepper.set_values({name: self.values[name] for name in DRIFT_TORQUES})
             self._perturbed = False
         self.stepper.advance(dt_s)
-        self._measured = self.sensor.measure(self.stepper.positions())
+        self._measured = self.sensor.measure(self.stepper.positions(), dt_s)
 
     def measurement(self) -> Optional[Tuple[float, float]]:
         """The current sample's measured angles; ``None`` if the sensor dropped it."""
