@@ -114,8 +114,23 @@ def _any(levels: Any) -> bool:
     return any(float(v) != 0.0 for v in levels)
 
 
+#: the sensor's levels: parameter -> attribute of :class:`Sensor` (a pair per angle, or a scalar)
+_LEVELS = {"noise_sigma_rad": "sigma", "bias_rad": "bias", "bias_random_walk": "walk_density",
+           "bias_instability": "instability", "quantization_rad": "step", "drop_probability": "p_drop",
+           "bias_correlation_s": "correlation_s"}
+_SCALAR_LEVELS = frozenset({"step", "p_drop", "correlation_s"})
+
+
 class Sensor:
     """The measurement terms: truth angles in, measured angles (or a dropped sample) out."""
+
+    sigma: Tuple[float, float]
+    bias: Tuple[float, float]
+    walk_density: Tuple[float, float]
+    instability: Tuple[float, float]
+    step: float
+    p_drop: float
+    correlation_s: float
 
     def __init__(self, values: Mapping[str, Any]):
         seed = int(values["noise_seed"])
@@ -131,20 +146,10 @@ class Sensor:
 
     def set_values(self, values: Mapping[str, Any]) -> None:
         """New levels act from the next sample (names other than the sensor's are ignored)."""
-        if "noise_sigma_rad" in values:
-            self.sigma: Tuple[float, float] = tuple(float(v) for v in values["noise_sigma_rad"])  # type: ignore
-        if "bias_rad" in values:
-            self.bias: Tuple[float, float] = tuple(float(v) for v in values["bias_rad"])  # type: ignore
-        if "quantization_rad" in values:
-            self.step = float(values["quantization_rad"])
-        if "drop_probability" in values:
-            self.p_drop = float(values["drop_probability"])
-        if "bias_random_walk" in values:
-            self.walk_density: Tuple[float, float] = tuple(float(v) for v in values["bias_random_walk"])  # type: ignore
-        if "bias_instability" in values:
-            self.instability: Tuple[float, float] = tuple(float(v) for v in values["bias_instability"])  # type: ignore
-        if "bias_correlation_s" in values:
-            self.correlation_s = float(values["bias_correlation_s"])
+        for name, attr in _LEVELS.items():
+            if name in values:
+                value = values[name]
+                setattr(self, attr, float(value) if attr in _SCALAR_LEVELS else tuple(float(v) for v in value))
 
     def wandering_bias(self, dt_s: float) -> Tuple[float, float]:
         """The wandering biases moved on by ``dt_s`` (s): random walk plus Gauss-Markov, rad per angle.
