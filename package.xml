@@ -31,6 +31,9 @@
        drivers' rosbag2 bags, MCAP and sqlite3 (gyro_sim.rigdata). pyarrow, for gyro_sweep's Parquet and
        rig CSV logs, also comes from pip through setup.py. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- allantools comes from pip too (setup.py install_requires; its rosdep pip key): the Allan deviation of
+       a fit's residuals and its confidence (gyro_monitor.residual_noise, docs/noise.md). -->
+  <exec_depend>python3-allantools-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

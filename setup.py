@@ -37,7 +37,9 @@ setup(
                       # a rig's CSV logs (gyro_sim.rigdata)
                       "dask[distributed]", "pyarrow",
                       # gyro_sim.rigdata: other drivers' rosbag2 bags, MCAP and sqlite3
-                      "rosbags"],
+                      "rosbags",
+                      # gyro_monitor.residual_noise: Allan deviations with Greenhall's degrees of freedom
+                      "allantools"],
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="gyro_sim developers",
