@@ -84,3 +84,37 @@ def test_the_array_view_is_scipys_arrays():
     arrays = as_arrays()
     for name in ("A", "B", "C", "D"):
         assert np.array_equal(arrays[name], getattr(scipy_dop853, name)), name
+
+
+def test_the_lane_path_takes_the_scalar_paths_steps():
+    """lane_step and lane_error with a step per lane (as the cycle search steps), lane_dense and
+    dense_eval with one step for all lanes (as the fit does), on lanes of the oscillator, real and
+    complex with a zero imaginary part, against the unrolled scalar step of each lane, to rounding
+    (1e-14: the sums are ordered differently)."""
+    import numpy as np
+
+    from gyro_sim.model.dop853 import dense_eval, lane_dense, lane_error, lane_step
+
+    def rates(_t, y):  # y: (..., 2, lanes); the dense output adds a leading axis of steps
+        return np.stack([y[..., 1, :], -y[..., 0, :]], axis=-2)
+
+    y0 = np.array([[0.0, 0.3, -1.0], [1.0, 0.5, 0.2]])
+    atol = 1e-12
+    for dtype in (float, complex):
+        y = y0.astype(dtype)
+        for h in (np.array([0.8, 0.4, -0.6]), np.full(3, 0.4)):
+            y_new, k = lane_step(rates, 0.0, y, h, rates(0.0, y), h)
+            err = lane_error(k, h, np.full(y.shape, atol))
+            for lane in range(3):
+                a, b = y0[:, lane]
+                n0, n1, e, P, Q = dop853_step(_oscillator, 0.0, a, b, h[lane], b, -a, atol)
+                assert y_new[:, lane] == pytest.approx([n0, n1], abs=1e-14)
+                assert err[lane] == pytest.approx(e, rel=1e-6)  # an estimate: a difference of near equals
+        coeffs = lane_dense(rates, np.zeros(1), np.array([0.4]), y[None], y_new[None], k[None])
+        for lane in range(3):
+            a, b = y0[:, lane]
+            n0, n1, _, P, Q = dop853_step(_oscillator, 0.0, a, b, 0.4, b, -a, atol)
+            r = dop853_dense(_oscillator, 0.0, a, b, 0.4, n0, n1, P, Q, *_oscillator(0.4, n0, n1))
+            for x in (0.25, 0.5, 1.0):
+                got = dense_eval(coeffs, y[None], np.array([x]))[0, :, lane]
+                assert got == pytest.approx(dense_at(a, b, r, x), abs=1e-14), (dtype, lane, x)

@@ -206,3 +206,25 @@ def test_a_batch_finds_what_each_set_finds_alone():
             for field, tol in (("section_mu", 1e-12), ("mean_rho_deg", 1e-10), ("period_tau", 1e-11),
                                ("multiplier", 1e-8)):
                 assert getattr(a, field) == pytest.approx(getattr(b, field), abs=tol), field
+
+
+def test_one_sigma_clocked_rhs_for_scalar_lane_and_complex_callers():
+    """section_map.sigma_rates: real lanes, the same lanes as complex numbers (the fit's gradient pass),
+    and one lane at a time (return_map's solve_ivp) agree to rounding; a lane at a pole is refused."""
+    import numpy as np
+
+    from gyro_sim.theory.section_map import sigma_rates
+
+    p = EsgParams(base="custom", base_rpy_deg=(20.0, 30.0, 40.0), m21=0.04, m22=0.05, mc1=0.01, mc2=-0.012)
+    f = sigma_rates(p)
+    y = np.array([[0.3, 0.7, -0.2, 1.0], [0.0, 1.0, 2.0, 0.0], [0.0, 0.5, 0.1, 0.0]])
+    sigma = np.array([0.0, -1.0, -2.5, 0.0])
+    rates, bad = f(sigma, y)
+    assert list(bad) == [False, False, False, True]  # mu = 1: the pole
+    c_rates, c_bad = f(sigma, y.astype(complex))
+    assert list(c_bad) == list(bad)
+    assert np.max(np.abs(c_rates[:, :3] - rates[:, :3])) < 1e-14
+    for lane in range(3):
+        one, one_bad = f(sigma[lane], y[:, lane:lane + 1])
+        assert not one_bad[0]
+        assert np.max(np.abs(one[:, 0] - rates[:, lane])) < 1e-15

@@ -1,4 +1,22 @@
-"""DOP853 for a two-component state, with the tableau unrolled into literals.
+"""DOP853 stepping: the one module that reads the tableau and takes its steps.
+
+Two paths over the same coefficients of :mod:`gyro_sim.model.dop853_tableau`
+(Hairer, Norsett & Wanner, *Solving ODEs I*, II.5 and II.6):
+
+* the scalar path, for a two-component state in plain floats, unrolled into
+  literals (below): the simulator's integrator
+  (:mod:`gyro_sim.model.integrator`);
+* the lane path, for states that are numpy arrays (real or complex) whose
+  leading axis is the components and whose other axes are independent lanes:
+  :func:`lane_step` (the 12 stages and the stage at the step's end),
+  :func:`lane_error` (the embedded 5th/3rd-order error estimate),
+  :func:`lane_dense` and :func:`dense_eval` (the 7th-order dense output of
+  many steps at once).  The exact-cycle search steps its lanes with it under
+  error control (:mod:`gyro_sim.theory.section_map`), the monitor's fit on
+  fixed steps, with complex copies of the state for its Jacobian
+  (:mod:`gyro_monitor.cycle_fit.model`).
+
+Each caller keeps its own choice of steps (error control or a fixed grid).
 
 The simulator's states have two components (two gimbal angles, or a
 compass's azimuth and elevation), and its right-hand sides cost about a
@@ -22,11 +40,13 @@ are bit-identical from run to run.
 
 from __future__ import annotations
 
-from typing import Callable, Tuple
+import functools
+from typing import Any, Callable, Tuple
 
 from . import dop853_tableau as T
 
-__all__ = ["rk8_step", "dop853_step", "dop853_dense", "dense_at", "STAGES", "STEP_CALLS", "DENSE_CALLS"]
+__all__ = ["rk8_step", "dop853_step", "dop853_dense", "dense_at", "STAGES", "STEP_CALLS", "DENSE_CALLS",
+           "lane_step", "lane_error", "lane_dense", "dense_eval"]
 
 Rates = Callable[[float, float], Tuple[float, float]]
 
@@ -145,3 +165,108 @@ def dense_at(y0: float, y1: float, r: tuple, x: float) -> Tuple[float, float]:
     z0 = r[0] + u * (r[1] + x * (r[2] + u * (r[3] + x * (r[4] + u * (r[5] + x * r[6])))))
     z1 = r[7] + u * (r[8] + x * (r[9] + u * (r[10] + x * (r[11] + u * (r[12] + x * r[13])))))
     return y0 + x * z0, y1 + x * z1
+
+
+# -- the lane path: numpy arrays, real or complex ---------------------------------
+LaneRates = Callable[[Any, Any], Any]
+
+
+@functools.lru_cache(maxsize=None)
+def _arrays() -> dict:
+    """The tableau as numpy arrays, built on first use (the scalar path needs no numpy)."""
+    import numpy as np
+
+    t = T.as_arrays()
+    t["A_rows"] = [t["A"][i, :i] for i in range(T.N_STAGES_EXTENDED)]
+    t["E3"] = np.asarray(T.E3, dtype=float)
+    t["E5"] = np.asarray(T.E5, dtype=float)
+    return t
+
+
+def lane_step(f: LaneRates, t: Any, y: Any, h: Any, k0: Any, t_end: Any) -> Tuple[Any, Any]:
+    """One 8th-order step of ``y' = f(t, y)`` for every lane of ``y`` at once.
+
+    ``t`` and ``h`` are scalars or one value per lane (broadcasting against
+    ``y``'s trailing axes), ``k0 = f(t, y)``, and ``t_end`` the time of the
+    step's end (``t + h`` as the caller rounds it).  Returns ``(y_new, k)``:
+    ``k`` holds the stages in rows 0..11, ``f(t_end, y_new)`` in row 12 (the
+    error estimate's and the next step's first stage) and room for the dense
+    output's three extra stages (:func:`lane_dense`).  Each stage sum is one
+    matrix-vector product over the flattened lanes.
+    """
+    import numpy as np
+
+    tab = _arrays()
+    a_rows, b, c = tab["A_rows"], tab["B"], tab["C"]
+    n = T.N_STAGES
+    k = np.empty((T.N_STAGES_EXTENDED,) + y.shape, dtype=y.dtype)
+    kf = k.reshape(T.N_STAGES_EXTENDED, -1)  # a view
+    k[0] = k0
+    for i in range(1, n):
+        k[i] = f(t + h * c[i], y + h * (a_rows[i] @ kf[:i]).reshape(y.shape))
+    y_new = y + h * (b @ kf[:n]).reshape(y.shape)
+    k[n] = f(t_end, y_new)
+    return y_new, k
+
+
+def lane_error(k: Any, h: Any, scale: Any) -> Any:
+    """The error estimate of a :func:`lane_step` per lane, in units of ``scale`` (the tolerance on
+    each component, shape of ``y``): the 5th- and 3rd-order estimates combined and normalised as in
+    Hairer & Wanner's ``dop853`` (rms over the components); accept the step where it is below 1."""
+    import numpy as np
+
+    tab = _arrays()
+    kf = k.reshape(T.N_STAGES_EXTENDED, -1)[:T.N_STAGES + 1]
+    e5 = (tab["E5"] @ kf).reshape(scale.shape) / scale
+    e3 = (tab["E3"] @ kf).reshape(scale.shape) / scale
+    e5n, e3n = (e5 * e5).sum(axis=0), (e3 * e3).sum(axis=0)
+    zero = (e5n == 0.0) & (e3n == 0.0)
+    return np.where(zero, 0.0, np.abs(h) * e5n / np.sqrt((e5n + 0.01 * e3n) * scale.shape[0]))
+
+
+def lane_dense(f: LaneRates, t: Any, h: Any, y_old: Any, y_new: Any, k: Any) -> Any:
+    """Coefficients of the 7th-order dense output of many accepted steps at once.
+
+    ``t``, ``h``: the steps' starts and lengths, shape ``(n,)``; ``y_old``,
+    ``y_new``: their start and end states, ``(n,) + shape``; ``k``: their
+    :func:`lane_step` stages stacked, ``(n, 16) + shape``.  Rows 13..15 of
+    ``k`` are filled here, one call of ``f`` per extra stage for all steps
+    (``f`` then gets a leading axis of steps, and ``t`` as a column).
+    Returns the coefficients for :func:`dense_eval`, ``(n, 7) + shape``.
+    """
+    import numpy as np
+
+    tab = _arrays()
+    a, c, d = tab["A"], tab["C"], tab["D"]
+    n_steps, ns, power = len(t), T.N_STAGES, T.INTERPOLATOR_POWER
+    shape = y_old.shape[1:]
+    flat = k.reshape(n_steps, T.N_STAGES_EXTENDED, -1)
+    hs = h.reshape((n_steps,) + (1,) * len(shape))
+    t_col = t.reshape((n_steps,) + (1,) * (len(shape) - 1)) if len(shape) > 1 else t
+    h_col = h.reshape(t_col.shape)
+    for s_i in range(ns + 1, T.N_STAGES_EXTENDED):
+        dy = (a[s_i, :s_i] @ flat[:, :s_i]).reshape(y_old.shape) * hs
+        k[:, s_i] = f(t_col + h_col * c[s_i], y_old + dy)
+    delta = y_new - y_old
+    f_old = k[:, 0]
+    f_new = k[:, ns]
+    coeffs = np.empty((n_steps, power) + shape, dtype=y_old.dtype)
+    coeffs[:, 0] = delta
+    coeffs[:, 1] = hs * f_old - delta
+    coeffs[:, 2] = 2.0 * delta - hs * (f_new + f_old)
+    coeffs[:, 3:] = (d @ flat).reshape((n_steps, power - 3) + shape) * hs[:, None]
+    return coeffs
+
+
+def dense_eval(coeffs: Any, y_old: Any, x: Any) -> Any:
+    """The dense-output polynomials of :func:`lane_dense` at fractions ``x`` of their steps
+    (one per step, shape ``(n,)``), nested in ``x`` and ``1 - x`` as :func:`dense_at`."""
+    import numpy as np
+
+    power = T.INTERPOLATOR_POWER
+    x = x[(slice(None),) + (None,) * (y_old.ndim - 1)]
+    y = np.zeros_like(y_old)
+    for i in range(power):
+        y = y + coeffs[:, power - 1 - i]
+        y = y * x if i % 2 == 0 else y * (1.0 - x)
+    return y + y_old

@@ -151,7 +151,7 @@ D: Tuple[Tuple[float, ...], ...] = (
 
 def as_arrays() -> dict:
     """The tableau as numpy arrays shaped as in scipy's DOP853 (``A`` and ``D`` zero-padded to
-    ``N_STAGES_EXTENDED`` columns), for vectorised integrators such as the monitor's fit."""
+    ``N_STAGES_EXTENDED`` columns), for the lane path of :mod:`gyro_sim.model.dop853`."""
     import numpy as np
 
     a = np.zeros((N_STAGES_EXTENDED, N_STAGES_EXTENDED))

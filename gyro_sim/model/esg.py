@@ -35,6 +35,7 @@ __all__ = [
     "rpy_matrix",
     "k_from_rho_sigma",
     "rho_sigma_from_k",
+    "gimbal_axis",
     "k_from_alpha",
     "alpha_from_k",
     "vector_rhs_numpy",
@@ -160,28 +161,53 @@ def rho_sigma_from_k(k_xi: Vec3) -> Tuple[float, float]:
     return math.atan2(r, k_xi[2]), math.atan2(k_xi[1], k_xi[0])
 
 
-def k_from_alpha(alpha1: float, alpha2: float) -> Vec3:
-    """Seed 000 eq. (7.4): x3 = k in base (zeta) coordinates."""
-    c2 = math.cos(alpha2)
-    return (math.sin(alpha2), -math.sin(alpha1) * c2, math.cos(alpha1) * c2)
+def gimbal_axis(s1: Any, c1: Any, s2: Any, c2: Any) -> Tuple[Any, Any, Any]:
+    """Seed 000 eq. (7.4): ``x3 = k`` in base (zeta) coordinates from the sines and cosines of the
+    gimbal angles ``alpha1, alpha2``.
+
+    The one place of the formula: arithmetic only, so floats (the simulator's
+    right-hand sides, which have the sines and cosines already) and numpy
+    arrays, real or complex (the fit's complex-step copies), go through it alike.
+    """
+    return s2, -s1 * c2, c1 * c2
 
 
-def alpha_from_k(k_zeta: Vec3, alpha1_near: float = 0.0) -> Tuple[float, float]:
-    """Gimbal angles of a spin axis given in base coordinates.
+def k_from_alpha(alpha1: Any, alpha2: Any) -> Tuple[Any, Any, Any]:
+    """:func:`gimbal_axis` of the gimbal angles: floats, or numpy arrays (real or complex)."""
+    if isinstance(alpha1, (int, float)) and isinstance(alpha2, (int, float)):
+        sin, cos = math.sin, math.cos
+    else:
+        import numpy as np
+
+        sin, cos = np.sin, np.cos
+    return gimbal_axis(sin(alpha1), cos(alpha1), sin(alpha2), cos(alpha2))
+
+
+def alpha_from_k(k_zeta: Sequence[Any], alpha1_near: Any = 0.0) -> Tuple[Any, Any]:
+    """Gimbal angles of a spin axis given in base coordinates (inverse of eq. 7.4).
 
     ``alpha2`` is in [-pi/2, pi/2]; ``alpha1`` is taken on the branch
     nearest ``alpha1_near`` so that a continuous motion keeps continuous
     ring angles.  At gimbal lock (k along zeta1) ``alpha1`` is undefined and
-    ``alpha1_near`` is kept.
+    ``alpha1_near`` is kept.  The components are floats, or real numpy arrays
+    (with ``alpha1_near`` a scalar or an array of their shape).
     """
-    s2 = max(-1.0, min(1.0, k_zeta[0]))
-    r = math.hypot(k_zeta[1], k_zeta[2])
-    alpha2 = math.atan2(s2, r)
-    if r == 0.0:
-        return alpha1_near, alpha2
-    a1 = math.atan2(-k_zeta[1], k_zeta[2])
-    a1 += 2.0 * math.pi * round((alpha1_near - a1) / (2.0 * math.pi))
-    return a1, alpha2
+    k1, k2, k3 = k_zeta[0], k_zeta[1], k_zeta[2]
+    scalar = isinstance(k1, (int, float))
+    if scalar:
+        atan2, rnd = math.atan2, round
+        r = math.hypot(k2, k3)
+    else:
+        import numpy as np
+
+        atan2, rnd = np.arctan2, np.round
+        r = np.sqrt(k2 * k2 + k3 * k3)  # as the fit's Jacobian has it (cycle_fit.model.predict)
+    alpha2 = atan2(k1, r)
+    a1 = atan2(-k2, k3)
+    a1 = a1 + 2.0 * math.pi * rnd((alpha1_near - a1) / (2.0 * math.pi))
+    if scalar:
+        return (alpha1_near, alpha2) if r == 0.0 else (a1, alpha2)
+    return np.where(r == 0.0, alpha1_near, a1), alpha2
 
 
 @dataclass
@@ -249,16 +275,17 @@ class EsgRhs:
         permutation): a gimbal whose outer axis is zeta3.
         """
         w = self.spin_rate_fn()
-        sin, cos = math.sin, math.cos
+        sin, cos, axis = math.sin, math.cos, gimbal_axis
 
         def alpha_rate(alpha1: float, alpha2: float) -> Tuple[float, float]:
             s1, c1 = sin(alpha1), cos(alpha1)
             s2, c2 = sin(alpha2), cos(alpha2)
-            # k = x3 = (s2, -s1 c2, c1 c2); x1 = (c2, s1 s2, -c1 s2); x2 = (0, c1, s1)
+            # k = x3 (gimbal_axis); x1 = (c2, s1 s2, -c1 s2); x2 = (0, c1, s1)
+            a, b, c = axis(s1, c1, s2, c2)
             if chart == 0:
-                w1, w2, w3 = w(s2, -s1 * c2, c1 * c2)
+                w1, w2, w3 = w(a, b, c)
             else:
-                w2, w3, w1 = w(-s1 * c2, c1 * c2, s2)
+                w2, w3, w1 = w(b, c, a)
             return -(w2 * c1 + w3 * s1) / c2, w1 * c2 + w2 * s1 * s2 - w3 * c1 * s2
 
         return alpha_rate

@@ -38,7 +38,7 @@ import math
 from typing import Callable, Optional, Tuple
 
 from .dop853 import DENSE_CALLS, STAGES, STEP_CALLS, dense_at, dop853_dense, dop853_step, rk8_step
-from .esg import EsgParams, EsgRhs, Vec3, alpha_from_k, chart_to_zeta, k_from_alpha, zeta_to_chart
+from .esg import EsgParams, EsgRhs, Vec3, alpha_from_k, chart_to_zeta, gimbal_axis, k_from_alpha, zeta_to_chart
 
 __all__ = ["AlphaIntegrator", "DEFAULT_MAX_STEP", "TOLERANCE", "CHART_ENTER", "CHART_LEAVE", "STAGES",
            "rk8_step"]
@@ -97,15 +97,15 @@ def torque_rate_fn(rhs: EsgRhs, chart: int) -> Rate:
     w = rhs.spin_rate_fn()
     u = rhs.u
     u1, u2, u3 = u
-    sin, cos, rotate = math.sin, math.cos, _rotate
+    sin, cos, rotate, axis = math.sin, math.cos, _rotate, gimbal_axis
 
     def rate(s: float, alpha1: float, alpha2: float) -> Tuple[float, float]:
         s1, c1 = sin(alpha1), cos(alpha1)
         s2, c2 = sin(alpha2), cos(alpha2)
         if chart == 0:
-            v1, v2, v3 = s2, -s1 * c2, c1 * c2
-        else:
-            v1, v2, v3 = -s1 * c2, c1 * c2, s2
+            v1, v2, v3 = axis(s1, c1, s2, c2)
+        else:  # chart coordinates (k3, k1, k2) of zeta
+            v3, v1, v2 = axis(s1, c1, s2, c2)
         cs, sn = cos(s), sin(s)
         k1, k2, k3 = rotate((v1, v2, v3), u, cs, -sn)  # k = Phi_s v
         w1, w2, w3 = w(k1, k2, k3)

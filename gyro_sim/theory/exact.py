@@ -11,9 +11,10 @@ can be the independent variable: from (2.4) and (2.1),
 integrated from sigma = 0 to -2 pi.  One revolution is then a fixed
 interval: no event location, and the return time and the time-weighted
 mean of rho come out of the same integration.  ``mu'`` and ``sigma'`` are
-taken from the simulator's own right-hand side ``w = dk/dtau``
-(:meth:`~gyro_sim.model.esg.EsgRhs.spin_rate_fn`, torques (4.2) and (7.2)),
-``mu' = w3`` and ``sigma' = (k1 w2 - k2 w1) / (k1^2 + k2^2)`` in xi.
+taken from the simulator's equations for ``w = dk/dtau``
+(:func:`~gyro_sim.model.esg.spin_rate_array_fn`, torques (4.2) and (7.2)),
+``mu' = w3`` and ``sigma' = (k1 w2 - k2 w1) / (k1^2 + k2^2)`` in xi: one right-hand
+side, :func:`gyro_sim.theory.section_map.sigma_rates`, for every integration of it.
 
 Near the poles sigma is undefined and the axis need not wind around
 Earth's axis at all; where ``sigma'`` would come within
@@ -41,7 +42,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
-from gyro_sim.model.esg import TORQUE_NAMES, EsgParams, EsgRhs, mat_t_vec, mat_vec
+from gyro_sim.model.esg import TORQUE_NAMES, EsgParams
 
 from . import SECTION_SIGMA, ExactCycle, cached_per_parameter_set, first_order, rho_deg_of_mu
 from .section_map import (
@@ -52,6 +53,7 @@ from .section_map import (
     SCAN_RTOL,
     SIGMA_RATE_MIN,
     SIN_RHO_MIN,
+    sigma_rates,
     turns,
 )
 
@@ -82,25 +84,20 @@ class _NoReturn(Exception):
     """The orbit leaves the region where sigma is a good clock."""
 
 
-def _sigma_rhs(params: EsgParams) -> Callable[[float, Sequence[float]], Tuple[float, float, float]]:
-    s = params.matrix
-    w = EsgRhs(params).spin_rate_fn()
-    sqrt, sin, cos, atan2 = math.sqrt, math.sin, math.cos, math.atan2
+def _sigma_rhs(params: EsgParams) -> Callable[[float, np.ndarray], np.ndarray]:
+    """:func:`~gyro_sim.theory.section_map.sigma_rates` for one state, as solve_ivp calls it;
+    raises :class:`_NoReturn` where the map does not exist or after ``MAX_EVALUATIONS`` calls."""
+    f = sigma_rates(params)
     budget = [MAX_EVALUATIONS]
 
-    def rhs(sigma: float, y: Sequence[float]) -> Tuple[float, float, float]:
+    def rhs(sigma: float, y: np.ndarray) -> np.ndarray:
         budget[0] -= 1
-        mu = y[0]
-        r = sqrt(max(0.0, 1.0 - mu * mu))
-        if r < SIN_RHO_MIN or budget[0] < 0:
+        if budget[0] < 0:
             raise _NoReturn
-        cs, ss = cos(sigma), sin(sigma)
-        w1, w2, w3 = mat_t_vec(s, w(*mat_vec(s, (r * cs, r * ss, mu))))
-        sigma_rate = (cs * w2 - ss * w1) / r  # seed (2.4), second line
-        if sigma_rate > -SIGMA_RATE_MIN:
+        rates, bad = f(sigma, y[:, None])
+        if bad[0]:
             raise _NoReturn
-        dtau = 1.0 / sigma_rate
-        return w3 * dtau, dtau, atan2(r, mu) * dtau
+        return rates[:, 0]
 
     return rhs
 

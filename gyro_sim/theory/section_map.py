@@ -6,10 +6,11 @@ spin axis around Earth's axis, as the clock: from seed 000 (2.4) and (2.1),
 ``d(int rho dtau)/dsigma = rho/sigma'``, integrated from ``sigma = 0`` to
 ``-2 pi`` (:mod:`gyro_sim.theory.exact` for the derivation).  :func:`turns`
 integrates that for an array of lanes, each with its own start and torques
-(one base, latitude and orientation for all), in numpy:
+(one base, latitude and orientation for all), in numpy, with the one
+sigma-clocked right-hand side :func:`sigma_rates`:
 
 * DOP853 with the error control of scipy's ``solve_ivp``, lane by lane: the
-  tableau of :mod:`gyro_sim.model.dop853_tableau`, the error norm of Hairer,
+  steps of :mod:`gyro_sim.model.dop853`'s lane path, the error norm of Hairer,
   Norsett & Wanner's ``dop853`` over ``atol + rtol |y|``, their initial step
   (*Solving ODEs I*, II.4) and step-size rule, with scipy's constants (safety
   0.9, factors 0.2 to 10), each lane with its own step;
@@ -25,16 +26,17 @@ in mu (test_exact.py).
 from __future__ import annotations
 
 import math
-from typing import Sequence, Tuple
+from typing import Any, Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
-from gyro_sim.model import dop853_tableau as T
-from gyro_sim.model.esg import EsgParams, spin_rate_array_fn
+from gyro_sim.model.dop853 import STAGES, lane_error, lane_step
+from gyro_sim.model.esg import TORQUE_NAMES, EsgParams, spin_rate_array_fn
 
 from . import SECTION_SIGMA
 
-__all__ = ["turns", "RTOL", "ATOL", "SCAN_RTOL", "SCAN_ATOL", "SIGMA_RATE_MIN", "SIN_RHO_MIN", "MAX_EVALUATIONS"]
+__all__ = ["turns", "sigma_rates", "RTOL", "ATOL", "SCAN_RTOL", "SCAN_ATOL", "SIGMA_RATE_MIN", "SIN_RHO_MIN",
+           "MAX_EVALUATIONS"]
 
 #: Tolerances of a turn.  The map then agrees with an independent
 #: integration of the vector form in tau with event location to ~1e-12 in mu
@@ -55,34 +57,42 @@ SIN_RHO_MIN = 1e-3
 #: Right-hand-side evaluations allowed for one turn (a smooth turn takes ~400).
 MAX_EVALUATIONS = 20000
 
-_NS = T.N_STAGES
-_A = [np.asarray(T.A[i][:i], dtype=float) for i in range(_NS)]
-_B = np.asarray(T.B, dtype=float)
-_C = np.asarray(T.C[:_NS], dtype=float)
-_E5 = np.asarray(T.E5, dtype=float)
-_E3 = np.asarray(T.E3, dtype=float)
 # scipy's RungeKutta step-size constants, and DOP853's error exponent -1 / (7 + 1)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 _EXPONENT = -1.0 / 8.0
 _TURN = 2.0 * math.pi
 
 
-def _sigma_rates(base: EsgParams, torques: Sequence[np.ndarray]):
-    """``f(sigma, y) -> (rates, bad)`` of exact's sigma-clocked form for lanes of ``y = (mu, tau, int rho)``,
-    shape ``(3, L)``, each lane with its own torques (``(L,)`` arrays) and sigma."""
+def sigma_rates(base: EsgParams, torques: Optional[Sequence[Any]] = None) -> Callable[[Any, Any], Tuple[Any, Any]]:
+    """``f(sigma, y) -> (rates, bad)``: the sigma-clocked form of the full model (seed 000 eqs. 2.1
+    and 2.4, derivation in :mod:`gyro_sim.theory.exact`) for lanes ``y = (mu, tau, int rho dtau)``.
+
+    ``y`` has shape ``(3, L)``, real or complex (complex-step derivatives: only analytic
+    operations then, ``rho = arccos(mu)``); ``sigma`` is a scalar or one value per lane;
+    ``torques``, ``(m11, m12, m21, m22, mc1, mc2)``, scalars or ``(L,)`` arrays, default
+    ``base``'s own.  ``bad`` (shape ``(L,)``) marks the lanes where the map does not exist
+    here: within :data:`SIN_RHO_MIN` of a pole, or ``sigma' > -SIGMA_RATE_MIN`` (NaN too);
+    their rates are finite but meaningless.  The one right-hand side of the scalar turn
+    (:func:`gyro_sim.theory.exact.return_map`), the search's lanes (:func:`turns`) and the
+    fit's gradient pass.
+    """
     s = np.asarray(base.matrix)
+    if torques is None:
+        torques = [float(getattr(base, name)) for name in TORQUE_NAMES]
     w = spin_rate_array_fn(base, torques)
 
-    def f(sigma: np.ndarray, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    def f(sigma: Any, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         mu = y[0]
-        r = np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
-        bad = ~(r >= SIN_RHO_MIN)
+        cplx = np.iscomplexobj(mu)
+        r = np.sqrt(1.0 - mu * mu) if cplx else np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
+        bad = ~(r.real >= SIN_RHO_MIN)
         cs, ss = np.cos(sigma), np.sin(sigma)
         wx = s.T @ w(s @ np.stack([r * cs, r * ss, mu]))
         sigma_rate = (cs * wx[1] - ss * wx[0]) / np.where(bad, 1.0, r)  # seed (2.4), second line
-        bad |= ~(sigma_rate <= -SIGMA_RATE_MIN)  # NaN too
+        bad |= ~(sigma_rate.real <= -SIGMA_RATE_MIN)  # NaN too
         dtau = 1.0 / np.where(bad, -1.0, sigma_rate)
-        return np.stack([wx[2] * dtau, dtau, np.arctan2(r, mu) * dtau]), bad
+        rho = np.arccos(mu) if cplx else np.arctan2(r, mu)
+        return np.stack([wx[2] * dtau, dtau, rho * dtau]), bad
 
     return f
 
@@ -116,7 +126,7 @@ def turns(base: EsgParams, torques: Sequence[np.ndarray], mu0: np.ndarray, rtol:
     with np.errstate(all="ignore"):
         lanes = np.flatnonzero(ok)
         if lanes.size:
-            f = _sigma_rates(base, [v[lanes] for v in torques])
+            f = sigma_rates(base, [v[lanes] for v in torques])
             y_a, t_a = y[:, lanes], t[lanes]
             f0, bad0 = f(t_a, y_a)
             # the initial step (Hairer, Norsett & Wanner II.4, as solve_ivp chooses it), backwards in sigma
@@ -138,35 +148,29 @@ def turns(base: EsgParams, torques: Sequence[np.ndarray], mu0: np.ndarray, rtol:
             if not lanes.size:
                 break
             if current is None or current.size != lanes.size or np.any(current != lanes):
-                f = _sigma_rates(base, [v[lanes] for v in torques])
+                f = sigma_rates(base, [v[lanes] for v in torques])
                 current = lanes
             t_a, y_a, h = t[lanes], y[:, lanes], h_abs[lanes]
             too_small = h < 10.0 * np.abs(np.nextafter(t_a, -np.inf) - t_a)
             t_new = np.maximum(t_a - h, t_end)
             hs = t_new - t_a  # negative: sigma decreases
-            k = np.empty((_NS + 1,) + y_a.shape)
-            kf = k.reshape(_NS + 1, -1)  # a view: each stage sum is one matrix-vector product
-            k[0] = fy[:, lanes]
             bad = np.zeros(lanes.size, dtype=bool)
-            for i in range(1, _NS):
-                k[i], b = f(t_a + _C[i] * hs, y_a + hs * (_A[i] @ kf[:i]).reshape(y_a.shape))
-                bad |= b
-            y_new = y_a + hs * (_B @ kf[:_NS]).reshape(y_a.shape)
-            k[_NS], b = f(t_new, y_new)
-            bad |= b
-            nfev[lanes] += _NS
+
+            def rates(sigma: np.ndarray, y_s: np.ndarray) -> np.ndarray:
+                out, b = f(sigma, y_s)
+                bad[...] |= b
+                return out
+
+            y_new, k = lane_step(rates, t_a, y_a, hs, fy[:, lanes], t_new)
+            nfev[lanes] += STAGES
             scale = atol + np.maximum(np.abs(y_a), np.abs(y_new)) * rtol
-            e5 = (_E5 @ kf).reshape(y_a.shape) / scale
-            e3 = (_E3 @ kf).reshape(y_a.shape) / scale
-            e5n, e3n = (e5 * e5).sum(axis=0), (e3 * e3).sum(axis=0)
-            zero = (e5n == 0.0) & (e3n == 0.0)
-            err = np.where(zero, 0.0, np.abs(hs) * e5n / np.sqrt((e5n + 0.01 * e3n) * 3.0))
+            err = lane_error(k, hs, scale)
             accept = err < 1.0
             grow = np.where(err == 0.0, _MAX_FACTOR, np.minimum(_MAX_FACTOR, _SAFETY * err ** _EXPONENT))
             grow = np.where(rejected[lanes], np.minimum(1.0, grow), grow)
             shrink = np.maximum(_MIN_FACTOR, _SAFETY * err ** _EXPONENT)
             acc = lanes[accept]
-            t[acc], y[:, acc], fy[:, acc] = t_new[accept], y_new[:, accept], k[_NS][:, accept]
+            t[acc], y[:, acc], fy[:, acc] = t_new[accept], y_new[:, accept], k[STAGES][:, accept]
             h_abs[lanes] = np.abs(hs) * np.where(accept, grow, shrink)
             rejected[lanes] = ~accept
             done[acc] = t[acc] <= t_end
