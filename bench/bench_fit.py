@@ -6,7 +6,7 @@
 
 Truth from the simulator's integrator (360 samples per revolution), seeded
 Gaussian noise on both angles; one sample at a time into
-:class:`gyro_monitor.fitted_cycle.CycleFitter`, one ``refit()`` at the end of
+:class:`gyro_monitor.cycle_fit.CycleFitter`, one ``refit()`` at the end of
 every revolution (warm-started from the previous one).  Prints a table per
 refit for revolutions 1..20, then every 10th: wall and CPU seconds of the
 refit (CPU is the figure to read on a shared machine),
@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from gyro_monitor.fitted_cycle import CycleFitter  # noqa: E402
+from gyro_monitor.cycle_fit import CycleFitter  # noqa: E402
 from gyro_sim.model.stepper import esg_params, make_stepper, sample_period_s  # noqa: E402
 from gyro_sim.params import load_params_file, resolve  # noqa: E402
 from gyro_sim.resources import scenario_file  # noqa: E402

@@ -1,11 +1,11 @@
 """The fitted cycle's refits on another core, so that a live run never waits for them (pure).
 
 A refit of the full model costs tenths of a second of CPU
-(:mod:`gyro_monitor.fitted_cycle`); ``gyro_stack`` at full speed completes
+(:mod:`gyro_monitor.cycle_fit`); ``gyro_stack`` at full speed completes
 a revolution in well under that.  :class:`BackgroundFitter` keeps the
-:class:`~gyro_monitor.fitted_cycle.CycleFitter` in a worker process: the
+:class:`~gyro_monitor.cycle_fit.CycleFitter` in a worker process: the
 monitor ships each revolution's samples with a refit request and goes on;
-the worker answers with the newest :class:`~gyro_monitor.fitted_cycle.FittedCycle`.
+the worker answers with the newest :class:`~gyro_monitor.cycle_fit.FittedCycle`.
 When requests come faster than refits, the worker fits the newest data and
 skips the requests it has fallen behind on (the samples are all kept), so it
 refits every revolution whenever the run is paced slower than a refit (any
@@ -39,7 +39,7 @@ class InlineFitter:
     """Refits in the caller's thread: deterministic, for offline analysis."""
 
     def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None):
-        from .fitted_cycle import CycleFitter
+        from .cycle_fit import CycleFitter
 
         self._fitter = CycleFitter(values, options)
         self._latest: Any = None
@@ -85,7 +85,7 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
         os.nice(WORKER_NICE)
     except OSError:
         pass
-    from .fitted_cycle import CycleFitter
+    from .cycle_fit import CycleFitter
 
     fitter = CycleFitter(values, options)
     while True:

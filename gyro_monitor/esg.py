@@ -39,9 +39,9 @@ from gyro_sim.params import SIM_PARAMS, resolve
 from gyro_sim.theory import SECTION_SIGMA, ExactCycle, FirstOrderCycle, rho_deg_of_mu
 
 from .background import make_fitter
+from .cycle_fit import FittedCycle, eta_revolutions
 from .data_only import DataOnlyPrediction, DataOnlyPredictor
 from .fits import Identification, LeastSquares, SpiralFit, fit_spiral, identify_drift_rows
-from .fitted_cycle import FittedCycle, eta_revolutions
 from .interp import cubic_integral, cubic_root, cubic_value
 from .params import resolve_options
 from .predictions import Predictor, predict

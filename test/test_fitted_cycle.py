@@ -20,7 +20,8 @@ import pytest
 from reference import EQUATORIAL_FIG2_4, MOSCOW_REALISTIC, MOSCOW_STABLE
 from support import scenario
 
-from gyro_monitor import fitted_cycle as fc
+from gyro_monitor import cycle_fit as fc
+from gyro_monitor.verdict import Z95
 from gyro_sim.model.esg import EsgParams, EsgRhs, k_from_alpha
 from gyro_sim.model.stepper import esg_params, make_stepper, sample_period_s
 from gyro_sim.theory import exact
@@ -211,7 +212,7 @@ def test_bias_is_identified():
     result = fit(values, tau, y)
     check_bounds(result, exact_cycle(values).mean_rho_deg, 0.05, seed)
     for i in range(2):
-        assert abs(result.bias_rad[i] - bias[i]) <= fc.Z95 * result.bias_sd_rad[i], (seed, i, result.bias_rad)
+        assert abs(result.bias_rad[i] - bias[i]) <= Z95 * result.bias_sd_rad[i], (seed, i, result.bias_rad)
 
 
 @pytest.mark.parametrize("name, extra, sigma", [("moscow_stable", {}, 1e-3),

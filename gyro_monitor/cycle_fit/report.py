@@ -1,0 +1,83 @@
+"""The fit's answer: :class:`FittedCycle`, and its JSON form (keys: docs/outputs.md, ``fitted_cycle``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Tuple
+
+__all__ = ["STATUSES", "FittedCycle"]
+
+STATUSES = ("ok", "not_enough_data", "no_cycle", "failed")
+
+
+@dataclass(frozen=True)
+class FittedCycle:
+    """The exact cycle of the fitted torques, with its uncertainty.
+
+    Numbers are None unless ``status`` says they mean something: with
+    ``not_enough_data`` and ``failed`` there are none; with ``no_cycle`` the
+    fit itself (torques, biases, noise) is given but no cycle.
+    """
+
+    status: str
+    message: str
+    mean_rho_deg: Optional[float] = None
+    ci95_deg: Optional[Tuple[float, float]] = None
+    multiplier: Optional[float] = None
+    multiplier_ci95: Optional[Tuple[float, float]] = None
+    period_tau: Optional[float] = None
+    section_rho_deg: Optional[float] = None
+    torques: Dict[str, float] = field(default_factory=dict)
+    torques_sd: Dict[str, float] = field(default_factory=dict)
+    #: torques not fitted (unidentifiable here): held at their nominal value, sd 0
+    fixed_torques: Tuple[str, ...] = ()
+    bias_rad: Optional[Tuple[float, float]] = None
+    bias_sd_rad: Optional[Tuple[float, float]] = None
+    noise_rad: Optional[float] = None
+    residual_rms_rad: Optional[float] = None
+    residual_lag1: Optional[float] = None
+    revolutions_used: float = 0.0
+    samples_used: int = 0
+    samples_skipped: int = 0
+    #: mean rho of the measured angles (bias removed) over the last period
+    rho_now_deg: Optional[float] = None
+    eta_revolutions: Optional[float] = None
+    iterations: int = 0
+
+    @property
+    def half_width_deg(self) -> Optional[float]:
+        if self.ci95_deg is None:
+            return None
+        return 0.5 * (self.ci95_deg[1] - self.ci95_deg[0])
+
+    def to_json(self) -> Dict[str, Any]:
+        """Plain JSON types (None for a number there is no answer for)."""
+
+        def pair(v: Optional[Tuple[float, float]]) -> Optional[List[float]]:
+            return None if v is None else [float(v[0]), float(v[1])]
+
+        return {
+            "status": self.status,
+            "message": self.message,
+            "mean_rho_deg": self.mean_rho_deg,
+            "ci95_deg": pair(self.ci95_deg),
+            "multiplier": self.multiplier,
+            "multiplier_ci95": pair(self.multiplier_ci95),
+            "period_tau": self.period_tau,
+            "section_rho_deg": self.section_rho_deg,
+            "torques": dict(self.torques),
+            "torques_sd": dict(self.torques_sd),
+            "fixed_torques": list(self.fixed_torques),
+            "bias_rad": pair(self.bias_rad),
+            "bias_sd_rad": pair(self.bias_sd_rad),
+            "noise_rad": self.noise_rad,
+            "residual_rms_rad": self.residual_rms_rad,
+            "residual_lag1": self.residual_lag1,
+            "revolutions_used": self.revolutions_used,
+            "samples_used": self.samples_used,
+            "samples_skipped": self.samples_skipped,
+            "rho_now_deg": self.rho_now_deg,
+            "eta_revolutions": self.eta_revolutions,
+            "iterations": self.iterations,
+        }
+
