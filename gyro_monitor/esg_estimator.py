@@ -7,7 +7,7 @@ sim-time stamp, checks it (:mod:`.sample_check`), keeps the instantaneous cone a
 * :class:`~gyro_monitor.revolution_cutter.CrossingCutter`: revolutions cut at the Poincare
   section, each with its mean rho and that mean's standard error;
 * :class:`~gyro_monitor.data_only_cycle.DataOnlyPredictor`: the model-free cycle;
-* the fitted cycle (:mod:`gyro_monitor.fitted_cycle`, in a worker or in-process);
+* the fitted cycle (:mod:`gyro_monitor.cycle_fit`, in a worker or in-process);
 * :class:`~gyro_monitor.drift_identification.DriftIdentifier`: the torques from the section returns;
 * :class:`~gyro_monitor.polar_regime.PolarRegime` (polar base) and
   :class:`~gyro_monitor.polar_regime.PoleWatch`: the spiral near the pole, the early NO_CYCLE;
@@ -32,10 +32,10 @@ from gyro_sim.params import SIM_PARAMS, resolve
 from . import esg_report
 from .background import make_fitter
 from .cycle_choice import judged_cycles
+from .cycle_fit import FittedCycle
 from .data_only_cycle import DataOnlyPrediction, DataOnlyPredictor
 from .drift_identification import DriftIdentifier, Identification
 from .esg_report import COUNTERS
-from .fitted_cycle import FittedCycle
 from .params import resolve_options
 from .polar_regime import LEFT, POLAR_FOCUS, PolarRegime, PoleWatch, SpiralFit
 from .predictions import Predictor, predict

@@ -13,10 +13,10 @@ from typing import Any, Dict, Mapping, Optional, Protocol, Tuple
 from gyro_sim.theory import ExactCycle, FirstOrderCycle, rho_deg_of_mu
 
 from .cycle_choice import cycle_mu, cycle_rho_deg, judged_cycles, nearest_cycle
+from .cycle_fit import FittedCycle
+from .cycle_fit import eta_revolutions as eta_to_tolerance
 from .data_only_cycle import DataOnlyPrediction
 from .drift_identification import Identification
-from .fitted_cycle import FittedCycle
-from .fitted_cycle import eta_revolutions as eta_to_tolerance
 from .polar_regime import SpiralFit
 from .predictions import Predictions
 from .verdict import ERROR, OK, WARN, Value, Verdict

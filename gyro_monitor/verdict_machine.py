@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Sequence
 
 from .cycle_choice import cycle_mu, cycle_rho_deg, nearest_cycle
+from .cycle_fit import FittedCycle
 from .data_only_cycle import DataOnlyPrediction
-from .fitted_cycle import FittedCycle
 from .revolution_cutter import Revolution
 from .verdict import Z95
 
