@@ -210,7 +210,7 @@ def test_a_batch_finds_what_each_set_finds_alone():
 
 def test_one_sigma_clocked_rhs_for_scalar_lane_and_complex_callers():
     """section_map.sigma_rates: real lanes, the same lanes as complex numbers (the fit's gradient pass),
-    and one lane at a time (return_map's solve_ivp) agree to rounding; a lane at a pole is refused."""
+    and one state of floats at a time (return_map's solve_ivp) agree to rounding; a pole is refused."""
     import numpy as np
 
     from gyro_sim.theory.section_map import sigma_rates
@@ -224,7 +224,8 @@ def test_one_sigma_clocked_rhs_for_scalar_lane_and_complex_callers():
     c_rates, c_bad = f(sigma, y.astype(complex))
     assert list(c_bad) == list(bad)
     assert np.max(np.abs(c_rates[:, :3] - rates[:, :3])) < 1e-14
-    for lane in range(3):
-        one, one_bad = f(sigma[lane], y[:, lane:lane + 1])
-        assert not one_bad[0]
-        assert np.max(np.abs(one[:, 0] - rates[:, lane])) < 1e-15
+    for lane in range(4):
+        one, one_bad = f(float(sigma[lane]), y[:, lane])
+        assert one_bad is bool(bad[lane])
+        if not one_bad:
+            assert np.max(np.abs(np.array(one) - rates[:, lane])) < 1e-14

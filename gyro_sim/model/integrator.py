@@ -84,7 +84,8 @@ def _rotate(v: Vec3, u: Vec3, c: float, s: float) -> Vec3:
 
 def _axis(alpha1: float, alpha2: float, chart: int, s: float, u: Vec3) -> Vec3:
     """``k = Phi_s v`` in zeta coordinates, ``v`` given by its angles in ``chart``."""
-    return _rotate(chart_to_zeta(k_from_alpha(alpha1, alpha2), chart), u, math.cos(s), -math.sin(s))
+    v = gimbal_axis(math.sin(alpha1), math.cos(alpha1), math.sin(alpha2), math.cos(alpha2))  # per sample: no dispatch
+    return _rotate(chart_to_zeta(v, chart), u, math.cos(s), -math.sin(s))
 
 
 def torque_rate_fn(rhs: EsgRhs, chart: int) -> Rate:

@@ -84,20 +84,20 @@ class _NoReturn(Exception):
     """The orbit leaves the region where sigma is a good clock."""
 
 
-def _sigma_rhs(params: EsgParams) -> Callable[[float, np.ndarray], np.ndarray]:
+def _sigma_rhs(params: EsgParams) -> Callable[[float, np.ndarray], Tuple[float, float, float]]:
     """:func:`~gyro_sim.theory.section_map.sigma_rates` for one state, as solve_ivp calls it;
     raises :class:`_NoReturn` where the map does not exist or after ``MAX_EVALUATIONS`` calls."""
     f = sigma_rates(params)
     budget = [MAX_EVALUATIONS]
 
-    def rhs(sigma: float, y: np.ndarray) -> np.ndarray:
+    def rhs(sigma: float, y: np.ndarray) -> Tuple[float, float, float]:
         budget[0] -= 1
         if budget[0] < 0:
             raise _NoReturn
-        rates, bad = f(sigma, y[:, None])
-        if bad[0]:
+        rates, bad = f(sigma, y)  # y of shape (3,): the plain-float path
+        if bad:
             raise _NoReturn
-        return rates[:, 0]
+        return rates
 
     return rhs
 

@@ -26,12 +26,13 @@ in mu (test_exact.py).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any, Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
 from gyro_sim.model.dop853 import STAGES, lane_error, lane_step
-from gyro_sim.model.esg import TORQUE_NAMES, EsgParams, spin_rate_array_fn
+from gyro_sim.model.esg import TORQUE_NAMES, EsgParams, EsgRhs, mat_t_vec, mat_vec, spin_rate_array_fn
 
 from . import SECTION_SIGMA
 
@@ -63,36 +64,77 @@ _EXPONENT = -1.0 / 8.0
 _TURN = 2.0 * math.pi
 
 
+class _Floats:
+    """The operations :func:`sigma_rates` needs, on plain floats (one state: ``return_map``)."""
+
+    sqrt_clipped = staticmethod(lambda x: math.sqrt(max(0.0, x)))
+    cos, sin = staticmethod(math.cos), staticmethod(math.sin)
+    polar_angle = staticmethod(math.atan2)  # rho = atan2(sin rho, cos rho)
+    invert = staticmethod(lambda b: not b)
+    where = staticmethod(lambda c, a, b: a if c else b)
+    stack = staticmethod(tuple)
+
+
+class _Lanes:
+    """The same on numpy lanes, real; and complex (:class:`_Complex`: analytic operations only)."""
+
+    sqrt_clipped = staticmethod(lambda x: np.sqrt(np.maximum(0.0, x)))
+    cos, sin = staticmethod(np.cos), staticmethod(np.sin)
+    polar_angle = staticmethod(np.arctan2)
+    invert = staticmethod(np.invert)
+    where = staticmethod(np.where)
+    stack = staticmethod(np.stack)
+
+
+class _Complex(_Lanes):
+    sqrt_clipped = staticmethod(np.sqrt)
+    polar_angle = staticmethod(lambda _r, mu: np.arccos(mu))
+
+
 def sigma_rates(base: EsgParams, torques: Optional[Sequence[Any]] = None) -> Callable[[Any, Any], Tuple[Any, Any]]:
     """``f(sigma, y) -> (rates, bad)``: the sigma-clocked form of the full model (seed 000 eqs. 2.1
-    and 2.4, derivation in :mod:`gyro_sim.theory.exact`) for lanes ``y = (mu, tau, int rho dtau)``.
+    and 2.4, derivation in :mod:`gyro_sim.theory.exact`) for ``y = (mu, tau, int rho dtau)``.
 
-    ``y`` has shape ``(3, L)``, real or complex (complex-step derivatives: only analytic
-    operations then, ``rho = arccos(mu)``); ``sigma`` is a scalar or one value per lane;
-    ``torques``, ``(m11, m12, m21, m22, mc1, mc2)``, scalars or ``(L,)`` arrays, default
-    ``base``'s own.  ``bad`` (shape ``(L,)``) marks the lanes where the map does not exist
-    here: within :data:`SIN_RHO_MIN` of a pole, or ``sigma' > -SIGMA_RATE_MIN`` (NaN too);
-    their rates are finite but meaningless.  The one right-hand side of the scalar turn
-    (:func:`gyro_sim.theory.exact.return_map`), the search's lanes (:func:`turns`) and the
-    fit's gradient pass.
+    The one right-hand side of every integration of a turn, written once over three kinds of
+    ``y``: one state of floats (a sequence; :func:`gyro_sim.theory.exact.return_map`'s
+    solve_ivp, in plain ``math``, since numpy's per-call cost would be most of it), lanes of
+    shape ``(3, L)`` (:func:`turns`), and complex lanes (the fit's complex-step gradient pass:
+    analytic operations only, ``rho = arccos(mu)``).  ``sigma``: a scalar or one value per
+    lane; ``torques``, ``(m11, m12, m21, m22, mc1, mc2)``, default ``base``'s own, scalars or
+    ``(L,)`` arrays for lanes.  ``bad`` marks where the map does not exist here (a bool, or
+    one per lane): within :data:`SIN_RHO_MIN` of a pole, or ``sigma' > -SIGMA_RATE_MIN``
+    (NaN too); the rates there are finite but meaningless.
     """
-    s = np.asarray(base.matrix)
+    s = base.matrix
     if torques is None:
         torques = [float(getattr(base, name)) for name in TORQUE_NAMES]
-    w = spin_rate_array_fn(base, torques)
+    scalar_torques = all(isinstance(t, (int, float)) for t in torques)
+    # the same equations twice in the model layer: in plain floats, and over numpy arrays
+    w_float = EsgRhs(replace(base, **dict(zip(TORQUE_NAMES, map(float, torques))))).spin_rate_fn() \
+        if scalar_torques else None
+    s_arr = np.asarray(s)
+    w_arr = spin_rate_array_fn(base, torques)
 
-    def f(sigma: Any, y: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    def f(sigma: Any, y: Any) -> Tuple[Any, Any]:
         mu = y[0]
-        cplx = np.iscomplexobj(mu)
-        r = np.sqrt(1.0 - mu * mu) if cplx else np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
-        bad = ~(r.real >= SIN_RHO_MIN)
-        cs, ss = np.cos(sigma), np.sin(sigma)
-        wx = s.T @ w(s @ np.stack([r * cs, r * ss, mu]))
-        sigma_rate = (cs * wx[1] - ss * wx[0]) / np.where(bad, 1.0, r)  # seed (2.4), second line
-        bad |= ~(sigma_rate.real <= -SIGMA_RATE_MIN)  # NaN too
-        dtau = 1.0 / np.where(bad, -1.0, sigma_rate)
-        rho = np.arccos(mu) if cplx else np.arctan2(r, mu)
-        return np.stack([wx[2] * dtau, dtau, rho * dtau]), bad
+        ops: Any
+        if isinstance(y, np.ndarray) and y.ndim == 2:
+            ops = _Complex if np.iscomplexobj(mu) else _Lanes
+        elif w_float is not None:
+            ops = _Floats
+        else:
+            raise ValueError("one state of floats needs scalar torques")
+        r = ops.sqrt_clipped(1.0 - mu * mu)
+        bad = ops.invert(r.real >= SIN_RHO_MIN)
+        cs, ss = ops.cos(sigma), ops.sin(sigma)
+        if ops is _Floats:
+            w1, w2, w3 = mat_t_vec(s, w_float(*mat_vec(s, (r * cs, r * ss, mu))))
+        else:
+            w1, w2, w3 = s_arr.T @ w_arr(s_arr @ np.stack([r * cs, r * ss, mu]))
+        sigma_rate = (cs * w2 - ss * w1) / ops.where(bad, 1.0, r)  # seed (2.4), second line
+        bad = bad | ops.invert(sigma_rate.real <= -SIGMA_RATE_MIN)  # NaN too
+        dtau = 1.0 / ops.where(bad, -1.0, sigma_rate)
+        return ops.stack([w3 * dtau, dtau, ops.polar_angle(r, mu) * dtau]), bad
 
     return f
 
