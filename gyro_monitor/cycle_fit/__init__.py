@@ -52,8 +52,8 @@ from __future__ import annotations
 
 from .fitter import COND_MAX, DEFAULT_OPTIONS, MAX_LAG1, MODEL_FLOOR_RAD, CycleFitter
 from .intervals import cycle_gradient, eta_revolutions, mean_rho_deg
-from .model import STEP_TAU, TORQUES, FixedStepRun, model_run, spin_rate_fn
 from .report import STATUSES, FittedCycle
+from .residuals import STEP_TAU, TORQUES, FixedStepRun, model_run, spin_rate_fn
 from .solver import FitError
 
 __all__ = [

@@ -22,6 +22,7 @@ from gyro_sim.model.esg import EsgParams, alpha_from_k
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.theory import ExactCycle, exact
 
+from ..sample_check import BadSample, read_sample
 from .intervals import (
     choose_cycle,
     ci95_halfwidths,
@@ -31,8 +32,8 @@ from .intervals import (
     mean_rho_deg,
     track_cycle,
 )
-from .model import LOCK_COS_MIN, TORQUES, predict
 from .report import FittedCycle
+from .residuals import LOCK_COS_MIN, TORQUES, predict
 from .solver import ACCEPT_SD, Fit, FitError, least_squares
 
 __all__ = ["DEFAULT_OPTIONS", "MAX_LAG1", "MODEL_FLOOR_RAD", "COND_MAX", "CycleFitter"]
@@ -136,12 +137,11 @@ class CycleFitter:
         and counted.  Samples that fall out of the window are dropped.
         """
         try:
-            tau, alpha1, alpha2 = float(tau), float(alpha1), float(alpha2)
-        except (TypeError, ValueError):
+            tau, alpha1, alpha2 = read_sample(tau, (alpha1, alpha2), stamp_ns=False)
+        except BadSample:
             self.skipped += 1
             return
-        if not (math.isfinite(tau) and math.isfinite(alpha1) and math.isfinite(alpha2)) \
-                or (self._tau and tau <= self._tau[-1]):
+        if self._tau and tau <= self._tau[-1]:
             self.skipped += 1
             return
         self._tau.append(tau)

@@ -18,8 +18,9 @@ from gyro_sim.model.esg import EsgParams, k_from_alpha, mat_vec
 from gyro_sim.theory import SECTION_SIGMA, ExactCycle, exact, first_order
 from gyro_sim.theory.section_map import sigma_rates
 
+from ..cycle_choice import cycle_rho_deg, nearest_cycle
 from ..verdict import Z95
-from .model import CS, TORQUES, FixedStepRun, lock_shrink
+from .residuals import CS, TORQUES, FixedStepRun, lock_shrink
 
 __all__ = ["track_cycle", "first_order_guess", "choose_cycle", "cycle_gradient", "ci95_halfwidths",
            "mean_rho_deg", "eta_revolutions"]
@@ -82,12 +83,7 @@ def first_order_guess(params: EsgParams) -> Optional[ExactCycle]:
 def choose_cycle(found: Sequence[ExactCycle], rho_now_deg: Optional[float]) -> Optional[ExactCycle]:
     """The stable cycle the motion is heading for: the one nearest the
     current revolution's mean rho (the first stable one if unknown)."""
-    stable = [c for c in found if c.stable]
-    if not stable:
-        return None
-    if rho_now_deg is None:
-        return stable[0]
-    return min(stable, key=lambda c: abs(c.mean_rho_deg - rho_now_deg))
+    return nearest_cycle(found, rho_now_deg, cycle_rho_deg)
 
 
 def cycle_gradient(params: EsgParams, cycle: ExactCycle,

@@ -10,7 +10,7 @@ import numpy as np
 
 from gyro_sim.model.esg import EsgParams
 
-from .model import TORQUES, FixedStepRun, predict, torque_values
+from .residuals import TORQUES, FixedStepRun, predict, torque_values
 
 __all__ = ["ACCEPT_SD", "COLD_ACCEPT_SD", "FitError", "Fit", "least_squares"]
 

@@ -14,7 +14,7 @@ Two paths over the same coefficients of :mod:`gyro_sim.model.dop853_tableau`
   many steps at once).  The exact-cycle search steps its lanes with it under
   error control (:mod:`gyro_sim.theory.section_map`), the monitor's fit on
   fixed steps, with complex copies of the state for its Jacobian
-  (:mod:`gyro_monitor.cycle_fit.model`).
+  (:mod:`gyro_monitor.cycle_fit.residuals`).
 
 Each caller keeps its own choice of steps (error control or a fixed grid).
 

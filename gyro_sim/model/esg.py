@@ -201,7 +201,7 @@ def alpha_from_k(k_zeta: Sequence[Any], alpha1_near: Any = 0.0) -> Tuple[Any, An
         import numpy as np
 
         atan2, rnd = np.arctan2, np.round
-        r = np.sqrt(k2 * k2 + k3 * k3)  # as the fit's Jacobian has it (cycle_fit.model.predict)
+        r = np.sqrt(k2 * k2 + k3 * k3)  # as the fit's Jacobian has it (cycle_fit.residuals.predict)
     alpha2 = atan2(k1, r)
     a1 = atan2(-k2, k3)
     a1 = a1 + 2.0 * math.pi * rnd((alpha1_near - a1) / (2.0 * math.pi))
