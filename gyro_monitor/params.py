@@ -1,5 +1,8 @@
 """The monitor's own parameters: one table for the estimator, the node and the docs.
 
+The same concept as :mod:`gyro_sim.params` (the simulator's table), one layer up: the
+estimation layer's parameters, so the two modules share a name on purpose.
+
 Same :class:`~gyro_sim.params.ParamSpec` type as the simulator's table, so
 the node turns each entry into a declared ROS parameter with a descriptor
 (:func:`gyro_sim.ros.sim_node.descriptor`) and the estimator resolves its
