@@ -1,9 +1,19 @@
 """Test isolation for everything that talks DDS, and the tiers of the suite.
 
-Each pytest process claims a ROS domain of its own (an flock on a file per
-domain id, so two copies of the suite on one machine never share one),
-discovers on localhost only, and at the end removes the Fast DDS
-shared-memory files that it created and that no live process holds.
+Each pytest process (each pytest-xdist worker too) claims a ROS domain of its
+own (an flock on a file per domain id, so two copies of the suite on one
+machine never share one), discovers on localhost only, and at the end removes
+the shared-memory files (Fast DDS', multiprocessing's) that its own processes
+held and that no live process holds (test/shm_ledger.py).  Matplotlib gets a
+configuration directory of the session's own, its font cache built here,
+before any test: no result depends on a cache that a first run builds (the
+build runs ``fc-list``, a subprocess the quick tier's guard would refuse).
+
+Parallel runs (pytest.ini runs pytest-xdist workers): a test module whose
+tests share state -- a module- or session-scoped fixture, an ``lru_cache``,
+the colcon build, test/estimator_support.py's caches -- goes to one worker
+as a whole, so each shared thing is made once (:func:`work_unit`); every
+other test is scheduled on its own.
 
 Tiers (pytest.ini): a test that starts DDS or any subprocess carries the
 ``ros`` marker, so ``pytest -m "not ros"`` is the quick tier.  Tests using
@@ -15,24 +25,68 @@ subprocess the quick tier allows is ruff, in tests marked ``lint``.
 
 from __future__ import annotations
 
+import functools
 import os
 import random
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+from typing import Optional
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import support  # noqa: E402
+from shm_ledger import LEDGER  # noqa: E402 - made here, at the start: it knows what was there before
 
 DOMAIN = support.claim_domain()
 os.environ.update(support.ros_env(DOMAIN))
-_SHM_BEFORE = support.shm_files()
+_MPLCONFIGDIR = os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="gyro_test_mpl_")
+import matplotlib.font_manager  # noqa: E402, F401 - builds the font cache now, outside any test's guard
 
 # The fixtures (below) that start DDS in this process or hand out processes and their environment.
 ROS_FIXTURES = frozenset({"ros_env", "rclpy_node", "procs"})
+
+
+#: what a test module's source names when its tests share something costly, and the work unit they make up
+#: (first match wins; a module that only defines its own module- or session-scoped fixtures or caches is a
+#: unit by itself)
+_SHARED = (("colcon_install", "colcon build"), ("estimator_support", "test/estimator_support.py"))
+_OWN_SHARED = ('scope="module"', 'scope="session"', "lru_cache", "functools.cache")
+
+
+@functools.lru_cache(maxsize=None)
+def _module_unit(path: str) -> Optional[str]:
+    try:
+        source = (Path(__file__).resolve().parent.parent / path).read_text()
+    except OSError:
+        return None
+    for needle, unit in _SHARED:
+        if needle in source:
+            return unit
+    return path if any(needle in source for needle in _OWN_SHARED) else None
+
+
+def work_unit(nodeid: str) -> str:
+    """The pytest-xdist work unit of a test: its module's shared unit (above), else the test alone."""
+    return _module_unit(nodeid.split("::", 1)[0]) or nodeid
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadscope`` (pytest.ini) by :func:`work_unit`: the largest units first."""
+    if config.getvalue("dist") != "loadscope":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class SharedStateScheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            return work_unit(nodeid)
+
+    return SharedStateScheduling(config, log)
 
 
 def pytest_report_header(config):
@@ -47,7 +101,11 @@ def pytest_collection_modifyitems(config, items):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    support.remove_stale_shm(created_after=_SHM_BEFORE)
+    LEDGER.remove_stale()
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_MPLCONFIGDIR, ignore_errors=True)
 
 
 class TierError(AssertionError):

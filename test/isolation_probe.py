@@ -10,6 +10,8 @@ explicitly: ``pytest test/isolation_probe.py`` with
 * ``GYRO_PROBE_DOMAIN`` (optional): use this ROS domain instead of the one
   test/conftest.py claimed for this process (the control experiment: two
   probes that *should* see each other);
+* ``GYRO_PROBE_COPIES`` (default 1): the test is collected that many times
+  (for the pytest-xdist workers of one session, one copy each);
 * ``GYRO_PROBE_MATCH`` (default 1): before publishing, wait until this many
   subscriptions (its own included) are matched to the probe's publisher, so
   that the control's count does not depend on how long discovery took on a
@@ -28,6 +30,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from support import wait_until
 
 pytestmark = pytest.mark.ros  # DDS in this process (test/conftest.py's tiers)
 
@@ -35,7 +38,8 @@ TOPIC = "/gyro_isolation_probe"
 RATE_HZ = 50.0
 
 
-def test_publish_and_listen():
+@pytest.mark.parametrize("copy", range(int(os.environ.get("GYRO_PROBE_COPIES", "1"))))
+def test_publish_and_listen(copy):
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -65,14 +69,10 @@ def test_publish_and_listen():
 
         node.create_subscription(String, TOPIC, on_msg, qos)
         (out / f"{os.getpid()}.ready").write_text(token)
-        deadline = time.monotonic() + 60
-        while len(list(out.glob("*.ready"))) < peers:
-            assert time.monotonic() < deadline, "the other probes never started"
-            executor.spin_once(timeout_sec=0.05)
+        wait_until(executor, lambda: len(list(out.glob("*.ready"))) >= peers, 60, "the other probes to start")
         match = int(os.environ.get("GYRO_PROBE_MATCH", "1"))
-        while pub.get_subscription_count() < match or node.count_publishers(TOPIC) < match:
-            assert time.monotonic() < deadline, f"only {pub.get_subscription_count()} of {match} readers matched"
-            executor.spin_once(timeout_sec=0.05)
+        wait_until(executor, lambda: pub.get_subscription_count() >= match and node.count_publishers(TOPIC) >= match,
+                   60, f"{match} readers and writers to match")
         sent = 0
         t0 = time.monotonic()
         while time.monotonic() - t0 < seconds:

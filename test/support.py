@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
+from shm_ledger import LEDGER
+
 REPO = Path(__file__).resolve().parent.parent
 _LOCK_DIR = Path("/tmp/gyro_sim_test_domains")
 _held_locks: list = []
@@ -46,47 +48,13 @@ def ros_env(domain: int) -> Dict[str, str]:
     }
 
 
-def shm_files() -> set:
-    try:
-        return {p.name for p in Path("/dev/shm").iterdir() if "fastrtps" in p.name}
-    except OSError:
-        return set()
+class NotedPopen(subprocess.Popen):
+    """A Popen that notes its process tree's shared-memory files before each signal (shm_ledger)."""
 
-
-def remove_stale_shm(created_after: set) -> List[str]:
-    """Remove Fast DDS segments created since ``created_after`` that no live process locks.
-
-    Fast DDS keeps an ``<name>_el`` lock file open while a segment is in use;
-    if we can take its lock, the owner is gone.
-    """
-    removed = []
-    shm = Path("/dev/shm")
-    for name in sorted(shm_files() - created_after):
-        if not name.endswith("_el"):
-            continue
-        lock = shm / name
-        try:
-            fh = open(lock, "rb")
-        except OSError:
-            continue
-        try:
-            try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                continue  # still in use
-            base = name[: -len("_el")]
-            for victim in (base, name, "sem." + base + "_mutex"):
-                path = shm / victim
-                if victim in created_after or not path.exists():
-                    continue
-                try:
-                    path.unlink()
-                    removed.append(victim)
-                except OSError:
-                    pass
-        finally:
-            fh.close()
-    return removed
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            LEDGER.note(self.pid)
+        super().send_signal(sig)
 
 
 class ProcessGroup:
@@ -100,7 +68,7 @@ class ProcessGroup:
               cwd: Optional[Path] = None) -> subprocess.Popen:
         out = open(self.tmp_path / f"{name}.out", "w")
         err = open(self.tmp_path / f"{name}.err", "w")
-        proc = subprocess.Popen(list(args), stdout=out, stderr=err, env=env or dict(os.environ),
+        proc = NotedPopen(list(args), stdout=out, stderr=err, env=env or dict(os.environ),
                                 cwd=str(cwd or REPO), stdin=subprocess.DEVNULL)
         proc.log_name = name  # type: ignore[attr-defined]
         self.procs.append(proc)
@@ -149,15 +117,36 @@ class Collector:
         self.sub = node.create_subscription(msg_type, topic, self.messages.append, qos)
 
 
-def spin_until(node, predicate: Callable[[], bool], timeout: float, what: str = "condition") -> None:
-    """Spin ``node`` until ``predicate()`` holds; fail with ``what`` after ``timeout`` s."""
-    import rclpy
+def wait_until(nodes, predicate: Callable[[], bool], timeout: float, what: str = "condition",
+               interval: float = 0.05) -> None:
+    """Wait until ``predicate()`` holds; fail with ``what`` after ``timeout`` s.
 
+    The one polling loop of the suite.  ``nodes``: the rclpy node, or sequence of nodes, to spin
+    while waiting (each wait of a spin at most ``interval`` s), or an executor of them (a node of
+    another context), or None to sleep ``interval`` s between looks (processes, files, logs).
+    """
+    from_caller = nodes is not None and hasattr(nodes, "spin_once")
+    executor = nodes if from_caller else None
     deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        rclpy.spin_once(node, timeout_sec=0.05)
+    if nodes is not None and not from_caller:
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor()
+        for node in (nodes if isinstance(nodes, (list, tuple)) else [nodes]):
+            executor.add_node(node)
+    try:
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            if executor is None:
+                time.sleep(interval)
+            else:
+                executor.spin_once(timeout_sec=interval)
+    finally:
+        if executor is not None and not from_caller:
+            for node in executor.get_nodes():
+                executor.remove_node(node)
+            executor.shutdown(timeout_sec=0)
 
 
 #: the environment variable that fixes the seed of the tests' random moments (conftest's ``rng``)
@@ -185,21 +174,12 @@ def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
     return resolve(values)
 
 
-def poll_until(predicate: Callable[[], bool], timeout: float, what: str = "condition", interval: float = 0.02) -> None:
-    """Poll ``predicate()`` (no ROS spinning) until it holds; fail with ``what`` after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(interval)
-
-
 def set_parameters(node, client, **params: Any) -> list:
     """``ros2 param set`` through an rclpy AsyncParameterClient: the SetParametersResult of each, in order."""
     from rclpy.parameter import Parameter
 
     future = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
-    spin_until(node, future.done, 10, f"set_parameters {params}")
+    wait_until(node, future.done, 10, f"set_parameters {params}")
     return list(future.result().results)
 
 
@@ -208,7 +188,7 @@ def get_parameters(node, client, *names: str) -> list:
     from rclpy.parameter import parameter_value_to_python
 
     future = client.get_parameters(list(names))
-    spin_until(node, future.done, 10, f"get_parameters {names}")
+    wait_until(node, future.done, 10, f"get_parameters {names}")
     return [parameter_value_to_python(v) for v in future.result().values]
 
 

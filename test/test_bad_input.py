@@ -29,7 +29,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from support import REPO, Collector, ProcessGroup, get_parameters, keep_all_qos, scenario, set_parameters, spin_until
+from support import REPO, Collector, ProcessGroup, get_parameters, keep_all_qos, scenario, set_parameters, wait_until
 
 from gyro_sim.errors import GyroSimError
 from gyro_sim.model.stepper import EsgStepper, make_stepper, sample_period_s, sample_stamp_ns
@@ -95,7 +95,7 @@ def live(tmp_path_factory):
         assert client.wait_for_services(30.0), group.log(sim)
         gimbal = Collector(node, JointState, "/gyro/gimbal", DATA_QOS)
         configs = Collector(node, String, "/gyro/config", keep_all_qos(latched=True))
-        spin_until(node, lambda: configs.messages and len(gimbal.messages) > 5, 30, "the simulator's first samples")
+        wait_until(node, lambda: configs.messages and len(gimbal.messages) > 5, 30, "the simulator's first samples")
         yield Live(node, sim, client, gimbal, configs)
         assert sim.poll() is None, "the simulator died:\n" + group.log(sim)[-3000:]
         assert "Traceback" not in group.log(sim)
@@ -193,7 +193,7 @@ def test_random_parameters_through_the_live_parameter_service(live, changes):
             assert _same(_get(live, name), current[name]), (name, value, current[name])
     if touched:
         # applied, not only stored: the node announces its running values on /gyro/config
-        spin_until(live.node, lambda: all(_same(_config(live)[n], state[n]) for n in touched), 10,
+        wait_until(live.node, lambda: all(_same(_config(live)[n], state[n]) for n in touched), 10,
                    f"/gyro/config with {touched}")
     # back to the scenario's runtime values, so that every example starts alike
     for name in set(touched):
@@ -201,7 +201,7 @@ def test_random_parameters_through_the_live_parameter_service(live, changes):
         assert _set(live, name, base).successful
     assert live.sim.poll() is None
     seen = len(live.gimbal.messages)
-    spin_until(live.node, lambda: len(live.gimbal.messages) > seen, 10, "samples after the changes")
+    wait_until(live.node, lambda: len(live.gimbal.messages) > seen, 10, "samples after the changes")
 
 
 @pytest.mark.ros

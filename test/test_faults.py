@@ -30,7 +30,8 @@ from typing import Dict, List, Optional
 
 import pytest
 from reference import EQUATORIAL_FIG2_4, MOSCOW_STABLE
-from support import Collector, keep_all_qos, poll_until, remove_stale_shm, scenario, shm_files, spin_until
+from shm_ledger import LEDGER, shm_files
+from support import Collector, keep_all_qos, scenario, wait_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.recording import BagReader
@@ -82,14 +83,6 @@ class Status:
         seen = [kv.value for array in self.arrays[since:] for status in array.status if status.name == name
                 for kv in status.values if kv.key == key]
         return len(seen) >= 2 and seen[-1] == seen[-2]
-
-
-def _spin_for(node, seconds: float) -> None:
-    import rclpy
-
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
 
 
 def _no_traceback(procs, proc) -> None:
@@ -161,9 +154,10 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
     dt_s = sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR))
     total = REVS * SPR
     # under way (the monitor reports each revolution; the simulator starts only once both ack)
-    spin_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
+    wait_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
     # the random moment of the fault (not a synchronisation): the run lasts REVS * SPR / PACED_RATE = 2.6 s
-    _spin_for(rclpy_node, rng.uniform(0.0, 1.2))
+    end = time.monotonic() + rng.uniform(0.0, 1.2)
+    wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the random moment")
     target = {"sim": sim, "monitor": monitor, "record": recorder}[victim]
     others = [p for p in (sim, monitor, recorder) if p is not target]
     assert sim.poll() is None, f"the run ended before the fault (seed {seed}): make it longer"
@@ -178,7 +172,7 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
 
     if victim == "sim":
         # the survivors reported their final counts (the same in two reports after the signal)
-        spin_until(rclpy_node, lambda: status.settled("gyro_monitor", "samples_used", signalled)
+        wait_until(rclpy_node, lambda: status.settled("gyro_monitor", "samples_used", signalled)
                    and status.settled("gyro_record", "/gyro/gimbal", signalled), 20,
                    f"the survivors' final counts (seed {seed})")
         assert monitor.poll() is None and recorder.poll() is None, "monitor or recorder died with the simulator"
@@ -199,9 +193,9 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
         survivor = monitor if victim == "record" else recorder
         assert survivor.poll() is None
         if victim == "record":
-            spin_until(rclpy_node, lambda: status.monitored() == total, 20, f"the monitor to have all {total} samples")
+            wait_until(rclpy_node, lambda: status.monitored() == total, 20, f"the monitor to have all {total} samples")
         else:
-            spin_until(rclpy_node, lambda: status.recorded() == total, 20, f"the recorder to have all {total}")
+            wait_until(rclpy_node, lambda: status.recorded() == total, 20, f"the recorder to have all {total}")
         monitored, recorded = status.monitored(), status.recorded()
 
     for proc in others:
@@ -238,8 +232,9 @@ def test_one_ctrl_c_to_all_three_loses_nothing(rclpy_node, procs, ros_env, tmp_p
     status = Status(rclpy_node)
     bag = tmp_path / "bag"
     sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}")
-    spin_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
-    _spin_for(rclpy_node, rng.uniform(0.0, 1.2))  # the random moment (not a synchronisation)
+    wait_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
+    end = time.monotonic() + rng.uniform(0.0, 1.2)  # the random moment (not a synchronisation)
+    wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the random moment")
     assert sim.poll() is None, f"the run ended before the signal (seed {seed}): make it longer"
     for proc in (sim, monitor, recorder):
         proc.send_signal(signal.SIGINT)
@@ -272,7 +267,7 @@ def test_gyro_stack_signalled_at_a_random_moment(procs, ros_env, tmp_path, rng, 
         assert stack.poll() is None, procs.log(stack)[-3000:]
         return mcap.is_file() and mcap.stat().st_size > 20_000
 
-    poll_until(wrote_a_chunk, 40, "gyro_stack's first chunk")
+    wait_until(None, wrote_a_chunk, 40, "gyro_stack's first chunk")
     time.sleep(rng.uniform(0.0, 1.0))  # the random moment of the signal (not a synchronisation)
     assert stack.poll() is None, f"gyro_stack ended before the signal (seed {seed})"
     stack.send_signal(sig)
@@ -305,19 +300,19 @@ def test_simulator_restarted_mid_run_the_monitor_resets_and_converges_again(rclp
     args = ["--scenario", "moscow_stable", "--ros-args", "-p", "rho0_deg:=38.35", "-p", "wait_for_ackers:=1",
             "-p", f"samples_per_revolution:={SPR}"]
     first = procs.python(SIM, *args, name="sim1", env=ros_env)
-    spin_until(rclpy_node, lambda: converged and converged[-1].data is True and status.values("gyro_monitor"), 60,
+    wait_until(rclpy_node, lambda: converged and converged[-1].data is True and status.values("gyro_monitor"), 60,
                "convergence in the first run")
     before = int(status.values("gyro_monitor")["resets"])
     first.send_signal(signal.SIGINT)
     assert procs.wait(first, 20) == 0
     stopped = status.mark()
-    spin_until(rclpy_node, lambda: status.settled("gyro_monitor", "samples_used", stopped), 20,
+    wait_until(rclpy_node, lambda: status.settled("gyro_monitor", "samples_used", stopped), 20,
                "the monitor's count after the first run")
     used = status.monitored()  # the counters run on across resets
     second = procs.python(SIM, *args, "-p", "revolutions:=8", name="sim2", env=ros_env)
-    spin_until(rclpy_node, lambda: second.poll() is not None, 60, "the second run to finish")
+    wait_until(rclpy_node, lambda: second.poll() is not None, 60, "the second run to finish")
     assert second.returncode == 0, procs.log(second)
-    spin_until(rclpy_node, lambda: status.monitored() == used + 8 * SPR, 20, "the second run's samples")
+    wait_until(rclpy_node, lambda: status.monitored() == used + 8 * SPR, 20, "the second run's samples")
     values = status.values("gyro_monitor")
     assert int(values["resets"]) == before + 1
     assert "time jumped back" in values["last_reset"]
@@ -342,11 +337,11 @@ def test_late_monitor_or_recorder_still_receives_the_configuration(rclpy_node, p
     sim = procs.python(SIM, "--scenario", "equatorial_fig2_4", "--ros-args", "-p", "wait_for_ackers:=1",
                        "-p", f"samples_per_revolution:={SPR}", name="sim", env=ros_env)
     probe = status.recorded if late == "monitor" else status.monitored
-    spin_until(rclpy_node, lambda: probe() > SPR, 40, "the run to be under way")
+    wait_until(rclpy_node, lambda: probe() > SPR, 40, "the run to be under way")
     if late == "monitor":
         monitor = procs.python(MONITOR, name="monitor", env=ros_env)
-        spin_until(rclpy_node, lambda: status.monitored() > 0, 40, "the late monitor's first samples")
-        spin_until(rclpy_node, lambda: "monitoring the esg model from /gyro/config" in procs.log(monitor), 10,
+        wait_until(rclpy_node, lambda: status.monitored() > 0, 40, "the late monitor's first samples")
+        wait_until(rclpy_node, lambda: "monitoring the esg model from /gyro/config" in procs.log(monitor), 10,
                    "the late monitor to configure from /gyro/config")
         v = status.values("gyro_monitor")
         assert "no /gyro/config" not in procs.log(monitor)
@@ -356,7 +351,7 @@ def test_late_monitor_or_recorder_still_receives_the_configuration(rclpy_node, p
         assert procs.wait(sim, 20) == 0
     else:
         recorder = procs.python(RECORD, "-o", str(bag), name="record", env=ros_env)
-        spin_until(rclpy_node, lambda: status.recorded() > 0, 40, "the late recorder's first samples")
+        wait_until(rclpy_node, lambda: status.recorded() > 0, 40, "the late recorder's first samples")
         sim.send_signal(signal.SIGINT)
         assert procs.wait(sim, 20) == 0
         recorder.send_signal(signal.SIGINT)
@@ -382,7 +377,7 @@ def _stale_shm_after_sigkill(procs, ros_env, rclpy_node) -> List[str]:
     before = shm_files()
     got = Collector(rclpy_node, JointState, "/gyro/gimbal", DATA_QOS).messages
     sim = procs.python(SIM, "--ros-args", "-p", "real_time_factor:=1e6", name="doomed", env=ros_env)
-    spin_until(rclpy_node, lambda: len(got) > 20, 40, "samples from the doomed simulator")
+    wait_until(rclpy_node, lambda: len(got) > 20, 40, "samples from the doomed simulator")
     sim.kill()
     sim.wait(10)
     left = sorted(shm_files() - before)
@@ -404,7 +399,6 @@ def _locked(name: str) -> bool:
 def test_stale_shared_memory_from_a_crash_does_not_break_a_new_run(rclpy_node, procs, ros_env, tmp_path):
     """Fast DDS keeps its segments in /dev/shm (fastrtps_*); a SIGKILLed participant leaves them,
     with their lock files free.  A whole new stack on top of them loses nothing."""
-    before = shm_files()
     stale = _stale_shm_after_sigkill(procs, ros_env, rclpy_node)
     try:
         stale_locks = [n for n in stale if n.endswith("_el") and not _locked(n)]
@@ -415,7 +409,7 @@ def test_stale_shared_memory_from_a_crash_does_not_break_a_new_run(rclpy_node, p
         assert procs.wait(sim, 90) == 0, procs.log(sim)[-3000:]
         total = 10 * SPR
         try:
-            spin_until(rclpy_node, lambda: status.monitored() == total and status.recorded() == total, 20,
+            wait_until(rclpy_node, lambda: status.monitored() == total and status.recorded() == total, 20,
                        f"all {total} samples at the monitor and the recorder")
         except AssertionError as exc:
             raise AssertionError(f"{exc}: monitored {status.monitored()}, recorded {status.recorded()}, "
@@ -430,5 +424,5 @@ def test_stale_shared_memory_from_a_crash_does_not_break_a_new_run(rclpy_node, p
                 assert "RTPS_TRANSPORT_SHM" not in procs.log(proc, stream), procs.log(proc, stream)[-2000:]
         assert check_bag(bag, sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR))) == total
     finally:
-        # only what this test created and nobody holds any more
-        remove_stale_shm(created_after=before)
+        # only what this session's processes held and nobody holds any more
+        LEDGER.remove_stale()

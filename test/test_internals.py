@@ -11,9 +11,9 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
-import time
 
 import pytest
+from support import wait_until
 
 from gyro_sim.ros import internals
 
@@ -45,18 +45,20 @@ def test_take_message_takes_what_is_queued(rclpy_node):
     try:
         sub = node.create_subscription(Float64, "/take_probe", lambda _m: None, DATA_QOS)
         pub = node.create_publisher(Float64, "/take_probe", DATA_QOS)
-        deadline = time.monotonic() + 10
-        while pub.get_subscription_count() < 1:
-            assert time.monotonic() < deadline, "the probe's own subscription never matched"
-            time.sleep(0.01)  # discovery is asynchronous; nothing to poll but the count
+        # discovery is asynchronous; nothing to poll but the count
+        wait_until(None, lambda: pub.get_subscription_count() >= 1, 10, "the probe's own subscription to match",
+                   interval=0.01)
         for x in (1.0, 2.0, 3.0):
             pub.publish(Float64(data=x))
         got = []
-        while len(got) < 3:
-            assert time.monotonic() < deadline, f"took {got} of 3"
+
+        def took_three() -> bool:
             taken = internals.take_message(sub)
             if taken is not None:
                 got.append(taken[0].data)
+            return len(got) >= 3
+
+        wait_until(None, took_three, 10, "the three messages published", interval=0.001)
         assert got == [1.0, 2.0, 3.0]
         assert internals.take_message(sub) is None
     finally:

@@ -1,12 +1,13 @@
-"""Two copies of the test suite on one machine do not see each other's DDS traffic.
+"""Two copies of the test suite on one machine, or two pytest-xdist workers of one, do not see each other's DDS traffic.
 
-Four pytest processes of test/isolation_probe.py run at the same time, each
+Four probes of test/isolation_probe.py run at the same time, each
 publishing its own token on the same topic name:
 
 * two with the isolation of test/conftest.py (each claims its own domain;
-  localhost discovery): each must see only its own token and no other
-  probe's node on the graph;
-* two forced into one shared domain (this process's claimed domain, which no
+  localhost discovery), the two pytest-xdist workers of one pytest session,
+  as the suite runs (pytest.ini): each must see only its own token and no
+  other probe's node on the graph;
+* two pytest processes forced into one shared domain (this process's claimed domain, which no
   other suite holds): each must see the other -- the control that proves the
   check above would notice shared traffic.
 """
@@ -28,7 +29,9 @@ PROBE = "test/isolation_probe.py"
 SECONDS = 2.0
 
 
-def _start(tmp_path, name: str, peers_dir, peers: int, domain=None) -> subprocess.Popen:
+def _start(tmp_path, name: str, peers_dir, peers: int, domain=None, workers: int = 0) -> subprocess.Popen:
+    """A pytest session of the probe: in its own process (``workers`` 0), else on that many xdist
+    workers, one copy of the probe each."""
     env = {k: v for k, v in os.environ.items() if k != "GYRO_PROBE_DOMAIN"}
     env.update(GYRO_PROBE_DIR=str(peers_dir), GYRO_PROBE_PEERS=str(peers), GYRO_PROBE_SECONDS=str(SECONDS),
                # the control pair publishes once it is matched with its peer; an isolated
@@ -36,9 +39,10 @@ def _start(tmp_path, name: str, peers_dir, peers: int, domain=None) -> subproces
                GYRO_PROBE_MATCH=str(peers if domain is not None else 1))
     if domain is not None:
         env["GYRO_PROBE_DOMAIN"] = str(domain)
+    env["GYRO_PROBE_COPIES"] = str(max(1, workers))
     log = open(tmp_path / f"{name}.log", "w")
-    return subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", PROBE], cwd=REPO, env=env,
-                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    return subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", str(workers), PROBE],
+                            cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
 def _results(directory):
@@ -52,7 +56,7 @@ def test_two_suites_at_once_see_only_their_own_traffic(tmp_path):
     shared.mkdir()
     # All four overlap: every probe waits for the others of its experiment,
     # and both experiments start together.
-    procs = {f"isolated{i}": _start(tmp_path, f"isolated{i}", isolated, 2) for i in range(2)}
+    procs = {"isolated": _start(tmp_path, "isolated", isolated, 2, workers=2)}
     procs.update({f"shared{i}": _start(tmp_path, f"shared{i}", shared, 2, domain=own_domain) for i in range(2)})
     deadline = time.monotonic() + 120
     try:

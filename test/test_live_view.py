@@ -20,6 +20,7 @@ import time
 
 import pytest
 import yaml
+from support import wait_until
 
 from gyro_sim.errors import ParamsError
 from gyro_sim.ros.live_view import parse_address
@@ -89,14 +90,13 @@ def test_a_foxglove_client_sees_the_run_and_sets_parameters(procs, ros_env):
     proc = procs.start([sys.executable, "-m", "gyro_sim.app.stack", "--scenario", "moscow_stable", "--no-bag",
                         "--foxglove", "127.0.0.1:0", "--set", "real_time_factor=20000", "--set",
                         "hold_revolutions=1000000", "--revolutions", "50", "--quiet"], "stack", env=ros_env)
-    deadline = time.monotonic() + 90
-    url = None
-    while url is None:
+
+    def address():
         assert proc.poll() is None, procs.log(proc)
-        assert time.monotonic() < deadline, "no live-view address printed:\n" + procs.log(proc)
-        m = re.search(r"Foxglove live view on (ws://127\.0\.0\.1:\d+)", procs.log(proc))
-        url = m.group(1) if m else None
-        time.sleep(0.1)  # polling the log file for the line
+        return re.search(r"Foxglove live view on (ws://127\.0\.0\.1:\d+)", procs.log(proc))
+
+    wait_until(None, address, 90, "the live-view address in gyro_stack's log")
+    url = address().group(1)
 
     async def session():
         async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:

@@ -14,7 +14,7 @@ import sys
 import time
 
 import pytest
-from support import Collector, spin_until
+from support import Collector, wait_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.params import load_params_file, resolve
@@ -63,22 +63,6 @@ class ProbeAcker:
             self.acker.processed(t)
 
 
-def _spin_all(nodes, predicate, timeout: float, what: str) -> None:
-    from rclpy.executors import SingleThreadedExecutor
-
-    ex = SingleThreadedExecutor()
-    for n in nodes:
-        ex.add_node(n)
-    try:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
-            ex.spin_once(timeout_sec=0.05)
-    finally:
-        for n in nodes:
-            ex.remove_node(n)
-
-
 def test_the_run_waits_for_an_acknowledgers_reader_not_for_a_probes(rclpy_node, procs, ros_env):
     """The 899-of-900: the start gate counted matched /gyro/gimbal readers, and a probe's reader
     (here a plain collector in this process, in test_faults' stale-SHM test the test's own) stood
@@ -93,14 +77,14 @@ def test_the_run_waits_for_an_acknowledgers_reader_not_for_a_probes(rclpy_node, 
     try:
         late = ProbeAcker(late_node, subscribe=False)
         sim = _sim(procs, ros_env, "revolutions:=1", "wait_for_ackers:=1")
-        spin_until(rclpy_node, lambda: "acknowledging subscribers: /lossless_late_reader" in procs.log(sim), 40,
+        wait_until(rclpy_node, lambda: "acknowledging subscribers: /lossless_late_reader" in procs.log(sim), 40,
                    "the simulator to see the late reader's acknowledgements")
         # 3 s with the ack publisher up and the reader missing: the run must not start
         end = time.monotonic() + 3.0
-        _spin_all([rclpy_node, late_node], lambda: time.monotonic() > end or bool(probe), 10, "3 s")
+        wait_until([rclpy_node, late_node], lambda: time.monotonic() > end or bool(probe), 10, "3 s")
         started_early = len(probe)
         late.subscribe()
-        _spin_all([rclpy_node, late_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
+        wait_until([rclpy_node, late_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
         assert started_early == 0, f"the run started without the acknowledger's reader ({started_early} samples)"
         assert sim.returncode == 0, procs.log(sim)[-2000:]
         assert late.stamps == [sample_stamp_ns(i, _dt_s()) for i in range(1, SPR + 1)]
@@ -119,7 +103,7 @@ def test_an_acknowledger_one_sample_short_is_named_with_its_count(rclpy_node, pr
     try:
         full, skipper = ProbeAcker(full_node), ProbeAcker(skip_node, skip={17})
         sim = _sim(procs, ros_env, "revolutions:=2", "wait_for_ackers:=2")
-        _spin_all([rclpy_node, full_node, skip_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
+        wait_until([rclpy_node, full_node, skip_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
         err = procs.log(sim)
         assert sim.returncode == EXIT_SHORT, err[-2000:]
         assert len(full.stamps) == len(skipper.stamps) == 2 * SPR  # both got everything; one did not process it
@@ -166,27 +150,27 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
     sim = _sim(procs, ros_env, f"revolutions:={revs}", "wait_for_ackers:=1", f"real_time_factor:={rtf}",
                f"ack_timeout_s:={timeout_s}")
     # under way: the estimator has taken samples (not only queued them before its configuration)
-    spin_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") > SPR, 60, "the monitor under way")
+    wait_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") > SPR, 60, "the monitor under way")
     mark = len(procs.log(sim))
     monitor.send_signal(signal.SIGSTOP)
     try:
         if timeout_s:
-            spin_until(rclpy_node, lambda: "dropping /gyro_monitor" in procs.log(sim)[mark:], 30, "the drop")
+            wait_until(rclpy_node, lambda: "dropping /gyro_monitor" in procs.log(sim)[mark:], 30, "the drop")
             # it goes on without the monitor: 3.5 s more, about 1400 samples, more than the
             # monitor's queue keeps, so the monitor will be short when it is taken back
             end = time.monotonic() + 3.5
         else:
-            spin_until(rclpy_node, lambda: "waiting for acknowledgements" in procs.log(sim)[mark:], 30,
+            wait_until(rclpy_node, lambda: "waiting for acknowledgements" in procs.log(sim)[mark:], 30,
                        "the simulator to say whom it waits for")
             end = time.monotonic() + 6.0
-        spin_until(rclpy_node, lambda: time.monotonic() > end, 10, "the freeze")
+        wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the freeze")
         assert sim.poll() is None, "the run ended while the monitor was frozen: make it longer"
         during = procs.log(sim)[mark:]
     finally:
         monitor.send_signal(signal.SIGCONT)
     assert during.count("waiting for acknowledgements") == 1, during
     assert "waiting for acknowledgements at sample" in during and "from: /gyro_monitor (acked sample" in during
-    spin_until(rclpy_node, lambda: sim.poll() is not None, 120, "the simulator to finish")
+    wait_until(rclpy_node, lambda: sim.poll() is not None, 120, "the simulator to finish")
     err = procs.log(sim)
     total = revs * SPR
     if timeout_s:
@@ -195,12 +179,12 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
         assert sim.returncode == EXIT_SHORT, err[-3000:]
         assert "/gyro_monitor is short by" in err and "dropped: no acknowledgement for 5 s" in err, err[-3000:]
         # and the monitor itself says so: a gap in a live run is an ERROR on /diagnostics
-        spin_until(rclpy_node, lambda: _monitor_level(diags) == 2, 20, "the monitor's ERROR for the gap")
+        wait_until(rclpy_node, lambda: _monitor_level(diags) == 2, 20, "the monitor's ERROR for the gap")
         assert _monitor_value(diags, "missing_samples") > 0
     else:
         assert "dropping" not in during
         assert sim.returncode == 0, err[-3000:]
-        spin_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") == total, 30,
+        wait_until(rclpy_node, lambda: _monitor_value(diags, "samples_used") == total, 30,
                    f"all {total} samples at the monitor")
         assert "is short" not in err and "dropping" not in err
 

@@ -17,7 +17,7 @@ from rcl_interfaces.msg import Log
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from reference import MOSCOW_STABLE
 from std_msgs.msg import Bool, Float64
-from support import Collector, keep_all_qos, spin_until
+from support import Collector, keep_all_qos, wait_until
 from visualization_msgs.msg import Marker, MarkerArray
 
 from gyro_sim.ros.qos import LATCHED_QOS
@@ -67,13 +67,13 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
                                                         reliability=ReliabilityPolicy.RELIABLE,
                                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     monitor = procs.python("gyro_sim.app.monitor", name="monitor", env=ros_env)
-    spin_until(node, lambda: any(m.name == "gyro_monitor" for m in rosout.messages)
+    wait_until(node, lambda: any(m.name == "gyro_monitor" for m in rosout.messages)
                and cone.sub.get_publisher_count() >= 1, 30, "the monitor's first log line on /rosout")
     acker = Acker(node)
     sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "--params-file", "config/moscow_stable.yaml",
                        "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=2", name="sim", env=ros_env)
     try:
-        spin_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
+        wait_until(node, lambda: sim.poll() is not None, 180, "the simulator to finish")
     except AssertionError as exc:
         raise AssertionError(f"{exc}; the probe holds {len(gimbal_stamps)} samples and {len(cone.messages)} "
                              f"cone angles; simulator:\n{procs.log(sim)[-1500:]}\nmonitor:\n"
@@ -81,9 +81,9 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     assert sim.returncode == 0, procs.log(sim)
     published = REVS * 360
     assert f"done: {published} samples" in procs.log(sim)
-    spin_until(node, lambda: len(cone.messages) >= published, 30, "every cone angle")
+    wait_until(node, lambda: len(cone.messages) >= published, 30, "every cone angle")
     # the last revolution's diagnostics come before the last samples: wait for a 1 s tick with them all
-    spin_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("samples_used") == str(published),
+    wait_until(node, lambda: diag.messages and diag_values(diag.messages[-1])[1].get("samples_used") == str(published),
                30, "diagnostics after the last sample")
     assert len(cone.messages) == published  # one per sample, none lost or doubled
     assert monitor.poll() is None  # still running, waiting for more
@@ -124,13 +124,13 @@ def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy
     diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
     sim = procs.python("gyro_sim.ros.sim_node", "--ros-args", "--params-file", "config/polar_focus.yaml",
                        "-p", "revolutions:=3", "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
-    spin_until(node, lambda: "waiting for 1 acknowledging" in procs.log(sim), 30, "the simulator to wait")
+    wait_until(node, lambda: "waiting for 1 acknowledging" in procs.log(sim), 30, "the simulator to wait")
     monitor = procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "mc2:=-0.03", "-p", "tolerance_deg:=0.2",
                            name="monitor", env=ros_env)
-    spin_until(node, lambda: sim.poll() is not None, 120, "the simulator to finish")
+    wait_until(node, lambda: sim.poll() is not None, 120, "the simulator to finish")
     used = lambda: diag_values(diag.messages[-1])[1].get("samples_used") if diag.messages else None  # noqa: E731
     try:
-        spin_until(node, lambda: used() == "1080", 30, "diagnostics after the last sample")
+        wait_until(node, lambda: used() == "1080", 30, "diagnostics after the last sample")
     except AssertionError as exc:
         raise AssertionError(f"{exc}; last samples_used {used()!r}; {len(diag.messages)} diagnostics; "
                              f"{diag_values(diag.messages[-1])[1] if diag.messages else None}; monitor:\n"

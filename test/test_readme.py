@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from support import REPO, spin_until
+from support import REPO, wait_until
 
 README = (REPO / "README.md").read_text(encoding="utf-8")
 FIRST, SECOND = README.splitlines()[:2]
@@ -100,7 +100,7 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
         return all({i.node_name for i in rclpy_node.get_publishers_info_by_topic(t)} >= {
             p.strip() for p in publishers.split(",")} for t, _ty, publishers, _qos in table)
 
-    spin_until(rclpy_node, complete, 60, "every topic of the table with its publishers")
+    wait_until(rclpy_node, complete, 60, "every topic of the table with its publishers")
     types = graph()
     for topic, type_name, publishers, qos in table:
         assert types[topic] == [type_name], topic
@@ -127,7 +127,7 @@ def test_parameter_tables_match_what_the_nodes_declare(rclpy_node, procs):
         client = rclpy_node.create_client(ListParameters, f"/{node}/list_parameters")
         assert client.wait_for_service(30.0), node
         future = client.call_async(ListParameters.Request())
-        spin_until(rclpy_node, future.done, 30, f"{node} list_parameters")
+        wait_until(rclpy_node, future.done, 30, f"{node} list_parameters")
         declared = set(future.result().result.names) - {"use_sim_time", "start_type_description_service"}
         assert declared == {s.name for s in specs}, node
         for s in specs:

@@ -17,7 +17,7 @@ from typing import Dict
 
 import pytest
 from bag_support import TYPESTORE
-from support import Collector, spin_until
+from support import Collector, wait_until
 
 from gyro_sim.errors import BagError
 from gyro_sim.recording import BagReader
@@ -78,7 +78,7 @@ def _publish_samples(node, pubs, tracker, first: int, last: int, window: int = 5
 def _start_recorder(procs, ros_env, bag: Path, rclpy_node, *topics: str):
     proc = procs.python(RECORD, "-o", str(bag), *topics, name="record", env=ros_env)
     # Ready when it subscribes to the per-sample topics and acks on /gyro/ack.
-    spin_until(rclpy_node, lambda: all(rclpy_node.count_subscribers(t) >= 1
+    wait_until(rclpy_node, lambda: all(rclpy_node.count_subscribers(t) >= 1
                                        for t in ("/clock", "/gyro/gimbal", "/gyro/spin_axis"))
                and rclpy_node.count_publishers("/gyro/ack") >= 1, 20, "gyro_record to subscribe")
     return proc
@@ -157,9 +157,9 @@ def test_every_published_message_is_in_the_bag(tmp_path, ros_env, procs, rclpy_n
     n = 600
     _publish_samples(rclpy_node, pubs, tracker, 1, n)
     # The recorder acknowledges the last sample on all three topics: it has written them all.
-    spin_until(rclpy_node, lambda: tracker.slowest_ns(n * DT_NS) == n * DT_NS, 20, "the ack of the last sample")
+    wait_until(rclpy_node, lambda: tracker.slowest_ns(n * DT_NS) == n * DT_NS, 20, "the ack of the last sample")
     assert "/gyro_record" in tracker.ackers()
-    spin_until(rclpy_node, lambda: any(s.name == "gyro_record" and "600" in [v.value for v in s.values]
+    wait_until(rclpy_node, lambda: any(s.name == "gyro_record" and "600" in [v.value for v in s.values]
                                        for a in statuses for s in a.status), 10, "diagnostics with the counts")
     proc.send_signal(stop)
     assert procs.wait(proc, 20) == 0, procs.log(proc)
@@ -176,9 +176,9 @@ def test_sigkill_then_recover_keeps_the_closed_chunks(tmp_path, ros_env, procs, 
     tracker = AckTracker(rclpy_node)
     proc = _start_recorder(procs, ros_env, bag, rclpy_node, "/clock", "/gyro/gimbal", "/gyro/spin_axis")
     _publish_samples(rclpy_node, pubs, tracker, 1, 300)
-    spin_until(rclpy_node, lambda: tracker.slowest_ns(300 * DT_NS) == 300 * DT_NS, 20, "acks")
+    wait_until(rclpy_node, lambda: tracker.slowest_ns(300 * DT_NS) == 300 * DT_NS, 20, "acks")
     # The writer's 1 s chunk age (checked by its 0.1 s flush timer) closes the chunk: on disk before the kill.
-    spin_until(rclpy_node, lambda: _on_disk(bag / "killed_0.mcap", "/gyro/gimbal") >= 300, 20,
+    wait_until(rclpy_node, lambda: _on_disk(bag / "killed_0.mcap", "/gyro/gimbal") >= 300, 20,
                "the chunk with the first 300 samples to be closed by age")
     _publish_samples(rclpy_node, pubs, tracker, 301, 400)
     proc.kill()
@@ -208,7 +208,7 @@ def test_real_simulator_is_recorded_losslessly(tmp_path, ros_env, procs, rclpy_n
                        "-p", "samples_per_revolution:=360",
                        "-p", "wait_for_ackers:=1", name="sim", env=ros_env)
     assert procs.wait(sim, 120) == 0, procs.log(sim)
-    spin_until(rclpy_node, lambda: all(_recorded(statuses).get(t) == "720" for t in SAMPLE_TOPICS), 20,
+    wait_until(rclpy_node, lambda: all(_recorded(statuses).get(t) == "720" for t in SAMPLE_TOPICS), 20,
                "the recorder's counts of all 720 samples")
     proc.send_signal(signal.SIGINT)
     assert procs.wait(proc, 20) == 0, procs.log(proc)

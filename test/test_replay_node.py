@@ -13,7 +13,7 @@ import sys
 import time
 
 from bag_support import DT_NS, sample_stream, write_bag
-from support import spin_until
+from support import wait_until
 
 REPLAY = "gyro_sim.ros.replay_node"
 
@@ -57,8 +57,8 @@ def test_rate_zero_is_lossless_and_in_order(tmp_path, ros_env, procs, rclpy_node
     write_bag(bag, sample_stream(n))
     sub = _Subscriber(rclpy_node, slow_s=0.0005)
     proc = _replay(procs, ros_env, bag, "--rate", "0", "--wait-for-ackers", "1")
-    spin_until(rclpy_node, lambda: len(sub.gimbal) >= n or proc.poll() is not None, 120, "the replayed samples")
-    spin_until(rclpy_node, lambda: proc.poll() is not None, 30, "gyro_replay to exit")
+    wait_until(rclpy_node, lambda: len(sub.gimbal) >= n or proc.poll() is not None, 120, "the replayed samples")
+    wait_until(rclpy_node, lambda: proc.poll() is not None, 30, "gyro_replay to exit")
     assert proc.returncode == 0, procs.log(proc)
     assert [t for t, _ in sub.gimbal] == [i * DT_NS for i in range(1, n + 1)]  # every one, in order, stamps kept
     assert sub.gimbal[-1][1] == [0.001 * n, -0.5 + 1e-4 * n]
@@ -80,12 +80,12 @@ def test_recorded_timing_scaled_by_rate_and_latched_config(tmp_path, ros_env, pr
     late = []
     proc = _replay(procs, ros_env, bag, "--rate", "0.5", "--topics", "/gyro/gimbal", "/gyro/config",
                    "--wait-for-ackers", "1")
-    spin_until(rclpy_node, lambda: sub.gimbal or proc.poll() is not None, 60, "the first sample")
+    wait_until(rclpy_node, lambda: sub.gimbal or proc.poll() is not None, 60, "the first sample")
     # The config went out before the first sample; a subscriber joining now still gets it
     # only because the replayed publisher is transient local, as recorded.
     qos = {t: rclpy_node.get_publishers_info_by_topic(t)[0].qos_profile for t in ("/gyro/config", "/gyro/gimbal")}
     rclpy_node.create_subscription(String, "/gyro/config", late.append, LATCHED_QOS)
-    spin_until(rclpy_node, lambda: proc.poll() is not None, 60, "gyro_replay to exit")
+    wait_until(rclpy_node, lambda: proc.poll() is not None, 60, "gyro_replay to exit")
     assert proc.returncode == 0, procs.log(proc)
     assert qos["/gyro/config"].durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert qos["/gyro/gimbal"].durability == DurabilityPolicy.VOLATILE
@@ -122,8 +122,8 @@ def test_damaged_bag_is_refused_in_one_line_and_salvage_plays_the_intact_part(tm
     assert 0 < intact < n
     sub = _Subscriber(rclpy_node)
     proc = _replay(procs, ros_env, bag, "--rate", "0", "--salvage", "--wait-for-ackers", "1")
-    spin_until(rclpy_node, lambda: proc.poll() is not None, 60, "gyro_replay --salvage to exit")
+    wait_until(rclpy_node, lambda: proc.poll() is not None, 60, "gyro_replay --salvage to exit")
     assert proc.returncode == 0, procs.log(proc)
-    spin_until(rclpy_node, lambda: len(sub.gimbal) >= intact, 10, "the intact samples")
+    wait_until(rclpy_node, lambda: len(sub.gimbal) >= intact, 10, "the intact samples")
     assert [t for t, _ in sub.gimbal] == [i * DT_NS for i in range(1, intact + 1)]
     assert "salvaging" in procs.log(proc)

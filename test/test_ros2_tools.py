@@ -11,8 +11,10 @@ install's setup.sh).
 Hazards handled: every tool runs in its own session and is stopped by
 signalling its process group (``ros2 run`` and ``ros2 launch`` have
 children; launch needs SIGINT: on SIGTERM Jazzy's launch leaves its children);
-graph queries use ``--no-daemon`` (no daemon outlives the test), and
-``ros2 node list`` spins 3 s for discovery.
+graph queries use ``--no-daemon`` (no daemon outlives the test), and a
+query is asked again until it has found what it asks about (:func:`ask`): a
+fresh participant's discovery takes 1..3 s here, longer under load, so no
+fixed ``--spin-time`` is long enough.
 """
 
 from __future__ import annotations
@@ -26,12 +28,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, Iterator, List, NamedTuple, Optional
 
 import pytest
 import yaml
 from bag_support import every_sample_missing
-from support import REPO
+from shm_ledger import LEDGER
+from support import REPO, wait_until
 
 from gyro_sim import topics
 from gyro_sim.model.stepper import sample_period_s
@@ -130,22 +133,27 @@ class Tools:
             raise AssertionError(f"ros2 {' '.join(proc.args[1:])} still running after {timeout} s:\n"
                                  f"{self.log(proc)[-3000:]}") from None
 
+    @staticmethod
+    def signal(proc: subprocess.Popen, sig: int) -> None:
+        """``sig`` to ``proc``'s process group, its shared-memory files noted first (test/shm_ledger.py)."""
+        if proc.poll() is None:
+            LEDGER.note(proc.pid)
+            os.killpg(proc.pid, sig)
+
     def interrupt(self, proc: subprocess.Popen, timeout: float = 30) -> int:
         """Ctrl-C: SIGINT to the process group; its exit status."""
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
+        self.signal(proc, signal.SIGINT)
         return self.wait(proc, timeout)
 
     def stop_all(self) -> None:
         for proc in self.procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
+            self.signal(proc, signal.SIGINT)
         deadline = time.monotonic() + 20
         for proc in self.procs:
             try:
                 proc.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
+                self.signal(proc, signal.SIGKILL)
                 proc.wait(timeout=10)
 
 
@@ -156,16 +164,26 @@ def tools(ros2_env, tmp_path):
     group.stop_all()
 
 
-def poll(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.1)
+#: what a ``ros2 param`` command says when its fresh participant has not found the node (or its services) yet
+NOT_FOUND = ("Node not found", "Wait for service timed out")
 
 
-def _nodes(tools: Tools) -> List[str]:
-    return tools.run("node", "list", "--no-daemon", "--spin-time", "3").split()
+def ask(tools: Tools, *args: str, answered=lambda out: not any(s in out for s in NOT_FOUND)) -> str:
+    """``ros2 ARGS`` run again until its output is ``answered`` (within TOOL_TIMEOUT_S): the output."""
+    outs: List[str] = []
+
+    def run() -> bool:
+        outs.append(tools.run(*args))
+        return answered(outs[-1])
+
+    wait_until(None, run, TOOL_TIMEOUT_S, f"ros2 {' '.join(args)} to answer (last: {outs[-1:]})", interval=0)
+    return outs[-1]
+
+
+def param(tools: Tools, verb: str, *args: str) -> str:
+    """``ros2 param VERB /gyro_sim ARGS``: each waits up to 10 s for the node on its graph, and is
+    asked again if it did not find it (or its services) in time."""
+    return ask(tools, "param", verb, "--no-daemon", "--timeout", "10", "/gyro_sim", *args)
 
 
 def _assert_every_sample(bag: Path, total: int, dt_s: float) -> None:
@@ -179,23 +197,36 @@ def _assert_every_sample(bag: Path, total: int, dt_s: float) -> None:
 RATE_HZ = 50.0
 
 
-@pytest.fixture
-def live(tools, tmp_path):
+class Live(NamedTuple):
+    sim: subprocess.Popen
+    monitor: subprocess.Popen
+    values: dict
+    tools: Tools  # the two processes' (their logs)
+
+
+@pytest.fixture(scope="module")
+def live(ros2_env, tmp_path_factory) -> Iterator[Live]:
     """``ros2 run gyro_sim gyro_sim`` with a params file (paced at RATE_HZ, until stopped) and
-    ``ros2 run gyro_sim gyro_monitor``."""
+    ``ros2 run gyro_sim gyro_monitor``: one run that the module's three tests of it watch (it runs
+    until stopped, and what a test changes there -- m21 -- no other test looks at)."""
+    tools = Tools(ros2_env, tmp_path_factory.mktemp("live"))
     values = load_params_file(scenario_file("moscow_stable"))
     dt_s = sample_period_s(resolve(values))
     values.update(real_time_factor=RATE_HZ * dt_s, revolutions=0, m22=0.08)
-    params = tmp_path / "paced.yaml"
+    params = tools.tmp_path / "paced.yaml"
     params.write_text(yaml.safe_dump({SIM_NODE: {"ros__parameters": values}}))
     sim = tools.start("sim", "run", "gyro_sim", "gyro_sim", "--ros-args", "--params-file", str(params))
     monitor = tools.start("monitor", "run", "gyro_sim", "gyro_monitor")
-    poll(lambda: "first sample after" in tools.log(sim), TOOL_TIMEOUT_S, "the simulator's first sample")
-    return sim, monitor, values
+    try:
+        wait_until(None, lambda: "first sample after" in tools.log(sim), TOOL_TIMEOUT_S,
+                   "the simulator's first sample")
+        yield Live(sim, monitor, values, tools)
+    finally:
+        tools.stop_all()
 
 
 def test_ros2_run_with_a_params_file_and_topic_echo_once_of_every_topic(tools, live):
-    sim, monitor, values = live
+    sim, monitor, values, _ = live
     published = [t for t in topics.TOPICS if not t.optional]
     # With the type given, echo waits for the topic instead of giving up when discovery is slow;
     # it then cannot adapt its QoS to a publisher it has not seen: latched topics need saying so.
@@ -235,30 +266,32 @@ def test_ros2_topic_hz_at_a_real_time_factor(tools, live):
     def full() -> List[float]:
         return [float(r) for r, w in pattern.findall(tools.log(hz)) if int(w) >= 250]
 
-    poll(lambda: len(full()) >= 5, TOOL_TIMEOUT_S, "five reports of ros2 topic hz over full windows")
+    wait_until(None, lambda: len(full()) >= 5, TOOL_TIMEOUT_S, "five reports of ros2 topic hz over full windows")
     tools.interrupt(hz)  # (its exit status on Ctrl-C is ros2cli's business: 2 here)
     rates = full()[:5]
     assert abs(statistics.median(rates) - RATE_HZ) <= 0.15 * RATE_HZ, (rates, tools.log(hz)[-1500:])
 
 
 def test_ros2_param_set_and_describe_keep_the_declared_types(tools, live):
-    sim, _, _ = live
-    ok = tools.run("param", "set", "--no-daemon", "--spin-time", "5", "/gyro_sim", "m21", "0.05")
+    sim = live.sim
+    ok = param(tools, "set", "m21", "0.05")
     assert "Set parameter successful" in ok, ok
-    assert "value is: 0.05" in tools.run("param", "get", "--no-daemon", "--spin-time", "5", "/gyro_sim", "m21")
+    assert "value is: 0.05" in param(tools, "get", "m21")
     for name, value, words in [
         ("m21", "abc", ("m21 must be a number", "'abc'")),
         ("m22", "true", ("m22 must be a number", "True")),
         ("real_time_factor", "-1.0", ("real_time_factor", "-1")),
         ("latitude_deg", "10.0", ("read-only", "latitude_deg")),
     ]:
-        out = tools.run("param", "set", "--no-daemon", "--spin-time", "5", "/gyro_sim", name, value)
+        out = param(tools, "set", name, value)
         assert "Setting parameter failed" in out and all(w in out for w in words), (name, value, out)
-    for name in ("m21", "m22", "real_time_factor"):
-        described = tools.run("param", "describe", "--no-daemon", "--spin-time", "5", "/gyro_sim", name)
-        assert "Type: double" in described, described
-    assert "value is: 0.05" in tools.run("param", "get", "--no-daemon", "--spin-time", "5", "/gyro_sim", "m21")
-    assert "parameters changed at sample" in tools.log(sim) and sim.poll() is None
+    names = ("m21", "m22", "real_time_factor")
+    described = param(tools, "describe", *names)  # one block per name, in order
+    blocks = described.split("Parameter name: ")[1:]
+    assert [b.split()[0] for b in blocks] == list(names), described
+    assert all("Type: double" in b for b in blocks), described
+    assert "value is: 0.05" in param(tools, "get", "m21")
+    assert "parameters changed at sample" in live.tools.log(sim) and sim.poll() is None
 
 
 # -- ros2 launch -----------------------------------------------------------------------------------
@@ -285,17 +318,17 @@ def test_ros2_node_list_and_ctrl_c_of_ros2_launch(tools, tmp_path):
     values = resolve(load_params_file(scenario_file("moscow_stable")))
     dt_s = sample_period_s(values)
     launch = _launch(tools, tmp_path, "revolutions:=0", f"real_time_factor:={RATE_HZ * dt_s}")
-    poll(lambda: "first sample after" in tools.log(launch), TOOL_TIMEOUT_S, "the simulator's first sample")
-    # `ros2 node list` is a new participant, its --spin-time a guess at discovery: under load it
-    # missed two nodes once (CI rehearsal under two hogs; the next announcement is DDS's 3 s later),
-    # so ask again until the graph it sees holds all three, as a user would
+    wait_until(None, lambda: "first sample after" in tools.log(launch), TOOL_TIMEOUT_S, "the simulator's first sample")
+    # `ros2 node list` is a new participant that lists what it discovered within its spin time:
+    # under load it missed two nodes once (CI rehearsal under two hogs; the next announcement is
+    # DDS's 3 s later), so ask again until the graph it sees holds all three, as a user would
     seen: set = set()
 
-    def all_three() -> bool:
-        seen.update(_nodes(tools))
+    def all_three(out: str) -> bool:
+        seen.update(out.split())
         return {"/gyro_sim", "/gyro_monitor", "/gyro_record"} <= seen
 
-    poll(all_three, TOOL_TIMEOUT_S, "ros2 node list to show /gyro_sim, /gyro_monitor and /gyro_record")
+    ask(tools, "node", "list", "--no-daemon", answered=all_three)
     assert tools.interrupt(launch, 60) == 0, tools.log(launch)[-4000:]
     log = tools.log(launch)
     (done,) = re.findall(r"done: (\d+) samples", log)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 import yaml
-from support import Collector, get_parameters, scenario, set_parameters, spin_until
+from support import Collector, get_parameters, scenario, set_parameters, wait_until
 
 from gyro_sim.model.stepper import EsgStepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import SIM_NODE, SIM_PARAMS
@@ -51,9 +51,9 @@ def test_every_sample_arrives_with_increasing_stamps_and_the_models_angles(rclpy
     values = scenario("moscow_stable", revolutions=revolutions, wait_for_ackers=1)
     n = revolutions * values["samples_per_revolution"]
     # keep spinning: the simulator exits only once our acks say we have every sample
-    spin_until(rclpy_node, lambda: sim.poll() is not None, 60, f"the simulator to publish {n} samples and exit")
+    wait_until(rclpy_node, lambda: sim.poll() is not None, 60, f"the simulator to publish {n} samples and exit")
     assert sim.returncode == 0
-    spin_until(rclpy_node, lambda: len(watcher.axis) >= n and len(watcher.clock) >= n, 10, "spin axis and clock")
+    wait_until(rclpy_node, lambda: len(watcher.axis) >= n and len(watcher.clock) >= n, 10, "spin axis and clock")
     assert len(watcher.gimbal) == n and len(watcher.axis) == n and len(watcher.clock) == n
 
     stamps = [stamp_ns(m.header.stamp) for m in watcher.gimbal]
@@ -83,9 +83,9 @@ def test_a_late_configuration_subscriber_still_gets_it(rclpy_node, procs):
     sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("equatorial_fig2_4", "-p", "real_time_factor:=1.0"))
     # "late": subscribed only once the configuration is out (a first subscriber has it)
     first = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
-    spin_until(rclpy_node, lambda: first.messages, 20, "the simulator's /gyro/config")
+    wait_until(rclpy_node, lambda: first.messages, 20, "the simulator's /gyro/config")
     late = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
-    spin_until(rclpy_node, lambda: late.messages, 10, "/gyro/config")
+    wait_until(rclpy_node, lambda: late.messages, 10, "/gyro/config")
     config = yaml.safe_load(late.messages[0].data)[SIM_NODE]["ros__parameters"]
     assert config["base"] == "equatorial" and config["mc1"] == -0.1
     assert sim.poll() is None
@@ -127,7 +127,7 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
 
     names = sorted({name for params, _ in REFUSALS for name in params})
     future = client.describe_parameters(names)
-    spin_until(rclpy_node, future.done, 10, "describe_parameters")
+    wait_until(rclpy_node, future.done, 10, "describe_parameters")
     described = {d.name: d for d in future.result().descriptors}
     specs = {s.name: s for s in SIM_PARAMS}
     assert {n: described[n].type for n in names} == {n: declared_type(specs[n]).value for n in names}
@@ -135,7 +135,7 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
 
     # still publishing after every refusal
     seen = len(gimbal.messages)
-    spin_until(rclpy_node, lambda: len(gimbal.messages) > seen + 5, 10, "samples after the refusals")
+    wait_until(rclpy_node, lambda: len(gimbal.messages) > seen + 5, 10, "samples after the refusals")
 
     # a valid change is applied, and announced on /gyro/config
     (result,) = set_parameters(rclpy_node, client, m21=0.05)
@@ -185,11 +185,11 @@ def test_real_time_factor_paces_against_the_wall_clock(rclpy_node, procs):
     watcher = Watcher(rclpy_node)
     sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", f"real_time_factor:={rtf}",
                                                         "-p", "revolutions:=1", "-p", "wait_for_ackers:=1"))
-    spin_until(rclpy_node, lambda: watcher.gimbal, 30, "the first sample")
+    wait_until(rclpy_node, lambda: watcher.gimbal, 30, "the first sample")
     t0 = time.monotonic()
-    spin_until(rclpy_node, lambda: len(watcher.gimbal) >= 360, 60, "one revolution")
+    wait_until(rclpy_node, lambda: len(watcher.gimbal) >= 360, 60, "one revolution")
     elapsed = time.monotonic() - t0
-    spin_until(rclpy_node, lambda: sim.poll() is not None, 20, "the simulator to exit")
+    wait_until(rclpy_node, lambda: sim.poll() is not None, 20, "the simulator to exit")
     assert sim.returncode == 0
     assert elapsed >= 359 * 0.01 * 0.95  # never faster than the factor allows
     assert len(watcher.gimbal) == 360
@@ -202,7 +202,7 @@ def test_every_parameter_has_a_descriptor_matching_the_table(rclpy_node, procs):
     client = rclpy_node.create_client(DescribeParameters, f"/{SIM_NODE}/describe_parameters")
     assert client.wait_for_service(20.0)
     future = client.call_async(DescribeParameters.Request(names=[s.name for s in SIM_PARAMS]))
-    spin_until(rclpy_node, future.done, 10, "describe_parameters")
+    wait_until(rclpy_node, future.done, 10, "describe_parameters")
     described = {d.name: d for d in future.result().descriptors}
     for spec in SIM_PARAMS:
         d = described[spec.name]
@@ -229,10 +229,10 @@ def test_a_torque_change_takes_effect_at_the_next_step(rclpy_node, procs):
                                                         "-p", "wait_for_ackers:=1", "-p", f"real_time_factor:={rtf}"))
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(20.0)
-    spin_until(rclpy_node, lambda: len(watcher.gimbal) >= 100, 30, "100 samples")
+    wait_until(rclpy_node, lambda: len(watcher.gimbal) >= 100, 30, "100 samples")
     (result,) = set_parameters(rclpy_node, client, m21=0.05)
     assert result.successful, result.reason
-    spin_until(rclpy_node, lambda: sim.poll() is not None, 60, "the simulator to finish")
+    wait_until(rclpy_node, lambda: sim.poll() is not None, 60, "the simulator to finish")
     assert sim.returncode == 0
     changed_at = int(re.search(r"parameters changed at sample (\d+): m21=0.05", procs.log(sim)).group(1))
     assert 100 <= changed_at < 700
@@ -262,7 +262,7 @@ def test_integers_given_for_doubles_are_stored_as_doubles(rclpy_node, procs):
     assert result.successful, result.reason
     raw = rclpy_node.create_client(GetParameters, f"/{SIM_NODE}/get_parameters")
     future = raw.call_async(GetParameters.Request(names=["latitude_deg", "real_time_factor", "m22"]))
-    spin_until(rclpy_node, future.done, 10, "get_parameters")
+    wait_until(rclpy_node, future.done, 10, "get_parameters")
     values = future.result().values
     assert [v.type for v in values] == [ParameterType.PARAMETER_DOUBLE] * 3
     assert [v.double_value for v in values] == [55.0, 1.0, 1.0]

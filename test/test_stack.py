@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from reference import MOSCOW_STABLE
-from support import keep_all_qos, spin_until
+from support import keep_all_qos, wait_until
 
 from gyro_sim.model.stepper import EsgStepper, sample_period_s
 from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
@@ -108,16 +108,16 @@ def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_nod
     rclpy_node.create_subscription(Bool, "/gyro/converged", lambda m: converged.append(m.data), LATCHED_QOS)
     rclpy_node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     monitor = procs.python("gyro_sim.app.monitor", name="monitor")
-    spin_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/ack") >= 1, 20, "the monitor")
+    wait_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/ack") >= 1, 20, "the monitor")
     replay = procs.python("gyro_sim.ros.replay_node", str(bag), "--rate", "0", "--wait-for-ackers", "1",
                           "--topics", "/clock", "/gyro/gimbal", "/gyro/config", name="replay")
-    spin_until(rclpy_node, lambda: replay.poll() is not None, 120, "the replay to finish")
+    wait_until(rclpy_node, lambda: replay.poll() is not None, 120, "the replay to finish")
     assert replay.returncode == 0, procs.log(replay)
-    spin_until(rclpy_node, lambda: len(means) >= result["revolutions"], 20, "every revolution's mean")
+    wait_until(rclpy_node, lambda: len(means) >= result["revolutions"], 20, "every revolution's mean")
     import math
 
     assert abs(math.degrees(means[-1]) - result["rho_mean_deg"]) <= 1e-9
-    spin_until(rclpy_node, lambda: converged and converged[-1] is True, 10, "/gyro/converged = true")
+    wait_until(rclpy_node, lambda: converged and converged[-1] is True, 10, "/gyro/converged = true")
 
     def last_state():
         for array in reversed(diags):
@@ -126,7 +126,7 @@ def test_replay_into_a_live_monitor_gives_the_same_verdict(moscow_run, rclpy_nod
                     return {kv.key: kv.value for kv in status.values}.get("state") or status.message
         return None
 
-    spin_until(rclpy_node, lambda: last_state() is not None and "CONVERGED" in last_state().upper(), 10,
+    wait_until(rclpy_node, lambda: last_state() is not None and "CONVERGED" in last_state().upper(), 10,
                "a CONVERGED diagnostic")
     assert monitor.poll() is None
 
@@ -157,12 +157,12 @@ def test_outside_subscribers_get_every_topic_and_an_acknowledger_every_sample(rc
     bag = tmp_path / "bag"
     stack = procs.python("gyro_sim.app.stack", "--scenario", "moscow_stable", "--revolutions", "4", "--json",
                          "--quiet", "--no-plot", "-o", str(bag), "--set", "wait_for_ackers=1", name="stack")
-    spin_until(node, lambda: stack.poll() is not None, 120, "gyro_stack to finish")
+    wait_until(node, lambda: stack.poll() is not None, 120, "gyro_stack to finish")
     assert stack.returncode == 0, procs.log(stack)
     result = json.loads(procs.log(stack, "out"))
     published = result["samples_published"]
     assert published == 4 * 360 and result["samples_recorded"] == published
-    spin_until(node, lambda: len(cones) >= published, 20, "every cone angle")
+    wait_until(node, lambda: len(cones) >= published, 20, "every cone angle")
     with AnyReader([bag]) as reader:
         def decoded(topic):
             conns = [c for c in reader.connections if c.topic == topic]

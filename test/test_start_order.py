@@ -14,7 +14,7 @@ import signal
 import pytest
 from bag_support import every_sample_missing
 from diagnostic_msgs.msg import DiagnosticArray
-from support import Collector, keep_all_qos, spin_until
+from support import Collector, keep_all_qos, wait_until
 
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import load_params_file, resolve
@@ -60,16 +60,16 @@ def test_monitor_and_recorder_see_the_whole_run_in_either_start_order(order, rcl
     if order == "receivers_first":
         monitor, recorder = _start_receivers(procs, ros_env, bag)
         # up: both acknowledgers are on this process's graph before the simulator starts
-        spin_until(node, lambda: {_fqn(i) for i in node.get_publishers_info_by_topic("/gyro/ack")}
+        wait_until(node, lambda: {_fqn(i) for i in node.get_publishers_info_by_topic("/gyro/ack")}
                    >= {"/gyro_monitor", "/gyro_record"}, 60, "the monitor's and the recorder's /gyro/ack")
         sim = procs.python("gyro_sim.ros.sim_node", *sim_args, name="sim", env=ros_env)
     else:
         sim = procs.python("gyro_sim.ros.sim_node", *sim_args, name="sim", env=ros_env)
-        spin_until(node, lambda: "waiting for 2 acknowledging" in procs.log(sim), 60, "the simulator's start gate")
+        wait_until(node, lambda: "waiting for 2 acknowledging" in procs.log(sim), 60, "the simulator's start gate")
         monitor, recorder = _start_receivers(procs, ros_env, bag)
     assert procs.wait(sim, 120) == 0, procs.log(sim)[-3000:]
     assert f"done: {total} samples" in procs.log(sim)
-    spin_until(node, lambda: _monitor_counts(diag).get("samples_received") == str(total), 30,
+    wait_until(node, lambda: _monitor_counts(diag).get("samples_received") == str(total), 30,
                f"the monitor's /diagnostics counting {total} samples (last: {_monitor_counts(diag)}; "
                f"simulator log:\n{procs.log(sim)[-2000:]})")
     counts = _monitor_counts(diag)
