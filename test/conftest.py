@@ -9,11 +9,11 @@ configuration directory of the session's own, its font cache built here,
 before any test: no result depends on a cache that a first run builds (the
 build runs ``fc-list``, a subprocess the quick tier's guard would refuse).
 
-Parallel runs (pytest.ini runs pytest-xdist workers): a test module whose
-tests share state -- a module- or session-scoped fixture, an ``lru_cache``,
-the colcon build, test/estimator_support.py's caches -- goes to one worker
-as a whole, so each shared thing is made once (:func:`work_unit`); every
-other test is scheduled on its own.
+Parallel runs (pytest.ini runs pytest-xdist workers): tests that share
+something costly -- a module- or session-scoped fixture (the colcon build, a
+fresh clone), a module's ``lru_cache``, test/estimator_support.py's caches --
+go to one worker together, so each shared thing is made once
+(:func:`work_units`); every other test is scheduled on its own.
 
 Tiers (pytest.ini): a test that starts DDS or any subprocess carries the
 ``ros`` marker, so ``pytest -m "not ros"`` is the quick tier.  Tests using
@@ -25,7 +25,7 @@ subprocess the quick tier allows is ruff, in tests marked ``lint``.
 
 from __future__ import annotations
 
-import functools
+import json
 import os
 import random
 import shutil
@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Optional
+from typing import Dict, Sequence, Set
 
 import pytest
 
@@ -51,41 +51,71 @@ import matplotlib.font_manager  # noqa: E402, F401 - builds the font cache now, 
 ROS_FIXTURES = frozenset({"ros_env", "rclpy_node", "procs"})
 
 
-#: what a test module's source names when its tests share something costly, and the work unit they make up
-#: (first match wins; a module that only defines its own module- or session-scoped fixtures or caches is a
-#: unit by itself)
-_SHARED = (("colcon_install", "colcon build"), ("estimator_support", "test/estimator_support.py"))
-_OWN_SHARED = ('scope="module"', 'scope="session"', "lru_cache", "functools.cache")
+#: where a test module's source says its tests share a cache: the shared thing, or None for the module's own
+_CACHES = (("estimator_support", "test/estimator_support.py"), ("lru_cache", None), ("functools.cache", None))
 
 
-@functools.lru_cache(maxsize=None)
-def _module_unit(path: str) -> Optional[str]:
+def _shared_keys(item: pytest.Item) -> Set[str]:
+    """What ``item`` shares with other tests: module-, package- or session-scoped fixtures of the suite's own
+    (not pytest's or a plugin's), and the caches its module's source uses (:data:`_CACHES`)."""
+    keys = set()
+    info = getattr(item, "_fixtureinfo", None)
+    for name in (info.names_closure if info else ()):
+        defs = info.name2fixturedefs.get(name) or ()
+        if defs and defs[-1].scope != "function" and defs[-1].baseid:
+            keys.add(f"{defs[-1].baseid}::{name}")
+    module = item.nodeid.split("::", 1)[0]
     try:
-        source = (Path(__file__).resolve().parent.parent / path).read_text()
+        source = Path(str(item.fspath)).read_text()
     except OSError:
-        return None
-    for needle, unit in _SHARED:
-        if needle in source:
-            return unit
-    return path if any(needle in source for needle in _OWN_SHARED) else None
+        source = ""
+    keys.update(shared or module for needle, shared in _CACHES if needle in source)
+    return keys
 
 
-def work_unit(nodeid: str) -> str:
-    """The pytest-xdist work unit of a test: its module's shared unit (above), else the test alone."""
-    return _module_unit(nodeid.split("::", 1)[0]) or nodeid
+def work_units(items: Sequence[pytest.Item]) -> Dict[str, str]:
+    """``{nodeid: unit}``: tests joined, directly or through others, by what they share (:func:`_shared_keys`)
+    make one unit; a test that shares nothing is a unit by itself (its nodeid)."""
+    parent: Dict[str, str] = {}
+
+    def root(x: str) -> str:
+        while parent.setdefault(x, x) != x:
+            x = parent[x]
+        return x
+
+    for item in items:
+        for key in _shared_keys(item):
+            parent[root(key)] = root(item.nodeid)
+    return {item.nodeid: root(item.nodeid) for item in items}
+
+
+_UNITS_KEY = "gyro_work_units"  # the file of work units, in each xdist worker's workerinput
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """The controller tells each worker where to write the work units it collected."""
+    node.workerinput[_UNITS_KEY] = str(Path(tempfile.gettempdir()) / f"gyro_work_units_{os.getpid()}.json")
 
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config, log):
-    """``--dist loadscope`` (pytest.ini) by :func:`work_unit`: the largest units first."""
+    """``--dist loadscope`` (pytest.ini) by the work units the workers collected (:func:`work_units`),
+    the largest units first, so that whatever tests share is made on one worker, once."""
     if config.getvalue("dist") != "loadscope":
         return None
     from xdist.scheduler import LoadScopeScheduling
 
+    path = Path(tempfile.gettempdir()) / f"gyro_work_units_{os.getpid()}.json"
+    units: Dict[str, str] = {}
+
     class SharedStateScheduling(LoadScopeScheduling):
         def _split_scope(self, nodeid: str) -> str:
-            return work_unit(nodeid)
+            if not units and path.is_file():  # written by the workers before they reported their collection
+                units.update(json.loads(path.read_text()))
+            return units.get(nodeid, nodeid)
 
+    config.add_cleanup(lambda: path.unlink(missing_ok=True))
     return SharedStateScheduling(config, log)
 
 
@@ -94,10 +124,16 @@ def pytest_report_header(config):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark ``ros`` every test that uses a fixture of :data:`ROS_FIXTURES` (directly or through another fixture)."""
+    """Mark ``ros`` every test that uses a fixture of :data:`ROS_FIXTURES` (directly or through another fixture);
+    on an xdist worker, write the work units of the collection for the controller's scheduler."""
     for item in items:
         if ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.ros)
+    path = getattr(config, "workerinput", {}).get(_UNITS_KEY)
+    if path:
+        scratch = Path(f"{path}.{os.getpid()}")  # every worker writes the same: whole files, renamed
+        scratch.write_text(json.dumps(work_units(items)))
+        scratch.replace(path)
 
 
 def pytest_sessionfinish(session, exitstatus):
