@@ -11,7 +11,7 @@
   one line on stderr naming the file and the problem, no traceback.
 * Bags: every bag-reading executable on truncated, bit-flipped, metadata-less
   or empty input -> exit 2 with one line naming the file, within
-  TIME_BOUND_S (process start included), no traceback.
+  TIME_BOUND_S of CPU time (process start included), no traceback.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import random
+import resource
 import shutil
 import subprocess
 import sys
@@ -37,8 +38,11 @@ from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS
 from gyro_sim.recording import BagReader, BagWriter
 
 SPECS = {s.name: s for s in SIM_PARAMS}
-#: process start (~1 s here) plus reading a small bag; only catches hangs and runaway work
+#: CPU seconds for a process start (~1 s here) plus reading a small bag: only catches runaway work.  CPU time,
+#: not wall time: under load (load average 16 on these 2 cores) a process start alone took more than 15 s
 TIME_BOUND_S = 15.0
+#: wall seconds after which a process that should have ended on its bad input is taken to hang
+HANG_S = 120.0
 
 
 def _one_line_exit_2(proc: subprocess.CompletedProcess, prog: str, *words: str) -> None:
@@ -52,15 +56,21 @@ def _one_line_exit_2(proc: subprocess.CompletedProcess, prog: str, *words: str) 
         assert word in lines[0], f"{word!r} not in {lines[0]!r}"
 
 
-def _run(args: Sequence[str], env, cwd: Path = REPO, timeout: float = TIME_BOUND_S) -> subprocess.CompletedProcess:
-    t0 = time.monotonic()
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run(args: Sequence[str], env, cwd: Path = REPO, timeout: float = HANG_S) -> subprocess.CompletedProcess:
+    """``python ARGS`` to its end; ``cpu_s``: the CPU time it took (this test starts no other child meanwhile)."""
+    t0 = _children_cpu_s()
     try:
         proc = subprocess.run([sys.executable, *args], env=env, cwd=str(cwd), capture_output=True, text=True,
                               timeout=timeout, stdin=subprocess.DEVNULL)
     except subprocess.TimeoutExpired as exc:
         raise AssertionError(f"{' '.join(args)} still running after {timeout} s (a bad input must end it); "
                              f"stderr: {(exc.stderr or b'')[-2000:]!r}") from None
-    proc.wall_s = time.monotonic() - t0  # type: ignore[attr-defined]
+    proc.cpu_s = _children_cpu_s() - t0  # type: ignore[attr-defined]
     return proc
 
 
@@ -341,8 +351,8 @@ IN_PROCESS = ["gyro_monitor", "gyro_plot"]
 
 
 class Outcome:
-    def __init__(self, returncode: int, stderr: str, wall_s: float):
-        self.returncode, self.stderr, self.wall_s = returncode, stderr, wall_s
+    def __init__(self, returncode: int, stderr: str, cpu_s: float):
+        self.returncode, self.stderr, self.cpu_s = returncode, stderr, cpu_s
 
 
 def _in_process(prog: str, argv: Sequence[str]) -> Outcome:
@@ -353,14 +363,14 @@ def _in_process(prog: str, argv: Sequence[str]) -> Outcome:
 
     module = importlib.import_module(argv[1])
     err, out = io.StringIO(), io.StringIO()
-    t0 = time.monotonic()
+    t0 = time.process_time()
     code = 0
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         try:
             module.main(list(argv[2:]))
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else 1
-    return Outcome(code, err.getvalue(), time.monotonic() - t0)
+    return Outcome(code, err.getvalue(), time.process_time() - t0)
 
 
 def _damaged_copy(src: Path, dst: Path, data: Optional[bytes] = None) -> Path:
@@ -372,7 +382,7 @@ def _damaged_copy(src: Path, dst: Path, data: Optional[bytes] = None) -> Path:
 
 def _check_refused(proc, prog: str, bag: Path) -> None:
     _one_line_exit_2(proc, prog, str(bag))
-    assert proc.wall_s < TIME_BOUND_S
+    assert proc.cpu_s < TIME_BOUND_S, f"{prog} took {proc.cpu_s:.1f} s of CPU"
 
 
 def _read_all(bag: Path):
@@ -383,7 +393,7 @@ def _read_all(bag: Path):
 def test_the_intact_bag_reads(small_bag, ros_env, tmp_path):
     """The control: what the damaged copies are compared against reads fine with every reader."""
     for prog, argv in _readers(tmp_path).items():
-        proc = _run(argv(small_bag), ros_env, timeout=60)
+        proc = _run(argv(small_bag), ros_env)
         assert proc.returncode == 0, f"{prog}: {proc.stderr[-3000:]}"
         if prog == "gyro_monitor":
             summary = json.loads(proc.stdout)

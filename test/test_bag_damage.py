@@ -1,8 +1,9 @@
 """Damaged bags: truncation at many offsets, random byte flips, broken metadata, and recovery.
 
 The contract for every reader call: a result or a BagError naming the file,
-within a time bound (TIME_BOUND_S each; these bags read in milliseconds,
-so the bound only catches hangs and runaway allocations).  Salvage and
+within a bound of CPU time (TIME_BOUND_S each; these bags read in
+milliseconds, so the bound only catches runaway work and allocations; CPU
+time, not wall time, which a loaded machine stretches).  Salvage and
 recovery keep exactly the messages of the chunks that are complete before
 a cut, and never return a message that differs from what was written.
 """
@@ -54,11 +55,11 @@ def _copy(src: Path, dst: Path) -> Path:
 
 
 def _timed(fn):
-    t0 = time.monotonic()
+    t0 = time.process_time()
     try:
         return fn()
     finally:
-        assert time.monotonic() - t0 < TIME_BOUND_S, "reader took too long"
+        assert time.process_time() - t0 < TIME_BOUND_S, "reader took too long"
 
 
 def _read(path: Path, salvage: bool):

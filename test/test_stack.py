@@ -18,7 +18,12 @@ from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
 pytestmark = pytest.mark.ros  # the module's run is gyro_stack as a subprocess
 
 
-def _stack(ros_env, *args, timeout=180):
+#: wall seconds after which a gyro_stack run is taken to hang: the README's ~15 s main job took more
+#: than 180 s with three workers beside four other helpers' runs (load average 16 on 2 cores)
+HANG_S = 900
+
+
+def _stack(ros_env, *args, timeout=HANG_S):
     proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--quiet", *args], env=ros_env,
                           capture_output=True, text=True, timeout=timeout)
     return proc
