@@ -28,7 +28,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Dict, Iterator, List, NamedTuple, Optional
+from typing import Dict, List, NamedTuple, Optional
 
 import pytest
 import yaml
@@ -204,12 +204,11 @@ class Live(NamedTuple):
     tools: Tools  # the two processes' (their logs)
 
 
-@pytest.fixture(scope="module")
-def live(ros2_env, tmp_path_factory) -> Iterator[Live]:
+@pytest.fixture
+def live(tools) -> Live:
     """``ros2 run gyro_sim gyro_sim`` with a params file (paced at RATE_HZ, until stopped) and
-    ``ros2 run gyro_sim gyro_monitor``: one run that the module's three tests of it watch (it runs
-    until stopped, and what a test changes there -- m21 -- no other test looks at)."""
-    tools = Tools(ros2_env, tmp_path_factory.mktemp("live"))
+    ``ros2 run gyro_sim gyro_monitor``, for one test (a run shared by the module would still be on
+    the graph while the launch tests run theirs: two /gyro_sim on one domain)."""
     values = load_params_file(scenario_file("moscow_stable"))
     dt_s = sample_period_s(resolve(values))
     values.update(real_time_factor=RATE_HZ * dt_s, revolutions=0, m22=0.08)
@@ -217,12 +216,8 @@ def live(ros2_env, tmp_path_factory) -> Iterator[Live]:
     params.write_text(yaml.safe_dump({SIM_NODE: {"ros__parameters": values}}))
     sim = tools.start("sim", "run", "gyro_sim", "gyro_sim", "--ros-args", "--params-file", str(params))
     monitor = tools.start("monitor", "run", "gyro_sim", "gyro_monitor")
-    try:
-        wait_until(None, lambda: "first sample after" in tools.log(sim), TOOL_TIMEOUT_S,
-                   "the simulator's first sample")
-        yield Live(sim, monitor, values, tools)
-    finally:
-        tools.stop_all()
+    wait_until(None, lambda: "first sample after" in tools.log(sim), TOOL_TIMEOUT_S, "the simulator's first sample")
+    return Live(sim, monitor, values, tools)
 
 
 def test_ros2_run_with_a_params_file_and_topic_echo_once_of_every_topic(tools, live):
@@ -331,9 +326,9 @@ def test_ros2_node_list_and_ctrl_c_of_ros2_launch(tools, tmp_path):
     ask(tools, "node", "list", "--no-daemon", answered=all_three)
     assert tools.interrupt(launch, 60) == 0, tools.log(launch)[-4000:]
     log = tools.log(launch)
-    (done,) = re.findall(r"done: (\d+) samples", log)
-    assert int(done) > 0
+    done = re.findall(r"done: (\d+) samples", log)
+    assert len(done) == 1 and int(done[0]) > 0, log[-4000:]
     for exe in ("gyro_sim", "gyro_monitor", "gyro_record"):
         assert re.search(rf"\[INFO\] \[{exe}-\d+\]: process has finished cleanly", log), (exe, log[-3000:])
-    _assert_every_sample(tmp_path / "bag", int(done), dt_s)
+    _assert_every_sample(tmp_path / "bag", int(done[0]), dt_s)
 
