@@ -1,9 +1,19 @@
 """Test isolation for everything that talks DDS, and the tiers of the suite.
 
-Each pytest process claims a ROS domain of its own (an flock on a file per
-domain id, so two copies of the suite on one machine never share one),
-discovers on localhost only, and at the end removes the Fast DDS
-shared-memory files that it created and that no live process holds.
+Each pytest process (each pytest-xdist worker too) claims a ROS domain of its
+own (an flock on a file per domain id, so two copies of the suite on one
+machine never share one), discovers on localhost only, and at the end removes
+the shared-memory files (Fast DDS', multiprocessing's) that its own processes
+held and that no live process holds (test/shm_ledger.py).  Matplotlib gets a
+configuration directory of the session's own, its font cache built here,
+before any test: no result depends on a cache that a first run builds (the
+build runs ``fc-list``, a subprocess the quick tier's guard would refuse).
+
+Parallel runs (pytest.ini runs pytest-xdist workers): tests that share
+something costly -- a module- or session-scoped fixture (the colcon build, a
+fresh clone), a module's ``lru_cache``, test/estimator_support.py's caches --
+go to one worker together, so each shared thing is made once
+(:func:`work_units`); every other test is scheduled on its own.
 
 Tiers (pytest.ini): a test that starts DDS or any subprocess carries the
 ``ros`` marker, so ``pytest -m "not ros"`` is the quick tier.  Tests using
@@ -15,24 +25,98 @@ subprocess the quick tier allows is ruff, in tests marked ``lint``.
 
 from __future__ import annotations
 
+import json
 import os
 import random
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+from typing import Dict, Sequence, Set
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import support  # noqa: E402
+from shm_ledger import LEDGER  # noqa: E402 - made here, at the start: it knows what was there before
 
 DOMAIN = support.claim_domain()
 os.environ.update(support.ros_env(DOMAIN))
-_SHM_BEFORE = support.shm_files()
+_MPLCONFIGDIR = os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="gyro_test_mpl_")
+import matplotlib.font_manager  # noqa: E402, F401 - builds the font cache now, outside any test's guard
 
 # The fixtures (below) that start DDS in this process or hand out processes and their environment.
 ROS_FIXTURES = frozenset({"ros_env", "rclpy_node", "procs"})
+
+
+#: where a test module's source says its tests share a cache: the shared thing, or None for the module's own
+_CACHES = (("estimator_support", "test/estimator_support.py"), ("lru_cache", None), ("functools.cache", None))
+
+
+def _shared_keys(item: pytest.Item) -> Set[str]:
+    """What ``item`` shares with other tests: module-, package- or session-scoped fixtures of the suite's own
+    (not pytest's or a plugin's), and the caches its module's source uses (:data:`_CACHES`)."""
+    keys = set()
+    info = getattr(item, "_fixtureinfo", None)
+    for name in (info.names_closure if info else ()):
+        defs = info.name2fixturedefs.get(name) or ()
+        if defs and defs[-1].scope != "function" and defs[-1].baseid:
+            keys.add(f"{defs[-1].baseid}::{name}")
+    module = item.nodeid.split("::", 1)[0]
+    try:
+        source = Path(str(item.fspath)).read_text()
+    except OSError:
+        source = ""
+    keys.update(shared or module for needle, shared in _CACHES if needle in source)
+    return keys
+
+
+def work_units(items: Sequence[pytest.Item]) -> Dict[str, str]:
+    """``{nodeid: unit}``: tests joined, directly or through others, by what they share (:func:`_shared_keys`)
+    make one unit; a test that shares nothing is a unit by itself (its nodeid)."""
+    parent: Dict[str, str] = {}
+
+    def root(x: str) -> str:
+        while parent.setdefault(x, x) != x:
+            x = parent[x]
+        return x
+
+    for item in items:
+        for key in _shared_keys(item):
+            parent[root(key)] = root(item.nodeid)
+    return {item.nodeid: root(item.nodeid) for item in items}
+
+
+_UNITS_KEY = "gyro_work_units"  # the file of work units, in each xdist worker's workerinput
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """The controller tells each worker where to write the work units it collected."""
+    node.workerinput[_UNITS_KEY] = str(Path(tempfile.gettempdir()) / f"gyro_work_units_{os.getpid()}.json")
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadscope`` (pytest.ini) by the work units the workers collected (:func:`work_units`),
+    the largest units first, so that whatever tests share is made on one worker, once."""
+    if config.getvalue("dist") != "loadscope":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    path = Path(tempfile.gettempdir()) / f"gyro_work_units_{os.getpid()}.json"
+    units: Dict[str, str] = {}
+
+    class SharedStateScheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            if not units and path.is_file():  # written by the workers before they reported their collection
+                units.update(json.loads(path.read_text()))
+            return units.get(nodeid, nodeid)
+
+    config.add_cleanup(lambda: path.unlink(missing_ok=True))
+    return SharedStateScheduling(config, log)
 
 
 def pytest_report_header(config):
@@ -40,14 +124,24 @@ def pytest_report_header(config):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark ``ros`` every test that uses a fixture of :data:`ROS_FIXTURES` (directly or through another fixture)."""
+    """Mark ``ros`` every test that uses a fixture of :data:`ROS_FIXTURES` (directly or through another fixture);
+    on an xdist worker, write the work units of the collection for the controller's scheduler."""
     for item in items:
         if ROS_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.ros)
+    path = getattr(config, "workerinput", {}).get(_UNITS_KEY)
+    if path:
+        scratch = Path(f"{path}.{os.getpid()}")  # every worker writes the same: whole files, renamed
+        scratch.write_text(json.dumps(work_units(items)))
+        scratch.replace(path)
 
 
 def pytest_sessionfinish(session, exitstatus):
-    support.remove_stale_shm(created_after=_SHM_BEFORE)
+    LEDGER.remove_stale()
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_MPLCONFIGDIR, ignore_errors=True)
 
 
 class TierError(AssertionError):
