@@ -102,7 +102,7 @@ def test_unknown_torques_from_a_params_file_reach_the_configuration(rclpy_node, 
     sim = procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "--params-file", str(path),
                                                            "-p", "real_time_factor:=1.0"))
     configs = Collector(rclpy_node, String, "/gyro/config", LATCHED_QOS)
-    spin_until(rclpy_node, lambda: configs.messages, 20, "the simulator's /gyro/config")
+    wait_until(rclpy_node, lambda: configs.messages, 20, "the simulator's /gyro/config")
     config = yaml.safe_load(configs.messages[0].data)[SIM_NODE]["ros__parameters"]
     assert config["unknown_torques"] == listed
     assert sim.poll() is None

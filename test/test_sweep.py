@@ -38,6 +38,8 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 import pytest
 import yaml
+from shm_ledger import LEDGER
+from support import NotedPopen, wait_until
 
 from gyro_sim.app.sweep import DEFAULT_MAX_POINTS, _point_dict, default_batch
 from gyro_sim.campaign.evaluate import flatten, run_points
@@ -75,15 +77,6 @@ def params_file(path: Path, values: Dict[str, Any], monitor: Optional[Dict[str, 
 def rows(out: Path) -> List[Dict[str, Any]]:
     table, _meta = read_results(out)
     return table.to_pylist()
-
-
-def wait_for(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def same_rows(a: List[Dict[str, Any]], b: List[Dict[str, Any]]) -> bool:
@@ -237,16 +230,19 @@ def test_resume_after_sigkill_keeps_every_point_once(tmp_path):
     camp = compass_campaign(tmp_path / "c.yaml", "sim", alphas)
     n = load_campaign(camp).size
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
+    proc = NotedPopen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
                              "--workers", "1"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     try:
-        wait_for(lambda: journal_lines(out) >= 3 or proc.poll() is not None, TIMEOUT_S, "three journaled points")
+        wait_until(None, lambda: journal_lines(out) >= 3 or proc.poll() is not None, TIMEOUT_S,
+                   "three journaled points")
         assert proc.poll() is None, "the campaign ended before it could be killed: " + proc.stderr.read().decode()
+        LEDGER.note(proc.pid)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
     finally:
         try:
+            LEDGER.note(proc.pid)
             os.killpg(proc.pid, signal.SIGKILL)  # its cluster's worker processes (our own session)
         except ProcessLookupError:
             pass
@@ -285,7 +281,7 @@ def test_real_scheduler_survives_a_killed_worker(tmp_path):
 
     def start(args: Sequence[str], name: str) -> subprocess.Popen:
         log = open(tmp_path / f"{name}.log", "w")
-        p = subprocess.Popen([str(DASK), *args], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+        p = NotedPopen([str(DASK), *args], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
         log.close()
         started.append(p)
         return p
@@ -293,7 +289,7 @@ def test_real_scheduler_survives_a_killed_worker(tmp_path):
     try:
         start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                "--scheduler-file", str(sched_file)], "scheduler")
-        wait_for(lambda: sched_file.exists() and sched_file.stat().st_size > 0, 120, "the scheduler file")
+        wait_until(None, lambda: sched_file.exists() and sched_file.stat().st_size > 0, 120, "the scheduler file")
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         workers = [start(["worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny",
@@ -305,17 +301,17 @@ def test_real_scheduler_survives_a_killed_worker(tmp_path):
             with Client(address, timeout=30) as c:
                 return {info["name"]: addr for addr, info in c.scheduler_info()["workers"].items()}
 
-        wait_for(lambda: len(worker_names()) == 2, 120, "two workers")
+        wait_until(None, lambda: len(worker_names()) == 2, 120, "two workers")
         victim_address = worker_names()["w0"]
         alphas = [float(a) for a in range(-170, 171, 20)]
         camp = compass_campaign(tmp_path / "c.yaml", "both", alphas, periods=[0.0, 61200.0])
         n = load_campaign(camp).size
         out = tmp_path / "out"
-        proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
+        proc = NotedPopen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(out), "--quiet",
                                  "--json", "--scheduler", address], cwd=REPO, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         started.append(proc)
-        wait_for(lambda: journal_lines(out) >= 4 or proc.poll() is not None, TIMEOUT_S, "four journaled points")
+        wait_until(None, lambda: journal_lines(out) >= 4 or proc.poll() is not None, TIMEOUT_S, "four journaled points")
         assert proc.poll() is None, "the campaign ended before a worker could be killed"
         victim = workers[0]
         victim.send_signal(signal.SIGKILL)
@@ -525,11 +521,11 @@ def test_local_cluster_dashboard_listens_on_loopback_only(tmp_path):
     camp = compass_campaign(tmp_path / "c.yaml", "sim", [float(a) for a in range(-170, 171, 20)])
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(tmp_path / "out"),
+        proc = NotedPopen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(tmp_path / "out"),
                                  "--workers", "1"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=err,
                                 start_new_session=True)
     try:
-        wait_for(lambda: "dashboard" in err_path.read_text() or proc.poll() is not None, TIMEOUT_S,
+        wait_until(None, lambda: "dashboard" in err_path.read_text() or proc.poll() is not None, TIMEOUT_S,
                  "the dashboard line")
         assert proc.poll() is None, err_path.read_text()
         first = err_path.read_text().splitlines()[0]
@@ -543,6 +539,7 @@ def test_local_cluster_dashboard_listens_on_loopback_only(tmp_path):
             assert reply.read() == b"ok"
     finally:
         try:
+            LEDGER.note(proc.pid)
             os.killpg(proc.pid, signal.SIGKILL)  # gyro_sweep and its cluster's processes (our own session)
         except ProcessLookupError:
             pass
