@@ -7,13 +7,16 @@ differently; :func:`cycle_mu` and :func:`cycle_rho_deg` read either.
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Optional, Tuple, TypeVar
 
 from gyro_sim.theory import ExactCycle
 
+from .cycle_fit import FittedCycle
 from .predictions import Predictions
 
-__all__ = ["nearest_cycle", "cycle_mu", "cycle_rho_deg", "judged_cycles"]
+__all__ = ["nearest_cycle", "cycle_mu", "cycle_rho_deg", "judged_cycles", "fitted_cycles", "FittedTarget"]
 
 _C = TypeVar("_C")
 
@@ -48,3 +51,20 @@ def judged_cycles(p: Predictions) -> Tuple[Tuple[Any, ...], Optional[str]]:
     if not any(e.startswith("first order") for e in p.errors):
         return p.first_order, "first order"
     return (), None
+
+
+@dataclass(frozen=True)
+class FittedTarget:
+    """The fitted cycle as a cycle to judge against (read by :func:`cycle_mu`, :func:`cycle_rho_deg`)."""
+
+    mu: float
+    rho_deg: float
+    stable: bool = True
+
+
+def fitted_cycles(fit: Optional[FittedCycle]) -> Tuple[Tuple[Any, ...], Optional[str]]:
+    """Where some torques are unknown the nominal cycle means nothing: the fitted cycle is the
+    one cycle to judge against, once the fit has one; ``((), None)`` (no theory yet) before."""
+    if fit is None or fit.status != "ok" or fit.mean_rho_deg is None or fit.section_rho_deg is None:
+        return (), None
+    return (FittedTarget(math.cos(math.radians(fit.section_rho_deg)), float(fit.mean_rho_deg)),), "fitted"

@@ -31,7 +31,7 @@ from gyro_sim.params import SIM_PARAMS, resolve
 
 from . import esg_report
 from .background import make_fitter
-from .cycle_choice import judged_cycles
+from .cycle_choice import fitted_cycles, judged_cycles
 from .cycle_fit import FittedCycle
 from .data_only_cycle import DataOnlyPrediction, DataOnlyPredictor
 from .drift_identification import DriftIdentifier, Identification
@@ -115,9 +115,11 @@ class EsgEstimator:
         self.samples_per_revolution = int(self.values["samples_per_revolution"])
         self._apply_options()
         self.predictions = self._predictor(self.values, exact=True)
+        #: torques the instrument does not know (rig data): the nominal cycle is no prediction
+        self.unknown_torques = tuple(self.values.get("unknown_torques") or ())
         cycles, source = judged_cycles(self.predictions)
         #: the theory says there is no cycle at all (then NO_CYCLE needs no full revolution)
-        self._no_cycle = source is not None and not cycles
+        self._no_cycle = source is not None and not cycles and not self.unknown_torques
 
     def _apply_options(self) -> None:
         self._lock_cos = math.sin(math.radians(self.options["gimbal_lock_margin_deg"]))
@@ -272,9 +274,10 @@ class EsgEstimator:
             run.last_mean_deg = rev.mean_rho_deg
         self._refit()
         prev = run.history[-2] if len(run.history) >= 2 else None
-        cycles, source = judged_cycles(self.predictions)
+        unknown = bool(self.unknown_torques)
+        cycles, source = fitted_cycles(run.fitted) if unknown else judged_cycles(self.predictions)
         run.machine.step(rev, prev, cycles, source, run.fitted, run.data_only,
-                         run.polar is not None and run.polar.active, self.options)
+                         run.polar is not None and run.polar.active, self.options, fitted_only=unknown)
 
     def _refit(self) -> None:
         run = self._run

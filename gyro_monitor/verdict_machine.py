@@ -51,18 +51,21 @@ class Judgement:
     verdict: str
 
 
-def judge(rev: Revolution, nominal_deg: float, fit: Optional[FittedCycle], tolerance_deg: float) -> Judgement:
+def judge(rev: Revolution, nominal_deg: float, fit: Optional[FittedCycle], tolerance_deg: float,
+          fitted_only: bool = False) -> Judgement:
     """Is this revolution's mean within ``tolerance_deg`` of the cycle, at 95% confidence?
 
     The cycle is the full model's for the nominal torques (mean ``nominal_deg``), unless the
     fitted cycle's 95% interval excludes it: then the data say the nominal torques are off,
-    and the fitted cycle (with its interval) is the target.  The mean's own standard error is
+    and the fitted cycle (with its interval) is the target.  ``fitted_only`` (some torques are
+    unknown: there is no nominal cycle, ``nominal_deg`` is the fitted one's) always takes the
+    fitted cycle with its interval.  The mean's own standard error is
     the revolution's (noise and crossing jitter; the floor for clean data).
     """
     cycle, half, source = nominal_deg, 0.0, "nominal"
     if fit is not None and fit.status == "ok" and fit.ci95_deg is not None:
         lo, hi = fit.ci95_deg
-        if not lo - CYCLE_ACCURACY_DEG <= nominal_deg <= hi + CYCLE_ACCURACY_DEG:
+        if fitted_only or not lo - CYCLE_ACCURACY_DEG <= nominal_deg <= hi + CYCLE_ACCURACY_DEG:
             cycle, half, source = float(fit.mean_rho_deg), 0.5 * (hi - lo), "fitted"
     assert rev.mean_rho_deg is not None and rev.mean_rho_se_deg is not None
     se = rev.mean_rho_se_deg
@@ -105,9 +108,10 @@ class ConvergenceMachine:
 
     def step(self, rev: Revolution, prev: Optional[Revolution], cycles: Sequence[Any], source: Optional[str],
              fit: Optional[FittedCycle], data_only: Optional[DataOnlyPrediction], polar: bool,
-             options: Mapping[str, Any]) -> None:
+             options: Mapping[str, Any], fitted_only: bool = False) -> None:
         """A revolution closed (``prev``: the one before it); ``cycles`` and ``source`` are what
-        :func:`gyro_monitor.cycle_choice.judged_cycles` gives, ``polar``: the axis is in the polar regime."""
+        :func:`gyro_monitor.cycle_choice.judged_cycles` gives, ``polar``: the axis is in the polar regime;
+        ``fitted_only``: the cycles are the fitted one (see :func:`judge`)."""
         if self.locked or polar:
             return
         if not rev.returns_ok and self.state == "WAITING":
@@ -117,7 +121,7 @@ class ConvergenceMachine:
         hold = int(options["hold_revolutions"])
         tolerance = float(options["tolerance_deg"])
         if rev.complete and target is not None:
-            j = self.judged = judge(rev, cycle_rho_deg(target), fit, tolerance)
+            j = self.judged = judge(rev, cycle_rho_deg(target), fit, tolerance, fitted_only)
             if j.verdict == "inside":
                 self.hold += 1
                 self.undecided = 0

@@ -174,13 +174,20 @@ class CycleFitter:
                                f"{n} samples over {revs:.3g} revolutions; the fit needs at least "
                                f"{self.options['min_samples']:.0f} samples over "
                                f"{self.options['min_revolutions']:g} revolutions", **base)
+        warm = self._prev is not None
         try:
             fit = self._fit(tau, y1, y2)
         except (FitError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             self._prev = self._cycle = None
             return FittedCycle("failed", f"the fit failed: {exc}", **base)
         self._prev = fit
-        return self._result(fit, tau, y1, y2, base)
+        result = self._result(fit, tau, y1, y2, base)
+        if result.status == "failed" and warm:
+            # a warm start from a fit of fewer revolutions (the torques started at 0, far off) can
+            # settle in a local minimum that misfits these data: start cold once, as a first fit does
+            self._prev = self._cycle = None
+            return self.refit()
+        return result
 
     def _fit(self, tau: np.ndarray, y1: np.ndarray, y2: np.ndarray) -> Fit:
         prev = self._prev

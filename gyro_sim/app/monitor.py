@@ -5,6 +5,11 @@
   (no DDS, no ``rclpy.init``: only rclpy's CDR deserialiser), configures the
   estimator from the bag's ``/gyro/config`` and feeds it every ``/gyro/gimbal``
   sample in recorded order -- the numbers a live monitor would have reported.
+* A rig's data, configured by an instrument file (``--params FILE``) instead:
+  ``gyro_monitor --csv FILE --params FILE [--columns ...] [--units rad|deg]``
+  and ``gyro_monitor --bag DIR --params FILE [--topic NAME] [--joints A1,A2]``
+  (any rosbag2 bag, MCAP or sqlite3: :mod:`gyro_sim.rigdata`,
+  :mod:`gyro_sim.app.rig_analysis`).
 
 Bad input (no such bag, a damaged one, a bag without configuration, a bad
 ``--set``) gives one line on stderr and exit status 2.
@@ -121,7 +126,19 @@ def format_summary(summary: Dict[str, Any]) -> str:
     lines = [f"bag:        {summary['bag']}",
              f"verdict:    {summary['verdict']} ({levels.get(summary.get('level'), '?')})",
              f"            {summary.get('message', '')}",
-             f"samples:    {summary['samples_recorded']} recorded, {summary['samples_published']} published"]
+             f"samples:    {summary['samples_recorded']} recorded, {summary['samples_published']} published"
+             if summary.get("samples_published") is not None else
+             f"samples:    {summary['samples_recorded']} read, {summary['sampling']['samples_skipped']} without "
+             f"both angles; median interval {summary['sampling']['median_interval_s']:.4g} s, "
+             f"{summary['sampling']['gaps']} gap(s)"]
+    for name, row in summary.get("torques", {}).items():
+        if row["identifiable"] is None:
+            state = "no fit"
+        elif row["identifiable"]:
+            state = f"{format_value(row['value'])} +- {format_value(row['sd'])} (sd)"
+        else:
+            state = f"not identifiable here, held at {row['held_at']:g}"
+        lines.append(f"torque {name}: {row['source']} (start {row['start']:g}), {state}")
     width = max((len(k) for k in summary.get("values", {})), default=0)
     for key, value in summary.get("values", {}).items():
         lines.append(f"  {key:<{width}}  {format_value(value)}")
@@ -173,10 +190,60 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", action="store_true",
                         help="with --bag: print the result as JSON (keys: docs/outputs.md)")
     parser.add_argument("--salvage", action="store_true", help="with --bag: read the intact part of a damaged bag")
+    rig = parser.add_argument_group("a rig's own data (docs/rig-data.md)")
+    rig.add_argument("--csv", metavar="FILE", type=Path, help="analyse a rig logger's CSV (needs --params)")
+    rig.add_argument("--params", metavar="FILE", type=Path,
+                     help="with --csv or --bag: the instrument file (model, latitude_deg, base, earth_rate, the "
+                          "torques it knows); with --bag, reads any rosbag2 bag's JointState topic")
+    rig.add_argument("--columns", metavar="SPEC", help="with --csv: time=COL,alpha1=[-]COL,alpha2=[-]COL")
+    rig.add_argument("--units", choices=("rad", "deg"), default=None, help="with --csv: angle units (default rad)")
+    rig.add_argument("--topic", metavar="NAME", help="with --bag --params: the JointState topic (a full name)")
+    rig.add_argument("--joints", metavar="A1,A2", help="with --bag --params: the outer and inner joint names")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                         help="with --bag: a monitor parameter (tolerance_deg=0.1) or a simulator parameter "
                              "overriding the bag's configuration; repeatable")
     return parser
+
+
+def _check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse options given without what they go with (one line, exit 2)."""
+    offline = args.bag is not None or args.csv is not None
+    if args.bag is not None and args.csv is not None:
+        parser.error("--bag and --csv: give one of them")
+    for flag, given in (("--json", args.json), ("--salvage", args.salvage), ("--set", args.set)):
+        if given and not offline:
+            parser.error(f"{flag} needs --bag or --csv")
+    if args.csv is not None and args.params is None:
+        parser.error("--csv needs --params FILE (the instrument file)")
+    if args.params is not None and not offline:
+        parser.error("--params needs --bag or --csv")
+    for flag, given, needs in (("--columns", args.columns, args.csv), ("--units", args.units, args.csv),
+                               ("--topic", args.topic, args.bag if args.params else None),
+                               ("--joints", args.joints, args.bag if args.params else None)):
+        if given is not None and needs is None:
+            parser.error(f"{flag} needs {'--csv' if flag in ('--columns', '--units') else '--bag and --params'}")
+    if args.salvage and args.params is not None:
+        parser.error("--salvage reads this project's own bags only, not with --params")
+
+
+def analyse_rig(args: argparse.Namespace, options: Dict[str, Any]) -> Dict[str, Any]:
+    """A rig's CSV or any rosbag2 bag, configured by the instrument file (:mod:`.rig_analysis`)."""
+    from gyro_sim.rigdata import load_instrument, read_csv_log, read_foreign_bag
+
+    from .rig_analysis import analyse_series
+
+    instrument = load_instrument(args.params)
+    how = instrument.unwrapping()
+    if args.csv is not None:
+        series = read_csv_log(args.csv, args.columns, args.units or "rad", how)
+    else:
+        joints = None if args.joints is None else [j.strip() for j in args.joints.split(",")]
+        series = read_foreign_bag(args.bag, args.topic, joints, how)
+    out = analyse_series(series, instrument, options)
+    out["samples_recorded"] = len(series) + series.samples_skipped
+    out["samples_published"] = None
+    out["bag"] = str(args.bag if args.bag is not None else args.csv)
+    return out
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
@@ -184,16 +251,20 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     own, ros = ros_args_split(argv)
     parser = _parser()
     args = parser.parse_args(own)
-    if args.bag is None:
-        for flag, given in (("--json", args.json), ("--salvage", args.salvage), ("--set", args.set)):
-            if given:
-                parser.error(f"{flag} needs --bag")
+    _check_flags(parser, args)
+    if args.bag is None and args.csv is None:
         _run_node(ros)
         return
 
     def body() -> int:
         options, overrides = parse_settings(args.set)
-        summary = analyse_bag(args.bag, options, overrides, salvage=args.salvage)
+        if args.params is not None:
+            if overrides:
+                raise ParamsError("--set: with --params the instrument file gives the gyroscope's parameters; "
+                                  f"--set takes monitor parameters only (got {', '.join(overrides)})")
+            summary = analyse_rig(args, options)
+        else:
+            summary = analyse_bag(args.bag, options, overrides, salvage=args.salvage)
         if args.json:
             out = {k: v for k, v in summary.items() if k not in ("values", "level", "message")}
             print(json.dumps(json_safe(out), indent=2, allow_nan=False))
