@@ -15,6 +15,7 @@ EXECUTABLES = {
     "gyro_predict": "gyro_sim.app.predict:main",
     "gyro_plot": "gyro_sim.app.plot:main",
     "gyro_sweep": "gyro_sim.app.sweep:main",
+    "gyro_import": "gyro_sim.app.rig_import:main",
 }
 
 setup(

@@ -40,6 +40,8 @@ class EstimatorResults(Protocol):
     @property
     def last_reset(self) -> Optional[str]: ...
     @property
+    def unknown_torques(self) -> Tuple[str, ...]: ...
+    @property
     def predictions(self) -> Predictions: ...
     @property
     def machine(self) -> ConvergenceMachine: ...
@@ -181,8 +183,10 @@ def verdict(est: EstimatorResults) -> Verdict:
         v["prediction_errors"] = "; ".join(est.predictions.errors)
     level, message = _describe(est, state, ex, fo, gap)
     if j is not None and j.source == "fitted" and state in ("CONVERGED", "CONVERGING", "INCONCLUSIVE"):
-        message += (f"; judged against the fitted cycle {j.cycle_deg:.3f} deg: the data exclude the "
-                    "nominal torques' cycle")
+        unknown = est.unknown_torques
+        why = (f"torques unknown ({', '.join(unknown)})" if unknown
+               else "the data exclude the nominal torques' cycle")
+        message += f"; judged against the fitted cycle {j.cycle_deg:.3f} deg: {why}"
     return Verdict(state, level, message, state == "CONVERGED", v)
 
 

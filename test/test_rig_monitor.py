@@ -167,3 +167,69 @@ def test_the_cli_as_a_process_on_a_foreign_sqlite3_bag(rig):
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert abs(out["fitted_cycle"]["mean_rho_deg"] - _cycle_deg(values)) < 0.1
+
+
+# -- gyro_import --------------------------------------------------------------------------------
+
+def _import(args, capsys):
+    from gyro_sim.app.rig_import import main as import_main
+    with pytest.raises(SystemExit) as exit_:
+        import_main([str(a) for a in args])
+    return exit_.value.code, capsys.readouterr()
+
+
+@pytest.mark.parametrize("source, extra", [
+    ("log.csv", ["--columns", "time=time,alpha1=-outer_deg,alpha2=inner_deg", "--units", "deg"]),
+    ("sqlite3", ["--joints", "outer,inner"]),
+])
+def test_an_import_reads_back_with_rosbags_and_gives_the_sources_answer(rig, tmp_path, capsys, source, extra):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from gyro_monitor.session import parse_config
+    from gyro_sim.app.monitor import analyse_bag
+
+    d, values = rig
+    out = tmp_path / "imported"
+    code, io = _import([d / source, "--params", d / "instrument.yaml", "-o", out, *extra], capsys)
+    assert code == 0, io.err
+    assert "torques unknown: m11, m12, m21, m22, mc1, mc2" in io.out
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        assert topics == {"/gyro/config": "std_msgs/msg/String", "/gyro/gimbal": "sensor_msgs/msg/JointState",
+                          "/clock": "rosgraph_msgs/msg/Clock"}
+        msgs = [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]
+    config = parse_config([m for t, m in msgs if t == "/gyro/config"][0].data)
+    assert config["unknown_torques"] == list(TORQUES) and all(config[n] == 0.0 for n in TORQUES)
+    gimbal = [m for t, m in msgs if t == "/gyro/gimbal"]
+    clock = [m for t, m in msgs if t == "/clock"]
+    assert len(gimbal) == len(clock) > 100 and list(gimbal[0].name) == ["alpha1", "alpha2"]
+    inst = load_instrument(d / "instrument.yaml")
+    how = inst.unwrapping()
+    series = (read_foreign_bag(d / source, None, ("outer", "inner"), how) if source == "sqlite3" else
+              read_csv_log(d / source, "time=time,alpha1=-outer_deg,alpha2=inner_deg", "deg", how))
+    assert len(gimbal) == len(series)
+    direct, imported = analyse_series(series, inst), analyse_bag(out)
+    assert imported["verdict"] == direct["verdict"]
+    for key in ("mean_rho_deg", "ci95_deg", "torques", "torques_sd"):
+        assert imported["fitted_cycle"][key] == pytest.approx(direct["fitted_cycle"][key], rel=1e-10), key
+    assert imported["torques_unknown"] == list(TORQUES) and imported["torques"] == direct["torques"]
+
+
+def test_import_refusals(rig, tmp_path, capsys):
+    d, _ = rig
+    (tmp_path / "exists").mkdir()
+    cases = [
+        ([d / "log.csv", "--params", d / "instrument.yaml", "-o", tmp_path / "exists"], "exists already"),
+        ([d / "sqlite3", "--params", d / "instrument.yaml", "--columns", "time=t", "-o", tmp_path / "a"],
+         "--columns is for a CSV source"),
+        ([d / "log.csv", "--params", d / "instrument.yaml", "--joints", "a,b", "-o", tmp_path / "b"],
+         "--joints is for a bag source"),
+        ([d / "log.csv", "--params", d / "instrument.yaml", "-o", tmp_path / "c"], "no column 'alpha1'"),
+        ([d / "log.csv", "-o", tmp_path / "d"], "--params"),
+    ]
+    for args, words in cases:
+        code, io = _import(args, capsys)
+        assert code == 2 and len(io.err.strip().splitlines()) == 1 and words in io.err, (words, io.err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exists"]  # nothing half-written
+

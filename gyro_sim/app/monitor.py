@@ -114,6 +114,12 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
     session.close()
     out = session.summary()
     dt_ns = sample_period_s(session.values) * 1e9
+    if session.values.get("unknown_torques"):  # a rig's data, imported (gyro_import): what the rig knew
+        from gyro_sim.rigdata import instrument_from_values
+
+        from .rig_analysis import torque_keys
+
+        out.update(torque_keys(instrument_from_values(session.values, str(path)), out.get("fitted_cycle")))
     out["samples_recorded"] = recorded
     out["samples_published"] = 0 if last_ns is None else int(round(last_ns / dt_ns))
     out["bag"] = str(path)

@@ -31,7 +31,7 @@ from gyro_sim.model.esg import TORQUE_NAMES
 from gyro_sim.params import resolve
 from gyro_sim.rigdata import Instrument, RigSeries
 
-__all__ = ["GAP_INTERVALS", "analyse_series", "sampling_summary", "torque_table"]
+__all__ = ["GAP_INTERVALS", "analyse_series", "rig_values", "sampling_summary", "torque_keys", "torque_table"]
 
 #: an interval longer than this many median sample intervals is a gap (counted and reported, a warning)
 GAP_INTERVALS = 5.0
@@ -74,6 +74,12 @@ def torque_table(instrument: Instrument, fitted: Optional[Mapping[str, Any]]) ->
     return out
 
 
+def torque_keys(instrument: Instrument, fitted: Optional[Mapping[str, Any]]) -> Dict[str, Any]:
+    """``torques_nominal``, ``torques_unknown`` and ``torques`` (:func:`torque_table`) of a summary."""
+    return {"torques_nominal": dict(instrument.torques_nominal), "torques_unknown": list(instrument.torques_unknown),
+            "torques": torque_table(instrument, fitted)}
+
+
 def _held_note(table: Mapping[str, Mapping[str, Any]]) -> str:
     held = [n for n, r in table.items() if r["identifiable"] is False]
     if not held:
@@ -83,6 +89,17 @@ def _held_note(table: Mapping[str, Mapping[str, Any]]) -> str:
             + ", ".join(parts))
 
 
+def rig_values(series: RigSeries, instrument: Instrument) -> Dict[str, Any]:
+    """The estimator's parameter set for this series: the instrument's, with the nominal sample
+    period the data's median interval (its hole and reset thresholds scale with it; nothing else
+    assumes a period).  What ``gyro_import`` writes as ``/gyro/config``."""
+    median = sampling_summary(series)["median_interval_s"]
+    values = dict(instrument.values)
+    per_rev = 2.0 * math.pi / (values["earth_rate"] * median)
+    values["samples_per_revolution"] = int(min(max(round(per_rev), 4), 100000))
+    return resolve(values)
+
+
 def analyse_series(series: RigSeries, instrument: Instrument, options: Optional[Mapping[str, Any]] = None
                    ) -> Dict[str, Any]:
     """The monitor session's summary over a rig's series (keys: docs/outputs.md, "Rig data")."""
@@ -90,20 +107,16 @@ def analyse_series(series: RigSeries, instrument: Instrument, options: Optional[
         raise RigDataError(f"{series.source}: {len(series)} sample(s) with both angles; the monitor needs "
                            f"at least {_MIN_SAMPLES}")
     sampling = sampling_summary(series)
-    values = dict(instrument.values)
-    # the estimator's nominal period: the median interval (its hole and reset thresholds scale with it)
-    per_rev = 2.0 * math.pi / (values["earth_rate"] * sampling["median_interval_s"])
-    values["samples_per_revolution"] = int(min(max(round(per_rev), 4), 100000))
     session = MonitorSession(options or {}, strict=True)
-    session.configure(resolve(values), f"from {instrument.source}")
+    session.configure(rig_values(series, instrument), f"from {instrument.source}")
     rel = series.stamps_ns - series.stamps_ns[0]
     for t_ns, a1, a2 in zip(rel.tolist(), series.alpha1.tolist(), series.alpha2.tolist()):
         session.on_sample(t_ns, _JOINTS, (a1, a2))
     session.finish()
     session.close()
     out = session.summary()
-    table = torque_table(instrument, out.get("fitted_cycle"))
-    note = _held_note(table)
+    keys = torque_keys(instrument, out.get("fitted_cycle"))
+    note = _held_note(keys["torques"])
     warnings: List[str] = []
     if sampling["gaps"]:
         warnings.append(f"{sampling['gaps']} gap(s) longer than {GAP_INTERVALS:g} median sample intervals "
@@ -112,8 +125,6 @@ def analyse_series(series: RigSeries, instrument: Instrument, options: Optional[
     if note and out.get("fitted_cycle") is not None:
         out["fitted_cycle"]["message"] += note
     out.update(source=series.source, instrument=instrument.source,
-               first_stamp_ns=int(series.stamps_ns[0]),
-               torques_nominal=dict(instrument.torques_nominal), torques_unknown=list(instrument.torques_unknown),
-               torques=table, sampling=sampling, warnings=warnings)
+               first_stamp_ns=int(series.stamps_ns[0]), sampling=sampling, warnings=warnings, **keys)
     out["values"]["sampling_gaps"] = sampling["gaps"]
     return out
