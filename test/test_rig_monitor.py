@@ -233,3 +233,29 @@ def test_import_refusals(rig, tmp_path, capsys):
         assert code == 2 and len(io.err.strip().splitlines()) == 1 and words in io.err, (words, io.err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exists"]  # nothing half-written
 
+
+# -- the README's worked example -----------------------------------------------------------------
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_example_log_is_what_its_script_writes_and_gives_the_readmes_numbers(tmp_path, monkeypatch):
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        import make_rig_example
+    finally:
+        sys.path.remove(str(REPO / "scripts"))
+    monkeypatch.setattr(make_rig_example, "OUT", tmp_path / "rig7_log.csv")
+    make_rig_example.main()
+    log = REPO / "examples" / "rig7_log.csv"
+    assert (tmp_path / "rig7_log.csv").read_text() == log.read_text()
+    inst = load_instrument(REPO / "examples" / "rig7_instrument.yaml")
+    assert inst.torques_nominal == {"m21": 0.1} and inst.torques_unknown == ("m11", "m12", "m22", "mc1", "mc2")
+    out = analyse_series(read_csv_log(log, "time=time,alpha1=-outer_deg,alpha2=inner_deg", "deg",
+                                      inst.unwrapping()), inst)
+    fit = out["fitted_cycle"]
+    assert round(fit["mean_rho_deg"], 3) == 38.171 and [round(x, 3) for x in fit["ci95_deg"]] == [38.156, 38.186]
+    assert round(_cycle_deg(resolve(make_rig_example.TRUTH)), 3) == 38.174
+    assert out["values"]["judged_against"] == "fitted" and out["sampling"]["gaps"] == 1
+    readme = (REPO / "README.md").read_text()
+    assert "38.171° (95%: 38.156–38.186°)" in readme and "exact 38.174°" in readme
