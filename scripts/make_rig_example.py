@@ -13,9 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gyro_sim.model.sensor import SensedStepper
-from gyro_sim.model.stepper import make_stepper
-from gyro_sim.params import resolve
+from gyro_sim.rigdata.simulated import simulate_log
 
 #: the truth the log is written from (the instrument file, examples/rig7_instrument.yaml, knows only m21)
 TRUTH = {"model": "esg", "latitude_deg": 55.8, "base": "polar", "m11": 0.005, "m12": 0.005, "m21": 0.1,
@@ -27,25 +25,15 @@ OUT = Path(__file__).resolve().parents[1] / "examples" / "rig7_log.csv"
 
 
 def main() -> None:
-    values = resolve(TRUTH)
-    sensed = SensedStepper(make_stepper(values), values)
-    rng = np.random.default_rng(7)
+    t_s, a1, a2 = simulate_log(TRUTH, HOURS, DT_S, jitter=0.1, drop=0.02, gap_start_h=52.0, gap_h=4.0, seed=7)
+    temp_rng = np.random.default_rng(8)  # the logger's other column, ignored by the readers
     lines = ["# rig 7, bench B: gimbal encoders, degrees, wrapped to +-180",
              "# the outer ring's encoder counts the other way (read it as alpha1=-outer_deg)",
              "# written by scripts/make_rig_example.py from the simulator's model and sensor",
              "time,temp_c,outer_deg,inner_deg"]
-    t = 0.0
-    while t < HOURS * 3600.0:
-        step = DT_S * rng.uniform(0.9, 1.1)
-        if 52 * 3600.0 < t <= 52 * 3600.0 + step:
-            step = 4 * 3600.0  # the logger was off
-        sensed.advance(step)
-        t += step
-        m = sensed.measurement()
-        if m is None or rng.random() < 0.02:
-            continue
-        outer = -math.degrees(math.remainder(m[0], 2 * math.pi))
-        lines.append(f"{START_S + t:.3f},{21.0 + rng.normal(0, 0.2):.1f},{outer:.5f},{math.degrees(m[1]):.5f}")
+    for t, x, y in zip(t_s, a1, a2):
+        outer = -math.degrees(math.remainder(x, 2 * math.pi))
+        lines.append(f"{START_S + t:.3f},{21.0 + temp_rng.normal(0, 0.2):.1f},{outer:.5f},{math.degrees(y):.5f}")
     OUT.write_text("\n".join(lines) + "\n")
     print(f"{OUT}: {len(lines) - 4} rows")
 

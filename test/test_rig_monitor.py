@@ -19,10 +19,10 @@ from test_rigdata import _write_bag
 
 from gyro_sim.app.monitor import main
 from gyro_sim.app.rig_analysis import analyse_series, torque_table
-from gyro_sim.model.sensor import SensedStepper
-from gyro_sim.model.stepper import esg_params, make_stepper
+from gyro_sim.model.stepper import esg_params
 from gyro_sim.params import resolve
 from gyro_sim.rigdata import instrument_from_values, load_instrument, read_csv_log, read_foreign_bag
+from gyro_sim.rigdata.simulated import simulate_log
 from gyro_sim.theory import exact
 
 TORQUES = {"m11": 0.005, "m12": 0.005, "m21": 0.1, "m22": 0.1, "mc1": 0.002, "mc2": -0.002}
@@ -35,20 +35,8 @@ def _simulated_run(hours: float = 50.0, dt_s: float = 240.0, seed: int = 4):
     """(values, t_s, alpha1, alpha2): the simulator's measured angles at irregular stamps."""
     values = resolve({**SITE, **TORQUES, "rho0_deg": 55.0, "noise_sigma_rad": [2e-4, 2e-4],
                       "bias_rad": [1e-3, -5e-4], "quantization_rad": 1e-4, "noise_seed": seed})
-    sensed = SensedStepper(make_stepper(values), values)
-    rng = np.random.default_rng(seed)
-    t, out = 0.0, []
-    while t < hours * 3600.0:
-        step = dt_s * rng.uniform(0.8, 1.2)
-        if 20 * 3600.0 < t <= 20 * 3600.0 + step:
-            step = 3 * 3600.0  # a 3 h gap
-        sensed.advance(step)
-        t += step
-        m = sensed.measurement()
-        if m is not None and rng.random() > 0.03:  # 3% dropped
-            out.append((t, m[0], m[1]))
-    t_s, a1, a2 = (np.array(c) for c in zip(*out))
-    return values, t_s, a1, a2
+    return (values, *simulate_log(values, hours, dt_s, jitter=0.2, drop=0.03, gap_start_h=20.0, gap_h=3.0,
+                                  seed=seed))
 
 
 @pytest.fixture(scope="module")

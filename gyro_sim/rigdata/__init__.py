@@ -10,6 +10,7 @@ from .csv_log import Columns, parse_columns, read_csv_log
 from .foreign_bag import read_foreign_bag
 from .instrument import Instrument, instrument_from_values, load_instrument
 from .series import RigSeries
+from .simulated import simulate_log
 from .unwrap import Predictor, Unwrapping, free_rotation_change, onto_branch
 
 __all__ = [
@@ -25,4 +26,5 @@ __all__ = [
     "parse_columns",
     "read_csv_log",
     "read_foreign_bag",
+    "simulate_log",
 ]
