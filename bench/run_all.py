@@ -33,6 +33,7 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_fit.py": (["--revolutions", "100"], ["--revolutions", "25"], "table"),
     "bench_recording.py": (["100000"], ["30000"], "table"),
     "bench_csv.py": (["100000"], ["30000"], "table"),
+    "bench_rig.py": (["--seeds", "20"], ["--seeds", "3"], "table"),
     "bench_residual_noise.py": (["--seeds", "200"], ["--seeds", "20"], "table"),
     "bench_live.py": (["--json"], ["--json", "--quick"], "json"),
     "bench_scale.py": (["--json"], ["--json", "--revolutions", "100", "1000", "3000"], "json"),

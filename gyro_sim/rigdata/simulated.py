@@ -32,10 +32,11 @@ def simulate_log(values: Mapping[str, Any], hours: float, dt_s: float, *, jitter
     sensed = SensedStepper(make_stepper(full), full)
     rng = np.random.default_rng(seed)
     t, rows = 0.0, []
+    stopped = gap_start_h is None
     while t < hours * 3600.0:
         step = dt_s * rng.uniform(1.0 - jitter, 1.0 + jitter)
-        if gap_start_h is not None and gap_start_h * 3600.0 < t <= gap_start_h * 3600.0 + step:
-            step = gap_h * 3600.0
+        if not stopped and t > gap_start_h * 3600.0:  # the first sample after the stop's start
+            step, stopped = gap_h * 3600.0, True
         sensed.advance(step)
         t += step
         m = sensed.measurement()
