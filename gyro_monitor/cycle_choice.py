@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Optional, Tuple, TypeVar
+from typing import Any, Callable, Iterable, Optional, Protocol, Tuple, TypeVar
 
 from gyro_sim.theory import ExactCycle
 
-from .cycle_fit import FittedCycle
 from .predictions import Predictions
 
 __all__ = ["nearest_cycle", "cycle_mu", "cycle_rho_deg", "judged_cycles", "fitted_cycles", "FittedTarget"]
@@ -62,7 +61,16 @@ class FittedTarget:
     stable: bool = True
 
 
-def fitted_cycles(fit: Optional[FittedCycle]) -> Tuple[Tuple[Any, ...], Optional[str]]:
+class FitResult(Protocol):
+    """What :func:`fitted_cycles` reads of a :class:`~gyro_monitor.cycle_fit.FittedCycle` (the fit
+    chooses its own cycle with :func:`nearest_cycle`, so this module does not import it)."""
+
+    status: str
+    mean_rho_deg: Optional[float]
+    section_rho_deg: Optional[float]
+
+
+def fitted_cycles(fit: Optional[FitResult]) -> Tuple[Tuple[Any, ...], Optional[str]]:
     """Where some torques are unknown the nominal cycle means nothing: the fitted cycle is the
     one cycle to judge against, once the fit has one; ``((), None)`` (no theory yet) before."""
     if fit is None or fit.status != "ok" or fit.mean_rho_deg is None or fit.section_rho_deg is None:
