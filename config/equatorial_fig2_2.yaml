@@ -1,5 +1,5 @@
 # Seed 000, Fig. 2 curve 2: equatorial base, m21 = -m22 = mc1 = 0.1: no cycle.
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: esg
     latitude_deg: 55.8

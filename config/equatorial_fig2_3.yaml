@@ -1,6 +1,6 @@
 # Seed 000, Fig. 2 curve 3: equatorial base, m21 = m22 = -mc1 = 0.1:
 # unstable cycle at mu = -0.801, stable at mu = -0.180 (rho = 100.4 deg).
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: esg
     latitude_deg: 55.8

@@ -1,6 +1,6 @@
 # Seed 000, Fig. 2 curve 4: equatorial base, m21 = -m22 = -mc1 = 0.1:
 # unstable cycle at mu = 0.180, stable at mu = 0.801 (first order 36.79 deg; full model 36.39 deg).
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: esg
     latitude_deg: 55.8

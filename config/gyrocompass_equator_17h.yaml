@@ -5,7 +5,7 @@
 # the separatrices alpha = +-arccos(-k / Gamma w) = +-120 deg.  The start (150, 20) deg
 # lies in the south basin (|alpha| > 120 deg): the compass settles SOUTH (monitor: WARN).
 # 96 samples per sidereal day (15 min, ~78 per period); converges after ~5.5 days.
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: gyrocompass
     latitude_deg: 0.0

@@ -5,7 +5,7 @@
 # the basin comes from integrating the model.  The start (-100, 0) deg - which at the
 # equator would lie in the NORTH basin (|alpha| < arccos(-0.3) = 107.5 deg) - settles
 # SOUTH at 15 deg (monitor: WARN).  96 samples per sidereal day; converges after ~6.4 days.
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: gyrocompass
     latitude_deg: 15.0

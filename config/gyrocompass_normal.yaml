@@ -4,7 +4,7 @@
 # of 0.5.  Started 10 deg from south at (170, 0) deg, the compass swings away from south
 # and settles NORTH at (-2.786, 0.092) deg (the damping deviation and elevation of (4)).
 # 1000 samples per sidereal day (86 s, ~59 per period); converges after ~3.2 days.
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: gyrocompass
     latitude_deg: 55.8

@@ -1,7 +1,7 @@
 # A test rig's view of moscow_stable (seed 000, Fig. 1: polar base at Moscow, m21 = m22 = 0.1):
 # encoders with white noise 2e-5 rad and a quantisation step of 1e-5 rad, a small constant bias
 # per angle, and angles only (no velocities).  The truth goes out on /gyro/gimbal_truth.
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: esg
     latitude_deg: 55.8

@@ -1,7 +1,7 @@
 # Seed 000, section 8: polar base, the axis spirals into a focus near the pole.
 # lambda = m21 sin(phi) + m22 (1 - 3 sin^2 phi) = 0.0203 > 0: a stable focus; all six torques move its centre
 # (m11 != m22, so the erratum in alpha2c shows: the seed's printed form is 0.64 deg off here).
-gyro_sim:
+/**/gyro_sim:
   ros__parameters:
     model: esg
     latitude_deg: 55.8

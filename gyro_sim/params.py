@@ -246,6 +246,9 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "(same seed and parameters: the same samples, bit for bit)", 0, 1_000_000_000, read_only=True),
     ParamSpec("publish_velocity", True, "publish JointState.velocity on /gyro/gimbal (the true rates, rad/s; "
               "the sensor model adds no rate noise); false: velocity is empty, as from a rig's encoders"),
+    ParamSpec("publish_clock", True, "publish /clock (the samples' sim time); false: leave /clock to another "
+              "simulator on the graph (several instruments, one /clock), the samples keep their own stamps",
+              read_only=True),
     # -- gyrocompass, seed 002 ----------------------------------------------
     ParamSpec("gamma", 1.0, "gyrocompass: kinetic moment of the rotor, N m s", 1e-12, 1e12,
               read_only=True, models=("gyrocompass",)),
@@ -304,7 +307,8 @@ def resolve(overrides: Mapping[str, Any], specs: Sequence[ParamSpec] = SIM_PARAM
 def node_section(doc: Any, node: str, source: str) -> Dict[str, Any]:
     """The ``ros__parameters`` of ``node`` in a ROS params document.
 
-    Accepts ``node``, ``/node`` and the wildcards ``/**`` and ``**`` as
+    Accepts ``node``, ``/node``, ``/**/node`` (the node in any namespace, as
+    the package's scenarios name it) and the wildcards ``/**`` and ``**`` as
     rcl does; a node's own section overrides a wildcard one.
     """
     if doc is None:
@@ -312,7 +316,7 @@ def node_section(doc: Any, node: str, source: str) -> Dict[str, Any]:
     if not isinstance(doc, dict):
         raise ParamsError(f"{source}: expected a mapping of node names to ros__parameters, got {type(doc).__name__}")
     merged: Dict[str, Any] = {}
-    for key in ("/**", "**", node, "/" + node):
+    for key in ("/**", "**", "/**/" + node, node, "/" + node):
         if key not in doc:
             continue
         section = doc[key]

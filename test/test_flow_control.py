@@ -503,7 +503,7 @@ def test_a_found_acknowledger_is_waited_for_until_ready_and_matched_and_then_fro
 def test_wait_for_ackers_opens_the_gate_as_soon_as_that_many_are_ready(graph, log, clock):
     ledger, gate = make_gate(graph, log, clock, discovery_wait_s=30.0, wait_for_ackers=2)
     assert not gate.check(TOPICS)
-    assert log.lines == ["info: waiting for 2 acknowledging subscriber(s) on /gyro/ack before the first sample"]
+    assert log.lines == ["info: waiting for 2 acknowledging subscriber(s) on gyro/ack before the first sample"]
     graph.pubs[ACK_TOPIC] = [MONITOR, RECORDER]
     graph.subs = {GIMBAL: [MONITOR, RECORDER]}
     graph.match = {GIMBAL: 2}
@@ -626,3 +626,84 @@ def test_forget_clears_what_was_known_of_every_acknowledger(graph, log, clock):
     ledger.forget()  # a replay starting over
     assert ledger.slowest_ns(stamp(40)) == 0  # still on the graph, founding, with nothing acked now
     assert ledger.short(40) == {}  # judged are those it has heard from
+
+
+# -- per instrument (gyro_sim.flow_control.instrument) -------------------------------------------
+def test_acknowledgements_cover_the_instruments_own_sample_topics_and_not_clock():
+    from gyro_sim.flow_control.instrument import acknowledged_topics, counts_for_flow_control
+    from gyro_sim.topics import PER_SAMPLE, full_name
+
+    assert "/clock" in PER_SAMPLE and not counts_for_flow_control("/clock")
+    assert acknowledged_topics(PER_SAMPLE, lambda t: full_name(t, "/esg1")) == {
+        "/esg1/gyro/gimbal", "/esg1/gyro/gimbal_truth", "/esg1/gyro/spin_axis"}
+    assert acknowledged_topics(PER_SAMPLE, full_name) == {"/gyro/gimbal", "/gyro/gimbal_truth", "/gyro/spin_axis"}
+
+
+def test_a_simulator_waits_for_its_own_instruments_acknowledgers_only():
+    """Two instruments on one graph: each ledger reads its own namespace's gyro/ack, so the
+    second instrument's monitor, however far behind, holds back only its own simulator."""
+    from gyro_sim.topics import full_name
+
+    graph, clock = FakeGraph(), FakeClock()
+    graph.pubs[full_name(ACK_TOPIC, "/esg1")] = ["/esg1/gyro_monitor"]
+    graph.pubs[full_name(ACK_TOPIC, "/esg2")] = ["/esg2/gyro_monitor"]
+    ledgers = {ns: AckLedger(graph, ListLog(), clock.ns, dt_ns=DT_NS, ack_topic=full_name(ACK_TOPIC, ns))
+               for ns in ("/esg1", "/esg2")}
+    assert ledgers["/esg1"].ackers() == {"/esg1/gyro_monitor"}
+    assert ledgers["/esg2"].ackers() == {"/esg2/gyro_monitor"}
+    # acks reach only the simulator of their own namespace's topic (as a DDS subscription on it would)
+    ledgers["/esg1"].on_ack(ack_frame_id("/esg1/gyro_monitor", 10), stamp(10))
+    ledgers["/esg2"].on_ack(ack_frame_id("/esg2/gyro_monitor", 1), stamp(1))
+    assert ledgers["/esg1"].slowest_ns(stamp(10)) == stamp(10)
+    assert ledgers["/esg2"].slowest_ns(stamp(10)) == stamp(1)
+
+
+# -- whom the first sample waits for; the acknowledger's outputs matched before "ready" -----------
+def test_a_waiting_simulator_names_an_acknowledger_not_ready_every_few_seconds(graph, log, clock):
+    from gyro_sim.flow_control.gate import WAIT_REPORT_S
+
+    ledger, gate = make_gate(graph, log, clock, wait_for_ackers=1)
+    graph.pubs[ACK_TOPIC] = [MONITOR]
+    for _ in range(3):
+        clock.advance(WAIT_REPORT_S / 2)
+        assert not gate.check(TOPICS)
+    said = log.having("still no first sample")
+    assert said == [f"info: still no first sample after 5 s, waiting for {MONITOR}: not ready yet (its "
+                    "subscriptions have not matched a publisher)"]
+    clock.advance(WAIT_REPORT_S)
+    assert not gate.check(TOPICS) and len(log.having("still no first sample")) == 2
+
+
+def test_an_old_format_acknowledger_is_named_as_such(graph, log, clock):
+    from gyro_sim.flow_control.gate import WAIT_REPORT_S
+
+    ledger, gate = make_gate(graph, log, clock, wait_for_ackers=1)
+    graph.pubs[ACK_TOPIC] = ["/probe"]
+    ledger.on_ack("/probe", stamp(3))  # a bare name: no count, never "ready"
+    clock.advance(WAIT_REPORT_S)
+    gate.check(TOPICS)
+    clock.advance(WAIT_REPORT_S)
+    assert not gate.check(TOPICS)
+    (said,) = log.having("old format")[:1]
+    assert "/probe: acknowledges in the old format ('/probe' with no count), so it never says ready" in said
+
+
+def test_an_acknowledgers_outputs_wait_for_discovery_and_every_listed_reader(graph, clock):
+    from gyro_sim.flow_control.gate import OutputsMatched
+
+    cone = "/gyro/cone_angle"
+    outputs = OutputsMatched(graph, [cone], clock.s, t0_s=clock.s(), settle_s=3.5, timeout_s=10.0)
+    assert not outputs.ready()  # nobody listed yet, but discovery has not had its time
+    clock.advance(3.5)
+    graph.subs[cone] = [RECORDER]
+    assert not outputs.ready()  # the recorder's reader is listed and not matched
+    graph.match[cone] = 1
+    assert outputs.ready()
+    graph.subs[cone] = [RECORDER, "/late"]
+    assert outputs.ready()  # once ready it stays so: a later reader is a late joiner
+    never = OutputsMatched(graph, ["/x"], clock.s, t0_s=clock.s(), settle_s=3.5, timeout_s=10.0)
+    graph.subs["/x"] = ["/incompatible"]
+    clock.advance(9.9)
+    assert not never.ready()
+    clock.advance(0.1)
+    assert never.ready()  # a reader that never matches does not hold the run

@@ -83,9 +83,9 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
     """Every topic in the README's table exists with that type, publisher and QoS on a running system."""
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-    from gyro_sim.topics import TOPICS
+    from gyro_sim.topics import TOPICS, full_name
 
-    table = [(t.name, t.type, ", ".join(t.publishers), t.qos_text) for t in TOPICS]
+    table = [(full_name(t.name), t.type, ", ".join(t.publishers), t.qos_text) for t in TOPICS]
 
     procs.python("gyro_sim.app.monitor", name="monitor")
     procs.python("gyro_sim.ros.record_node", "-o", str(tmp_path / "bag"), name="record")

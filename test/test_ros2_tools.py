@@ -44,7 +44,7 @@ pytestmark = pytest.mark.ros
 
 TOOLS_ENV = "GYRO_ROS2_TOOLS"
 #: the per-sample topics of a run with the default (sensor-free) parameters
-SAMPLED = tuple(t for t in topics.PER_SAMPLE if not topics.BY_NAME[t].optional)
+SAMPLED = tuple(topics.full_name(t) for t in topics.PER_SAMPLE if not topics.BY_NAME[t].optional)
 #: how long a tool may take to answer here (2 shared cores; a participant takes 1..3 s to discover)
 TOOL_TIMEOUT_S = 90
 
@@ -200,7 +200,8 @@ def test_ros2_run_with_a_params_file_and_topic_echo_once_of_every_topic(tools, l
     # With the type given, echo waits for the topic instead of giving up when discovery is slow;
     # it then cannot adapt its QoS to a publisher it has not seen: latched topics need saying so.
     latched = ["--qos-durability", "transient_local", "--qos-reliability", "reliable"]
-    echoes = {t.name: tools.start(f"echo{i}", "topic", "echo", "--once", "--no-daemon", "--full-length",
+    echoes = {topics.full_name(t.name): tools.start(f"echo{i}", "topic", "echo", "--once", "--no-daemon",
+                                                    "--full-length",
                                   *(latched if t.qos == topics.LATCHED else []), t.name, t.type)
               for i, t in enumerate(published)}
     for name, proc in echoes.items():

@@ -19,11 +19,11 @@ from support import Collector, keep_all_qos, spin_until
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import load_params_file, resolve
 from gyro_sim.resources import scenario_file
-from gyro_sim.topics import BY_NAME, PER_SAMPLE
+from gyro_sim.topics import BY_NAME, PER_SAMPLE, full_name
 
 REVS = 3
 #: the per-sample topics of a run with the default (sensor-free) parameters
-SAMPLED = tuple(t for t in PER_SAMPLE if not BY_NAME[t].optional)
+SAMPLED = tuple(full_name(t) for t in PER_SAMPLE if not BY_NAME[t].optional)
 
 
 def _fqn(info) -> str:

@@ -23,7 +23,7 @@ def test_every_per_sample_topic_is_data_qos_and_presubscribed():
     for t in topics.TOPICS:
         if t.per_sample:
             assert profile(t) == DATA_QOS and t.name in topics.PRESUBSCRIBED, t.name
-    assert set(topics.PER_SAMPLE) >= {"/clock", "/gyro/gimbal", "/gyro/spin_axis"}
+    assert set(topics.PER_SAMPLE) >= {"/clock", "gyro/gimbal", "gyro/spin_axis"}
     assert len({t.name for t in topics.TOPICS}) == len(topics.TOPICS)
 
 

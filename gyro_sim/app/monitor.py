@@ -28,7 +28,7 @@ from gyro_sim.errors import BagError, GyroSimError, ParamsError
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import SIM_PARAMS, load_yaml
 from gyro_sim.stamps import stamp_ns
-from gyro_sim.topics import CONFIG, GIMBAL
+from gyro_sim.topics import CONFIG, GIMBAL, full_name
 
 __all__ = ["main", "analyse_bag", "format_summary", "parse_settings"]
 
@@ -64,7 +64,7 @@ def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]
 
 
 def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides: Optional[Dict[str, Any]] = None,
-                salvage: bool = False,
+                salvage: bool = False, namespace: Optional[str] = None,
                 observe: Optional[Callable[[int, Tuple[float, ...], Any], None]] = None) -> Dict[str, Any]:
     """The monitor session's summary over a bag, plus ``samples_published``, ``samples_recorded``, ``bag``.
 
@@ -79,23 +79,29 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
     sample (sample ``i`` is stamped ``i * dt``): the number it had published
     by then, so ``samples_published - samples_recorded`` is what the
     recording lost.
+
+    The instrument read is the bag's only one, whatever its namespace, or the one in
+    ``namespace`` (:func:`gyro_sim.recording.instrument.instrument_namespace`).
     """
     from rclpy.serialization import deserialize_message  # CDR only: no rclpy.init, no DDS
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
+    from gyro_sim.recording.instrument import instrument_namespace
     from gyro_sim.recording.reader import open_bag
 
     session = MonitorSession(options or {}, overrides or {}, observe=observe, strict=True)
     recorded = 0
     last_ns: Optional[int] = None
     with open_bag(path, salvage=salvage) as bag:
-        if GIMBAL.name not in bag.topics:
-            raise BagError(f"{path}: no {GIMBAL.name} messages in this bag")
-        if CONFIG.name not in bag.topics:
-            raise BagError(f"{path}: no {CONFIG.name} in this bag: the simulator's parameters are unknown")
-        for m in bag.messages([GIMBAL.name, CONFIG.name]):
-            if m.topic == CONFIG.name:
+        ns = instrument_namespace(bag.topics, namespace, str(path))
+        gimbal, config = full_name(GIMBAL.name, ns), full_name(CONFIG.name, ns)
+        if gimbal not in bag.topics:
+            raise BagError(f"{path}: no {gimbal} messages in this bag")
+        if config not in bag.topics:
+            raise BagError(f"{path}: no {config} in this bag: the simulator's parameters are unknown")
+        for m in bag.messages([gimbal, config]):
+            if m.topic == config:
                 session.on_config(deserialize_message(m.data, String).data)
                 continue
             msg = deserialize_message(m.data, JointState)
@@ -104,7 +110,7 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
             last_ns = t_ns if last_ns is None else max(last_ns, t_ns)
             session.on_sample(t_ns, msg.name, msg.position)
     if session.values is None:
-        raise BagError(f"{path}: {CONFIG.name} has no readable configuration")
+        raise BagError(f"{path}: {config} has no readable configuration")
     session.finish()
     session.close()
     out = session.summary()
@@ -112,6 +118,8 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
     out["samples_recorded"] = recorded
     out["samples_published"] = 0 if last_ns is None else int(round(last_ns / dt_ns))
     out["bag"] = str(path)
+    if ns != "/":
+        out["namespace"] = ns
     return out
 
 
@@ -172,6 +180,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--bag", metavar="DIR", type=Path, help="analyse a recorded bag offline (no DDS)")
     parser.add_argument("--json", action="store_true",
                         help="with --bag: print the result as JSON (keys: docs/outputs.md)")
+    parser.add_argument("--namespace", metavar="NS",
+                        help="with --bag: the instrument in namespace NS (needed when the bag holds several)")
     parser.add_argument("--salvage", action="store_true", help="with --bag: read the intact part of a damaged bag")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                         help="with --bag: a monitor parameter (tolerance_deg=0.1) or a simulator parameter "
@@ -185,7 +195,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser = _parser()
     args = parser.parse_args(own)
     if args.bag is None:
-        for flag, given in (("--json", args.json), ("--salvage", args.salvage), ("--set", args.set)):
+        for flag, given in (("--json", args.json), ("--salvage", args.salvage), ("--set", args.set),
+                            ("--namespace", args.namespace is not None)):
             if given:
                 parser.error(f"{flag} needs --bag")
         _run_node(ros)
@@ -193,7 +204,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
 
     def body() -> int:
         options, overrides = parse_settings(args.set)
-        summary = analyse_bag(args.bag, options, overrides, salvage=args.salvage)
+        summary = analyse_bag(args.bag, options, overrides, salvage=args.salvage, namespace=args.namespace)
         if args.json:
             out = {k: v for k, v in summary.items() if k not in ("values", "level", "message")}
             print(json.dumps(json_safe(out), indent=2, allow_nan=False))

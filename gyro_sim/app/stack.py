@@ -53,6 +53,8 @@ def _parser() -> ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="override one simulator or monitor parameter, e.g. --set m21=0.05 (repeatable)")
+    p.add_argument("--namespace", metavar="NS", default=None,
+                   help="run the instrument in namespace NS (its topics under /NS/gyro/, its nodes /NS/gyro_sim, ...)")
     p.add_argument("--foxglove", metavar="[HOST:]PORT", default=None,
                    help="serve the run live to Foxglove over its WebSocket protocol (host 127.0.0.1 unless given; "
                         "port 0: any free one); use a --set real_time_factor=... to watch it")
@@ -130,6 +132,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
     try:
         sim = GyroSimNode(bus, parameter_overrides=[Parameter(k, value=v) for k, v in sim_values.items()])
         nodes.append(sim)
+        gimbal_topic = sim.resolve_topic_name(GIMBAL.name)
         # The monitor's stamps come from the samples and its timers are wall-clock:
         # it needs no /clock of its own.
         monitor = GyroMonitorNode(bus, parameter_overrides=[Parameter("use_sim_time", value=False)] + [
@@ -229,7 +232,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         finally:
             teardown(nodes)
     if writer is not None:
-        result["samples_recorded"] = int(writer.counts.get(GIMBAL.name, 0))
+        result["samples_recorded"] = int(writer.counts.get(gimbal_topic, 0))
         result["bag"] = str(bag)
         result["messages_recorded"] = dict(writer.counts)
     return result
@@ -344,6 +347,10 @@ def _main_body(args, ros: Sequence[str]) -> int:
         from gyro_sim.ros.live_view import parse_address
 
         foxglove = parse_address(args.foxglove)
+    if args.namespace is not None:
+        from gyro_sim.recording.instrument import normalise_namespace
+
+        ros = [*ros, "--ros-args", "-r", f"__ns:={normalise_namespace(args.namespace)}"]
     result = run_stack(values, monitor_options, bag, max_revs, progress, ros, foxglove, sys.stderr)
     if bag is not None and not args.no_plot:
         from gyro_sim.app.plot import plot_bag

@@ -9,7 +9,11 @@ more than ``ack_window`` samples ahead of the slowest of them.  Because the
 window is smaller than the topics' queue depth (:data:`gyro_sim.topics.DATA_DEPTH`), no
 sample can be overwritten in any acknowledging subscriber's queue.
 
-Protocol, topic ``/gyro/ack`` (std_msgs/Header, reliable, volatile;
+Per instrument (:mod:`.instrument`): an acknowledger acknowledges on its own
+namespace's ``gyro/ack``, to that instrument's simulator only, over that
+instrument's own per-sample topics (``/clock`` counts for nothing).
+
+Protocol, topic ``gyro/ack`` (std_msgs/Header, reliable, volatile;
 :mod:`.protocol`): ``frame_id`` is ``NAME|COUNT``: the acknowledging node's
 fully qualified name and how many samples of this run it has processed;
 ``stamp`` is the sim time of the last sample it has completely handled.

@@ -147,6 +147,22 @@ class AckLedger:
                 return False
         return ackers <= readers  # each reads at least one of them (a recorder may record only some)
 
+    def not_ready(self) -> Dict[str, str]:
+        """Before the first sample: each acknowledger on the graph that has not said "ready", and why
+        it is waited for (``not ready yet``, or that it acknowledges in the old format, a bare name
+        with no count, and so never says it)."""
+        out: Dict[str, str] = {}
+        for name in sorted(self.ackers()):
+            st = self._state.get(name)
+            if st is not None and st.ready and st.count is not None:
+                continue
+            if st is not None and st.acked_ns is not None and st.count is None:
+                out[name] = (f"acknowledges in the old format ('{name}' with no count), so it never says "
+                             "ready: restart it with this version, or stop it")
+            elif st is None or not st.ready:
+                out[name] = "not ready yet (its subscriptions have not matched a publisher)"
+        return out
+
     def begin(self) -> None:
         """The run starts now: the acknowledgers on the graph now are waited for from the first sample.
 

@@ -27,7 +27,7 @@ from rosbags.interfaces import Connection
 from rosbags.typesys import Stores, get_typestore
 
 from gyro_sim.errors import BagError, RigDataError
-from gyro_sim.topics import GIMBAL, GIMBAL_TRUTH
+from gyro_sim.topics import GIMBAL, GIMBAL_TRUTH, namespace_of
 
 from .series import RigSeries
 from .unwrap import Unwrapping, onto_branch
@@ -46,10 +46,10 @@ def choose_topic(joint_state_topics: Sequence[str], topic: Optional[str], source
             have = ", ".join(sorted(joint_state_topics)) or "none"
             raise RigDataError(f"{source}: no {JOINT_STATE} topic {topic!r} (its JointState topics: {have})")
         return topic
-    own = [t for t in joint_state_topics if t == GIMBAL.name or t.endswith(GIMBAL.name)]
+    own = [t for t in joint_state_topics if namespace_of(t, GIMBAL.name) is not None]
     if len(own) == 1:
         return own[0]
-    candidates = own or [t for t in joint_state_topics if not t.endswith(GIMBAL_TRUTH.name)]
+    candidates = own or [t for t in joint_state_topics if namespace_of(t, GIMBAL_TRUTH.name) is None]
     if len(candidates) == 1:
         return candidates[0]
     if not candidates:

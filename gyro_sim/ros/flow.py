@@ -3,7 +3,7 @@
 :class:`Acker` (a subscriber's acknowledgements) publishes what its
 :class:`~gyro_sim.flow_control.counter.AckCounter` decides, from a wall-clock timer;
 :class:`AckTracker` (the simulator's and the player's side) feeds the acks on
-``/gyro/ack`` to an :class:`~gyro_sim.flow_control.ledger.AckLedger` and lets it read
+``gyro/ack`` (in the node's namespace) to an :class:`~gyro_sim.flow_control.ledger.AckLedger` and lets it read
 the node's graph (:class:`NodeGraph`).  :func:`subscribe_draining` takes a burst of
 samples per executor wait.
 """
@@ -120,7 +120,7 @@ class Acker:
 
 
 class AckTracker(AckLedger):
-    """The simulator's side (:class:`~gyro_sim.flow_control.ledger.AckLedger`), fed from ``/gyro/ack``
+    """The simulator's side (:class:`~gyro_sim.flow_control.ledger.AckLedger`), fed from ``gyro/ack``
     on ``node``, reading ``graph`` (the node's, by default) and logging to the node's logger."""
 
     def __init__(self, node: Node, dt_ns: Optional[float] = None, graph_period_s: float = 0.1,
@@ -128,7 +128,8 @@ class AckTracker(AckLedger):
                  graph: Optional[NodeGraph] = None):
         super().__init__(graph or NodeGraph(node), node.get_logger(), time.monotonic_ns, dt_ns=dt_ns,
                          graph_period_s=graph_period_s, absent_grace_s=absent_grace_s, timeout_s=timeout_s,
-                         report_after_s=report_after_s)
+                         report_after_s=report_after_s, ack_topic=node.resolve_topic_name(ACK_TOPIC))
+        # the instrument's own gyro/ack: in a namespace, that instrument's acknowledgers only
         node.create_subscription(Header, ACK_TOPIC, self._on_ack_msg, ACK_QOS)
 
     def _on_ack_msg(self, msg: Header) -> None:

@@ -12,7 +12,8 @@ WebSocket protocol with the ``foxglove-sdk`` package (subprotocol
 * sim time is broadcast (the ``time`` capability), at most every
   :data:`TIME_PERIOD_S` of wall time;
 * the simulator's parameters are the ``parameters`` capability, named
-  ``/gyro_sim.NAME`` as foxglove_bridge names ROS parameters.  A set request
+  ``/gyro_sim.NAME`` as foxglove_bridge names ROS parameters (the node's fully
+  qualified name: ``/esg1/gyro_sim.NAME`` for an instrument in ``/esg1``).  A set request
   goes through the simulator node's own ROS parameter callbacks (the same
   validation, the same reasons): it is queued to the thread that spins the
   nodes, and a refusal comes back to the client as a status message with
@@ -77,6 +78,10 @@ class LiveView:
         self._fg = foxglove
         self._bus = bus
         self._sim = sim_node
+        #: the Foxglove name of simulator parameter NAME is this + NAME (PARAM_PREFIX in the root namespace)
+        self.param_prefix = sim_node.get_fully_qualified_name() + "."
+        #: what the instrument's topics resolve under (its relative names are the table's)
+        self._own = table.full_name(table.GYRO_PREFIX, sim_node.get_namespace())
         self._channels: Dict[str, Any] = {}
         self._latched: Dict[str, bytes] = {}
         self._stamped: Dict[str, bool] = {}
@@ -128,7 +133,8 @@ class LiveView:
     def _on_message(self, topic: str, data: bytes) -> None:
         """Every message the bus's publishers send, as its CDR bytes (the spinning thread)."""
         ch = self._channel(topic)
-        meta = table.BY_NAME.get(topic)
+        meta = table.BY_NAME.get(table.GYRO_PREFIX + topic[len(self._own):] if topic.startswith(self._own)
+                                  else topic)
         stamp = self._stamp(topic, data)
         if meta is not None and meta.qos == "latched":
             with self._lock:
@@ -166,12 +172,13 @@ class LiveView:
         out = []
         for name in names:
             value = self._sim.values[name]
-            out.append(self._fg.Parameter(PARAM_PREFIX + name, value=list(value) if isinstance(value, tuple)
+            out.append(self._fg.Parameter(self.param_prefix + name, value=list(value) if isinstance(value, tuple)
                                           else value))
         return out
 
     def _get_parameters(self, param_names: List[str]) -> List[Any]:
-        wanted = [n[len(PARAM_PREFIX):] for n in param_names if n.startswith(PARAM_PREFIX)] if param_names \
+        prefix = self.param_prefix
+        wanted = [n[len(prefix):] for n in param_names if n.startswith(prefix)] if param_names \
             else self._names()
         return self._foxglove_parameters([n for n in wanted if n in self._sim.values])
 
@@ -179,10 +186,11 @@ class LiveView:
         """Queue the request for the spinning thread and wait for its answer."""
         requests = []
         for p in parameters:
-            if not p.name.startswith(PARAM_PREFIX) or p.name[len(PARAM_PREFIX):] not in self._sim.values:
-                self._status(f"{p.name}: no such parameter of gyro_sim", error=True)
+            prefix = self.param_prefix
+            if not p.name.startswith(prefix) or p.name[len(prefix):] not in self._sim.values:
+                self._status(f"{p.name}: no such parameter of {self._sim.get_name()}", error=True)
                 continue
-            requests.append((p.name[len(PARAM_PREFIX):], p.get_value()))
+            requests.append((p.name[len(prefix):], p.get_value()))
         if requests:
             done: Future = Future()
             self._requests.put((requests, done))

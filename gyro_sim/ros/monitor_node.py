@@ -2,18 +2,22 @@
 
 Messages in, plain numbers to the session, its outputs out as messages:
 
-* subscribes ``/gyro/gimbal`` and ``/gyro/config`` (latched: a monitor started
+* subscribes ``gyro/gimbal`` and ``gyro/config`` (latched: a monitor started
   late still learns the configuration); simulator parameters given to this
   node (``-p m21:=...``) override the configuration's;
-* acknowledges every processed sample on ``/gyro/ack`` (:class:`gyro_sim.ros.flow.Acker`),
+* says "ready" once its outputs' writers have matched every reader the graph lists
+  (:class:`gyro_sim.flow_control.gate.OutputsMatched`: a recorder records them whole);
+* acknowledges every processed sample on ``gyro/ack`` (:class:`gyro_sim.ros.flow.Acker`),
   so the simulator never outruns it (in ``gyro_stack`` it gets the samples
   directly instead, :mod:`gyro_sim.ros.local`, and needs no acknowledgements);
-* publishes ``/gyro/cone_angle`` (one per sample), ``/gyro/cone_angle_mean``
-  (one per completed revolution), ``/gyro/converged`` (latched, on change),
+* publishes ``gyro/cone_angle`` (one per sample), ``gyro/cone_angle_mean``
+  (one per completed revolution), ``gyro/converged`` (latched, on change),
   ``/diagnostics`` (each revolution and every ``diagnostics_period_s`` of wall
-  time) and ``/gyro/markers`` (spin axis, Earth axis, predicted cones).
+  time) and ``gyro/markers`` (spin axis, Earth axis, predicted cones).
 
-Runs on sim time unless ``use_sim_time`` is given explicitly.
+Its topics are relative names (:mod:`gyro_sim.topics`): in a namespace it reads and
+acknowledges that instrument's, and its ``/diagnostics`` status carries its fully
+qualified name.  Runs on sim time unless ``use_sim_time`` is given explicitly.
 """
 
 from __future__ import annotations
@@ -36,9 +40,10 @@ from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
 from gyro_monitor.session import MonitorSession, Outputs
 from gyro_monitor.verdict import Estimator, Verdict, format_value
 from gyro_sim import topics
+from gyro_sim.flow_control.gate import OutputsMatched
 from gyro_sim.params import SIM_PARAMS
 from gyro_sim.ros import internals
-from gyro_sim.ros.flow import Acker, subscribe_draining
+from gyro_sim.ros.flow import Acker, NodeGraph, subscribe_draining
 from gyro_sim.ros.local import LocalBus, publisher_factory
 from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
 from gyro_sim.ros.qos import profile
@@ -50,10 +55,11 @@ __all__ = ["GyroMonitorNode", "diagnostic_status"]
 _SIM_NAMES = frozenset(s.name for s in SIM_PARAMS)
 
 
-def diagnostic_status(verdict: Verdict, hardware_id: str = "gyro_sim") -> DiagnosticStatus:
+def diagnostic_status(verdict: Verdict, hardware_id: str = "gyro_sim", name: str = MONITOR_NODE) -> DiagnosticStatus:
+    """The verdict as a ``/diagnostics`` status named ``name`` (:func:`gyro_sim.topics.status_name`)."""
     status = DiagnosticStatus()
     status.level = bytes([verdict.level])
-    status.name = MONITOR_NODE
+    status.name = name
     status.message = verdict.message
     status.hardware_id = hardware_id
     status.values = [KeyValue(key=k, value=format_value(v)) for k, v in verdict.values.items()]
@@ -61,11 +67,12 @@ def diagnostic_status(verdict: Verdict, hardware_id: str = "gyro_sim") -> Diagno
 
 
 class GyroMonitorNode(Node, Outputs):
-    """Feeds /gyro/gimbal to a :class:`~gyro_monitor.session.MonitorSession` and publishes what it says."""
+    """Feeds gyro/gimbal to a :class:`~gyro_monitor.session.MonitorSession` and publishes what it says."""
 
     def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
         """``bus``: take the simulator's messages from it and publish through it
         (:mod:`gyro_sim.ros.local`, one process); no acknowledgements are needed then."""
+        created = time.monotonic()  # discovery starts with the node's participant (OutputsMatched's t0)
         super().__init__(MONITOR_NODE, **kwargs)
         # Sim time by default: the stamps are sim time and timers should follow /clock.
         overrides = internals.parameter_overrides(self)  # what --ros-args / params files set
@@ -91,14 +98,21 @@ class GyroMonitorNode(Node, Outputs):
         self._pub_diag = publisher(DiagnosticArray, topics.DIAGNOSTICS.name, profile(topics.DIAGNOSTICS))
         self._pub_markers = publisher(MarkerArray, topics.MARKERS.name, profile(topics.MARKERS))
         self._gimbal_sub = None
-        # ready to be waited for once /gyro/gimbal has matched a publisher (gyro_sim.flow_control)
-        self.acker = Acker(self, ready=lambda: [self._gimbal_sub.get_publisher_count() if self._gimbal_sub else 0]) \
-            if bus is None else None
+        # ready to be waited for once gyro/gimbal has matched a publisher and the outputs every reader
+        # the graph lists for them, so that a recorder started first records them whole (gyro_sim.flow_control)
+        self.acker = None
+        if bus is None:
+            outputs = NodeGraph(self, {p.topic_name: p for p in (self._pub_cone, self._pub_mean, self._pub_conv,
+                                                                  self._pub_markers)})
+            self._outputs = OutputsMatched(outputs, list(outputs.writers), time.monotonic, t0_s=created)
+            self.acker = Acker(self, ready=lambda: [
+                self._gimbal_sub.get_publisher_count() if self._gimbal_sub else 0, int(self._outputs.ready())])
         # Wall-clock timers: diagnostics must flow while sim time stands still.
         self._t_start = time.monotonic()
         self._diag_timer = self._make_timer(options["diagnostics_period_s"])
         own_text = self.session.own_values
-        self.get_logger().info("waiting for /gyro/config and /gyro/gimbal"
+        self.get_logger().info(f"waiting for {self.resolve_topic_name(topics.CONFIG.name)} and "
+                               f"{self.resolve_topic_name(topics.GIMBAL.name)}"
                                + (f" (own overrides: {own_text})" if own_text else ""))
         if bus is None:
             self.create_subscription(String, topics.CONFIG.name, self._on_config, profile(topics.CONFIG))
@@ -150,7 +164,8 @@ class GyroMonitorNode(Node, Outputs):
             waited = time.monotonic() - self._t_start
             if waited >= self.session.options["config_timeout_s"]:
                 self.get_logger().warning(
-                    f"no /gyro/config after {waited:.1f} s: using the simulator's defaults and this node's own "
+                    f"no {self.resolve_topic_name(topics.CONFIG.name)} after {waited:.1f} s: "
+                    "using the simulator's defaults and this node's own "
                     "parameters")
                 self.session.configure_defaults()
             return
@@ -181,7 +196,7 @@ class GyroMonitorNode(Node, Outputs):
             return
         array = DiagnosticArray()
         to_time(t_ns, array.header.stamp)
-        array.status = [diagnostic_status(verdict)]
+        array.status = [diagnostic_status(verdict, name=topics.status_name(self.get_namespace(), MONITOR_NODE))]
         self._pub_diag.publish(array)
         self._publish_markers(array.header.stamp, estimator)
 

@@ -1,6 +1,7 @@
 """``gyro_record``: record topics, as serialized bytes, into a rosbag2-layout MCAP bag.
 
-    gyro_record -o DIR [TOPIC ...]     record TOPICs (default: /clock, /diagnostics, all of /gyro/*)
+    gyro_record -o DIR [TOPIC ...]     record TOPICs (default: /clock, /diagnostics and every gyro/* topic
+                                       of its namespace: /gyro/* in the root one, /esg1/gyro/* in /esg1)
     gyro_record --recover DIR          rebuild a bag cut off by SIGKILL or a crash
 
 A thin adapter over :class:`~gyro_sim.recording.writer.BagWriter`:
@@ -12,12 +13,13 @@ publish time = the message's leading header stamp / Time (sim time) or,
 for unstamped types, the publisher's send time.
 
 Lossless flow control (:mod:`gyro_sim.flow_control`): the recorder acknowledges on
-/gyro/ack the least, over the simulator's per-sample topics it records and
-that have a publisher, of the last stamp written, so the simulator never
-outruns it.  SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and
-exit 0, once what the simulator still sends is in (it leaves the graph when
-its acknowledgers have every sample; at most 3 s); per-topic counts go to stdout and to /diagnostics (status
-``gyro_record``).
+its namespace's gyro/ack the least, over that instrument's own per-sample topics
+(not /clock: :mod:`gyro_sim.flow_control.instrument`) it records and that have a
+publisher, of the last stamp written, so its simulator never outruns it.
+SIGINT/SIGTERM finish the bag (summary + metadata.yaml) and exit 0, once what
+the simulator still sends is in (it leaves the graph when its acknowledgers
+have every sample; at most 3 s); per-topic counts go to stdout and to
+/diagnostics (status ``gyro_record``; in a namespace its fully qualified name).
 
 In ``gyro_stack`` the recorder writes the topics of its own process's nodes
 as they publish them (:mod:`gyro_sim.ros.local`) and needs no acknowledgements;
@@ -36,6 +38,7 @@ from typing import Callable, Deque, Dict, List, Optional, Sequence, Set
 from gyro_sim import topics as table
 from gyro_sim.cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
 from gyro_sim.errors import BagError
+from gyro_sim.flow_control.instrument import acknowledged_topics
 from gyro_sim.recording.metadata import QosProfile
 from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
 from gyro_sim.recording.recover import recover
@@ -48,10 +51,10 @@ __all__ = ["main", "Recorder", "DEFAULT_TOPICS", "GYRO_PREFIX", "PER_SAMPLE_TOPI
 
 PROG = "gyro_record"
 DEFAULT_TOPICS = (table.CLOCK.name, table.DIAGNOSTICS.name)
-GYRO_PREFIX = "/gyro/"
+GYRO_PREFIX = table.GYRO_PREFIX
 #: Flow-control chatter, not data: never recorded by default.
 EXCLUDED_BY_DEFAULT = frozenset({table.ACK.name})
-#: The simulator's per-sample topics: what the recorder acknowledges over.
+#: The simulator's per-sample topics; the recorder acknowledges over its instrument's own (not /clock).
 PER_SAMPLE_TOPICS = table.PER_SAMPLE
 GRAPH_PERIOD_S = 0.25
 FLUSH_PERIOD_S = 0.1  # below the writer's 1 s chunk age, so no chunk stays open much longer
@@ -66,7 +69,8 @@ def parse_args(argv: Sequence[str]):
     )
     parser.add_argument("-o", "--output", metavar="DIR", type=Path, help="bag directory to create (must not exist)")
     parser.add_argument("topics", nargs="*", metavar="TOPIC",
-                        help="absolute topic names (default: /clock, /diagnostics and every /gyro/* topic)")
+                        help="absolute topic names (default: /clock, /diagnostics and every gyro/* topic of "
+                             "the recorder's namespace)")
     parser.add_argument("--recover", metavar="DIR", type=Path,
                         help="rebuild the summary and metadata.yaml of a bag whose recorder was killed")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
@@ -127,6 +131,13 @@ def _make_node_class():
             self._bus = bus
             self.error: Optional[str] = None
             self._explicit = list(topics) if topics else None
+            ns = self.get_namespace()
+            #: this instrument's topics, resolved (and remapped) as the recorder resolves them
+            self._prefix = table.full_name(GYRO_PREFIX, ns)
+            self._excluded = frozenset(self.resolve_topic_name(t) for t in EXCLUDED_BY_DEFAULT)
+            # its instrument's own per-sample topics: /clock counts for nothing (gyro_sim.flow_control.instrument)
+            self._per_sample = acknowledged_topics(PER_SAMPLE_TOPICS, self.resolve_topic_name)
+            self._gimbal = self.resolve_topic_name(table.GIMBAL.name)
             self._subs: Dict[str, object] = {}
             self._types: Dict[str, str] = {}
             self._reliable: Dict[str, bool] = {}
@@ -142,6 +153,7 @@ def _make_node_class():
             self._received = 0
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             for name, type_name in table.PRESUBSCRIBED.items():
+                name = self.resolve_topic_name(name)
                 if self._wanted(name) and not self._local(name):
                     self._subscribe(name, type_name, publishers=[])
             # ready to be waited for once the per-sample topics it acknowledges over (those with a
@@ -165,7 +177,7 @@ def _make_node_class():
         def _wanted(self, name: str) -> bool:
             if self._explicit is not None:
                 return name in self._explicit
-            return (name in DEFAULT_TOPICS or name.startswith(GYRO_PREFIX)) and name not in EXCLUDED_BY_DEFAULT
+            return (name in DEFAULT_TOPICS or name.startswith(self._prefix)) and name not in self._excluded
 
         def _request_qos(self, name: str, publishers) -> QoSProfile:
             """rosbag2's adapt_request_to_offers, with our queue depth (flow.py)."""
@@ -222,7 +234,7 @@ def _make_node_class():
                         self.get_logger().info(f"{name}: a publisher is best effort; re-subscribing best effort")
                         self._subscribe(name, self._types[name], pubs)
             # Acknowledge only over per-sample topics that somebody publishes.
-            acking = {t for t in PER_SAMPLE_TOPICS if self._subs.get(t) is not None and self.count_publishers(t) > 0}
+            acking = {t for t in self._per_sample if self._subs.get(t) is not None and self.count_publishers(t) > 0}
             if acking != self._acking:
                 self._acking = acking
                 # A publisher seen (or gone) late changes what is fully recorded; a
@@ -231,7 +243,7 @@ def _make_node_class():
 
         def source_present(self) -> bool:
             """A publisher of a per-sample topic recorded here is on the graph (a simulator)."""
-            return any(self.count_publishers(t) > 0 for t in PER_SAMPLE_TOPICS if self._subs.get(t) is not None)
+            return any(self.count_publishers(t) > 0 for t in self._per_sample if self._subs.get(t) is not None)
 
         # -- recording ------------------------------------------------------------------------
         def _on_local(self, name: str, data: bytes) -> None:
@@ -269,7 +281,7 @@ def _make_node_class():
                 self.error = str(exc)
                 return
             self._received += 1
-            if name in PER_SAMPLE_TOPICS:
+            if name in self._per_sample:
                 back = pub_ns < self._last_ns.get(name, 0)  # a restarted simulator: a new run
                 self._sample_counts[name] = 1 if back else self._sample_counts.get(name, 0) + 1
                 unacked = self._unacked.setdefault(name, deque())
@@ -299,7 +311,7 @@ def _make_node_class():
                     while unacked and unacked[0] <= least:
                         unacked.popleft()
                     counts[t] = self._sample_counts[t] - len(unacked)
-                gimbal = table.GIMBAL.name
+                gimbal = self._gimbal
                 self._acker.processed(least, counts[gimbal] if gimbal in counts else min(counts.values()))
 
         def _flush(self) -> None:
@@ -313,7 +325,8 @@ def _make_node_class():
             DiagnosticArray, DiagnosticStatus, KeyValue = self._diag_types
             msg = DiagnosticArray()
             msg.header.stamp = self.get_clock().now().to_msg()
-            status = DiagnosticStatus(name=PROG, hardware_id=str(self.writer.path))
+            status = DiagnosticStatus(name=table.status_name(self.get_namespace(), PROG),
+                                      hardware_id=str(self.writer.path))
             counts = self.writer.counts
             if self.error is None:
                 status.level = DiagnosticStatus.OK

@@ -1,19 +1,23 @@
 """``gyro_replay``: play a bag back onto its topics.
 
     gyro_replay DIR [--rate R] [--start-offset S] [--loop] [--topics T ...] [--salvage]
-                    [--delay S] [--wait-for-ackers N]
+                    [--delay S] [--wait-for-ackers N] [--namespace NS] [--remap FROM:=TO ...]
 
 Messages go out in recorded order, as the recorded bytes (no
 re-serialisation), at the recorded receive timing scaled by ``--rate``
 (0 = as fast as possible), each topic with the QoS its publishers offered
-(reliable/best effort, transient local for /gyro/config).  The bag's
-``/clock`` is republished, so a monitor on sim time follows the bag; a bag
-without /clock gets one synthesised from the messages' header stamps.
+(reliable/best effort, transient local for gyro/config), onto the names
+they were recorded on; ``--namespace NS`` plays the bag's instrument under
+NS instead (``/esg1/gyro/gimbal`` as ``/NS/gyro/gimbal``; ``/diagnostics``
+stays), and ``--remap FROM:=TO`` renames a topic, as ``ros2 bag play
+--remap`` does.  ``/clock`` goes out from the stamps of the instrument's own
+per-sample messages (a recorded ``/clock``, perhaps another instrument's, is
+not played), so a monitor on sim time follows the bag.
 
 Lossless for acknowledging subscribers (:mod:`gyro_sim.flow_control`), at any
-rate: like the simulator, the player tracks every node publishing on
-/gyro/ack and never runs more than ``ACK_WINDOW`` samples ahead of the
-slowest.  The bag is opened and checked completely before DDS starts: a
+rate: like the simulator, the player (in the instrument's namespace) tracks
+every node publishing on its gyro/ack and never runs more than
+``ACK_WINDOW`` samples ahead of the slowest.  The bag is opened and checked completely before DDS starts: a
 truncated or corrupt bag is one line on stderr and exit 2 (``--salvage``
 plays its intact part instead).
 """
@@ -28,12 +32,14 @@ from typing import Deque, Dict, List, Optional, Sequence
 
 from gyro_sim.cli import ArgumentParser, check_params_files, ros_args_split, run, stop_signals
 from gyro_sim.errors import BagError
+from gyro_sim.flow_control.instrument import acknowledged_topics
+from gyro_sim.recording.instrument import instrument_namespace, normalise_namespace
 from gyro_sim.recording.metadata import TopicInfo
 from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
 from gyro_sim.recording.reader import BagReader
 from gyro_sim.ros.messages import message_class
 from gyro_sim.ros.spinning import teardown
-from gyro_sim.topics import CLOCK, GIMBAL
+from gyro_sim.topics import CLOCK, GIMBAL, GYRO_PREFIX, full_name
 from gyro_sim.topics import PER_SAMPLE as PER_SAMPLE_TOPICS
 
 __all__ = ["main", "parse_args", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
@@ -59,9 +65,19 @@ def parse_args(argv: Sequence[str]):
                         help="wait S seconds for subscribers to be discovered before playing (default 1); "
                              "then until every subscriber on the graph is matched (at most 5 s more)")
     parser.add_argument("--wait-for-ackers", type=int, default=0, metavar="N",
-                        help="do not start before N acknowledging subscribers (on /gyro/ack) are on the graph "
-                             "(as the simulator's wait_for_ackers)")
+                        help="do not start before N acknowledging subscribers (on the instrument's gyro/ack) are on "
+                             "the graph (as the simulator's wait_for_ackers)")
+    parser.add_argument("--namespace", metavar="NS",
+                        help="play the bag's instrument under namespace NS instead of its recorded one")
+    parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", default=[],
+                        help="play topic FROM (as recorded, or as --namespace renames it) as TO")
     args = parser.parse_args(argv)
+    args.remaps = {}
+    for rule in args.remap:
+        old, sep, new = rule.partition(":=")
+        if not sep or not old.startswith("/") or not new.startswith("/"):
+            parser.error(f"--remap {rule!r}: expected FROM:=TO with absolute topic names, like /gyro/gimbal:=/a/gimbal")
+        args.remaps[old] = new
     if args.wait_for_ackers < 0:
         parser.error(f"--wait-for-ackers must be >= 0, not {args.wait_for_ackers}")
     for name in ("rate", "start_offset", "delay"):
@@ -81,6 +97,7 @@ def _open(args) -> BagReader:
             if missing:
                 raise BagError(f"{args.bag}: no topic {', '.join(missing)} in the bag "
                                f"(it has {', '.join(reader.topics)})")
+        args.source_ns = instrument_namespace(reader.topics, None, str(args.bag))
         if args.salvage and reader.problems:
             print(f"{PROG}: salvaging {args.bag}: {reader.message_count} intact messages; "
                   + "; ".join(reader.problems), file=sys.stderr)
@@ -88,6 +105,15 @@ def _open(args) -> BagReader:
         reader.close()
         raise
     return reader
+
+
+def played_name(topic: str, source_ns: str, namespace: Optional[str], remaps: Dict[str, str]) -> str:
+    """The name ``topic`` (as recorded, by the instrument in namespace ``source_ns``) is played on:
+    moved under ``namespace`` (if given) when it is one of the instrument's own, then remapped."""
+    own = full_name(GYRO_PREFIX, source_ns)
+    if namespace is not None and topic.startswith(own):
+        topic = full_name(GYRO_PREFIX, normalise_namespace(namespace)) + topic[len(own):]
+    return remaps.get(topic, topic)
 
 
 def _qos(topic: TopicInfo):
@@ -118,7 +144,12 @@ class _Player:
         from gyro_sim.ros.qos import DATA_QOS
 
         self.node, self.reader, self.args, self.stop = node, reader, args, stop
-        self.selected = list(args.topics) if args.topics else list(reader.topics)
+        # a recorded /clock is not played: /clock comes from the instrument's own samples' stamps
+        self.selected = [t for t in (args.topics or reader.topics) if t != CLOCK.name]
+        ns = args.source_ns
+        #: the instrument's own per-sample topics, as recorded: what sim time and the window follow
+        self.per_sample = acknowledged_topics(PER_SAMPLE_TOPICS, lambda t: full_name(t, ns))
+        self.gimbal = full_name(GIMBAL.name, ns)
         self.pubs = {}
         for name in self.selected:
             info = reader.topics[name]
@@ -126,12 +157,13 @@ class _Player:
                 cls = message_class(info.type)
             except (ImportError, AttributeError, ValueError):
                 raise BagError(f"cannot play {name}: message type {info.type!r} is not installed") from None
-            self.pubs[name] = node.create_publisher(cls, name, _qos(info))
-        # Without a recorded /clock, sim time comes from the messages' stamps.
-        self.clock_pub = None
-        if CLOCK.name not in reader.topics:
-            self.clock_pub = node.create_publisher(Clock, CLOCK.name, DATA_QOS)
-            self._clock_msg = Clock()
+            self.pubs[name] = node.create_publisher(
+                cls, played_name(name, ns, args.namespace, args.remaps), _qos(info))
+        # /clock unless --topics leaves it out; when the bag has one, what is played stands for it (and counts)
+        self.clock_pub = None if args.topics and CLOCK.name not in args.topics else node.create_publisher(
+            Clock, args.remaps.get(CLOCK.name, CLOCK.name), DATA_QOS)
+        self._clock_counts = CLOCK.name in reader.topics
+        self._clock_msg = Clock()
         self.stamped = {name: has_leading_stamp(reader.topics[name].type) for name in self.selected}
         self.tracker = AckTracker(node)
         self.window: Deque[int] = deque()  # stamps of samples published and not yet acked by everyone
@@ -159,7 +191,8 @@ class _Player:
         """
         self._sleep_until(time.monotonic() + delay_s)
         if ackers and len(self.tracker.ackers()) < ackers:
-            self.node.get_logger().info(f"waiting for {ackers} acknowledging subscriber(s) on /gyro/ack")
+            self.node.get_logger().info(f"waiting for {ackers} acknowledging subscriber(s) on "
+                                        f"{self.node.resolve_topic_name(self.tracker.ack_topic)}")
             while not self.stop and len(self.tracker.ackers()) < ackers:
                 self._spin(0.05)
         deadline = time.monotonic() + limit_s
@@ -213,7 +246,7 @@ class _Player:
             if args.rate > 0:
                 self._sleep_until(t0 + rel_ns / 1e9 / args.rate)
             stamp = leading_stamp_ns(m.data) if self.stamped[m.topic] else None
-            if stamp is not None and (m.topic in PER_SAMPLE_TOPICS or self.clock_pub is not None):
+            if stamp is not None and m.topic in self.per_sample:
                 if stamp != self.last_sample_ns:
                     self._wait_acks(stamp)
                     if self.stop:
@@ -223,8 +256,9 @@ class _Player:
                     if self.clock_pub is not None:
                         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(stamp, 1_000_000_000)
                         self.clock_pub.publish(self._clock_msg)
+                        self.published += self._clock_counts
             self.pubs[m.topic].publish(m.data)
-            if m.topic == GIMBAL.name:
+            if m.topic == self.gimbal:
                 self.last_measured_ns = stamp
             self.published += 1
             if self.published % 50 == 0:
@@ -255,7 +289,9 @@ def _replay(args, ros_args: List[str]) -> int:
         rclpy.init(args=[PROG, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
         node = None
         try:
-            node = rclpy.create_node("gyro_replay")
+            # in the played instrument's namespace: its acknowledgers' gyro/ack is ours
+            target = normalise_namespace(args.namespace) if args.namespace is not None else args.source_ns
+            node = rclpy.create_node("gyro_replay", namespace=target)
             player = _Player(node, reader, args, stop)
             player.wait_for_subscribers(args.delay, args.wait_for_ackers)
             player.tracker.begin()  # the acknowledgers present now are waited for from the first message

@@ -3,13 +3,15 @@
 A thin adapter: parameters come from :data:`gyro_sim.params.SIM_PARAMS`, the command
 line from :mod:`gyro_sim.sim_cli`, the physics from :mod:`gyro_sim.model`, and the start
 gate, the acknowledgement window and pacing from :mod:`gyro_sim.flow_control` (wired to
-rclpy by :mod:`gyro_sim.ros.flow`).  It is the only ``/clock`` publisher; sample ``i``
+rclpy by :mod:`gyro_sim.ros.flow`).  Its topics are relative names (:mod:`gyro_sim.topics`):
+started in a namespace, the whole instrument is there.  It publishes ``/clock`` unless
+``publish_clock`` is false (another simulator's on the graph: :mod:`gyro_sim.ros.clock_check`); sample ``i``
 is stamped ``i * dt`` (never zero), with ``dt`` = one revolution (2 pi of
 tau, a sidereal day) / ``samples_per_revolution``.
 
-``/gyro/gimbal`` carries what the sensor measures (:mod:`gyro_sim.model.sensor`); while any sensor
-term is on, ``/gyro/gimbal_truth`` carries the true angles of every sample beside it (same type, QoS
-and stamp), and a dropped sample is published everywhere but on ``/gyro/gimbal``.
+``gyro/gimbal`` carries what the sensor measures (:mod:`gyro_sim.model.sensor`); while any sensor
+term is on, ``gyro/gimbal_truth`` carries the true angles of every sample beside it (same type, QoS
+and stamp), and a dropped sample is published everywhere but on ``gyro/gimbal``.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from gyro_sim.flow_control.window import SampleWindow
 from gyro_sim.model.sensor import SensedStepper, sensor_active
 from gyro_sim.model.stepper import make_stepper, sample_period_s
 from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS, config_yaml
+from gyro_sim.ros.clock_check import ClockCheck
 from gyro_sim.ros.flow import AckTracker, NodeGraph
 from gyro_sim.ros.local import LocalBus, publisher_factory
 from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
@@ -59,8 +62,8 @@ DRAIN_TIMEOUT_S = 2.0
 
 
 class GyroSimNode(Node):
-    """Integrates the configured model and publishes /clock, /gyro/gimbal, /gyro/spin_axis, /gyro/config
-    (and /gyro/gimbal_truth while a sensor term is on)."""
+    """Integrates the configured model and publishes /clock, gyro/gimbal, gyro/spin_axis, gyro/config
+    (and gyro/gimbal_truth while a sensor term is on)."""
 
     def __init__(self, bus: Optional[LocalBus] = None, **kwargs: Any):
         """``bus``: nodes in this process get the samples directly too (:mod:`gyro_sim.ros.local`)."""
@@ -92,7 +95,9 @@ class GyroSimNode(Node):
         self.finished = Future()
 
         publisher = publisher_factory(self, bus)
-        self._pub_clock = publisher(ClockMsg, topics.CLOCK.name, profile(topics.CLOCK))
+        #: /clock, unless publish_clock is false (another simulator on the graph publishes it)
+        self._pub_clock = publisher(ClockMsg, topics.CLOCK.name, profile(topics.CLOCK)) \
+            if self.values["publish_clock"] else None
         self._pub_gimbal = publisher(JointState, topics.GIMBAL.name, profile(topics.GIMBAL))
         self._publisher = publisher
         #: /gyro/gimbal_truth, made when a sensor term is first on (a run without one has no such topic)
@@ -101,7 +106,8 @@ class GyroSimNode(Node):
         self._pub_config = publisher(String, topics.CONFIG.name, profile(topics.CONFIG))
         #: the graph as the flow control reads it, with our per-sample writers (the truth's joins when made)
         self._graph = NodeGraph(self, {pub.topic_name: pub for pub in (self._pub_clock, self._pub_gimbal,
-                                                                        self._pub_axis)})
+                                                                        self._pub_axis) if pub is not None})
+        self._clock_check = ClockCheck(self, self._graph) if self._pub_clock is not None else None
         self._acks = AckTracker(self, dt_ns=self.dt_s * 1e9, timeout_s=float(self.values["ack_timeout_s"]),
                                 graph=self._graph)
         self._window = SampleWindow(self._acks, int(self.values["ack_window"]), self.dt_s)
@@ -126,7 +132,8 @@ class GyroSimNode(Node):
         self._pacer = Pacer(float(self.values["real_time_factor"]), self.dt_s, time.monotonic)
         self._gate = StartGate(self._acks, self._graph, self.get_logger(), time.monotonic, t0_s=created,
                                discovery_wait_s=float(self.values["discovery_wait_s"]),
-                               wait_for_ackers=int(self.values["wait_for_ackers"]), acked_topic=topics.GIMBAL.name)
+                               wait_for_ackers=int(self.values["wait_for_ackers"]),
+                               acked_topic=self._pub_gimbal.topic_name)
         self._timer = self.create_timer(FAST_PERIOD_S, self._tick, clock=self._wall)
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
@@ -187,6 +194,8 @@ class GyroSimNode(Node):
     def _tick(self) -> None:
         if self.finished.done():
             return
+        if self._clock_check is not None:
+            self._clock_check.poll()
         if self.limit is not None and self.published >= self.limit:
             self._drain()
             return
@@ -222,7 +231,8 @@ class GyroSimNode(Node):
         velocities = list(stepper.velocities())
         v = axis.vector
         v.x, v.y, v.z = stepper.spin_axis()
-        self._pub_clock.publish(clock)
+        if self._pub_clock is not None:
+            self._pub_clock.publish(clock)
         if measured is not None:
             to_time(t_ns, gimbal.header.stamp)
             gimbal.position = list(measured)

@@ -38,6 +38,8 @@ class _Trace:
         self.instantaneous_deg: List[float] = []
         self.estimator: Any = None
         self.bag: Optional[Path] = None
+        #: the namespace of the bag's instrument
+        self.namespace = "/"
 
     def __call__(self, t_ns: int, positions: Tuple[float, ...], est: Any) -> None:
         self.t_ns.append(t_ns)
@@ -55,6 +57,7 @@ def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], _Trace]:
     trace = _Trace()
     trace.bag = Path(bag_dir)
     summary = analyse_bag(Path(bag_dir), observe=trace)
+    trace.namespace = summary.get("namespace", "/")
     if trace.estimator is None:
         raise GyroSimError(f"{bag_dir}: no gimbal sample the monitor could use")
     return summary, trace
@@ -98,22 +101,24 @@ def _band(ax: Axes, interval: Optional[Sequence[float]], gid: str, label: str, c
     band.set_gid(gid)
 
 
-def _truth_rho_deg(bag_dir: _PathLike, values: Mapping[str, Any]) -> Optional[Tuple[np.ndarray, np.ndarray]]:
-    """(t_ns, rho deg) of the bag's noise-free truth (/gyro/gimbal_truth), if it was recorded."""
+def _truth_rho_deg(bag_dir: _PathLike, values: Mapping[str, Any],
+                   namespace: str = "/") -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """(t_ns, rho deg) of the bag's noise-free truth (gyro/gimbal_truth in ``namespace``), if it was recorded."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
     from gyro_sim.model.esg import base_matrix, k_from_alpha, mat_t_vec
     from gyro_sim.recording.reader import open_bag
     from gyro_sim.stamps import stamp_ns
-    from gyro_sim.topics import GIMBAL_TRUTH
+    from gyro_sim.topics import GIMBAL_TRUTH, full_name
 
+    truth_topic = full_name(GIMBAL_TRUTH.name, namespace)
     with open_bag(Path(bag_dir), salvage=True) as bag:
-        if GIMBAL_TRUTH.name not in bag.topics:
+        if truth_topic not in bag.topics:
             return None
         s = base_matrix(values["base"], values["base_rpy_deg"])
         t_ns, rho = [], []
-        for m in bag.messages([GIMBAL_TRUTH.name]):
+        for m in bag.messages([truth_topic]):
             msg = deserialize_message(m.data, JointState)
             k = mat_t_vec(s, k_from_alpha(msg.position[0], msg.position[1]))
             t_ns.append(stamp_ns(msg.header.stamp))
@@ -146,7 +151,7 @@ def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: 
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     (line,) = top.plot(t, rho, color="C0", lw=0.8, label="ρ(t), instantaneous")
     line.set_gid("rho")
-    truth = _truth_rho_deg(trace.bag, values) if trace.bag is not None else None
+    truth = _truth_rho_deg(trace.bag, values, trace.namespace) if trace.bag is not None else None
     if truth is not None:
         (tline,) = top.plot(truth[0] * 1e-9 * rate / (2.0 * math.pi), truth[1], color="k", lw=0.6,
                             label="ρ(t) of the truth (/gyro/gimbal_truth)", zorder=6)
