@@ -172,6 +172,8 @@ class _Player:
         #: sample the sensor dropped from it (gyro_sim.model.sensor) can never be acknowledged itself
         self.last_measured_ns: Optional[int] = None
         self.published = 0
+        #: the last /clock published (sim time, ns)
+        self.clock_ns = 0
 
     def _spin(self, timeout_s: float) -> None:
         from rclpy.executors import SingleThreadedExecutor
@@ -253,7 +255,10 @@ class _Player:
                         return
                     self.window.append(stamp)
                     self.last_sample_ns = stamp
-                    if self.clock_pub is not None:
+                    # sim time only moves on (the bag interleaves topics: a sample's spin axis may come
+                    # after the next sample's gimbal angles)
+                    if self.clock_pub is not None and stamp > self.clock_ns:
+                        self.clock_ns = stamp
                         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(stamp, 1_000_000_000)
                         self.clock_pub.publish(self._clock_msg)
                         self.published += self._clock_counts
@@ -305,6 +310,7 @@ def _replay(args, ros_args: List[str]) -> int:
                 player.tracker.forget()
                 player.window.clear()
                 player.last_sample_ns = None
+                player.clock_ns = 0
             player.drain()
             print(f"{PROG}: {args.bag}: published {player.published} messages")
         finally:
