@@ -214,7 +214,7 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "the error in mu below 1e-8 over 100 revolutions",
               1e-6, 1.0, read_only=True),
     ParamSpec("ack_window", 200, "flow control: samples the simulator may run ahead of the slowest "
-              "subscriber that acknowledges on /gyro/ack (below the topics' queue depth, so none is lost)",
+              "subscriber that acknowledges on gyro/ack (below the topics' queue depth, so none is lost)",
               1, MAX_ACK_WINDOW, read_only=True),
     ParamSpec("wait_for_ackers", 0, "do not start before this many acknowledging subscribers "
               "(monitor, recorder) are on the graph", 0, 100, read_only=True),
@@ -223,10 +223,11 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
               "it is reported at the end, and its next acknowledgement takes it back; 0 = wait for it "
               "as long as it is on the graph (a monitor building its predictions on a loaded machine "
               "acknowledges nothing for 10 s and more)", 0.0, 1e6, read_only=True),
-    ParamSpec("discovery_wait_s", 2.0, "before the first sample, wait this long (wall s from the node's start) "
+    ParamSpec("discovery_wait_s", 4.0, "before the first sample, wait this long (wall s from the node's start) "
               "for discovery to find the subscribers already up, so that a monitor or recorder started first "
-              "sees the whole run; ends early once wait_for_ackers > 0 are found (on a heavily loaded machine "
-              "discovery can take up to DDS's 3 s announcement period: raise it, or give wait_for_ackers)",
+              "sees the whole run; ends early once wait_for_ackers > 0 are found.  Above Fast DDS's ~3 s "
+              "re-announcement of a participant missed in the first burst (beside a CPU hog, a monitor started "
+              "1.5 s before the simulator was found in 5 of 8 starts with 2 s, 8 of 8 with 4 s)",
               0.0, 60.0, read_only=True),
     # -- the sensor (gyro_sim/model/sensor.py); every term 0: the bare model's numbers ----------
     ParamSpec("noise_sigma_rad", [0.0, 0.0], "sensor: standard deviation of the white noise on each measured "
