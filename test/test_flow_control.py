@@ -668,8 +668,8 @@ def test_a_waiting_simulator_names_an_acknowledger_not_ready_every_few_seconds(g
         clock.advance(WAIT_REPORT_S / 2)
         assert not gate.check(TOPICS)
     said = log.having("still no first sample")
-    assert said == [f"info: still no first sample after 5 s, waiting for {MONITOR}: not ready yet (its "
-                    "subscriptions have not matched a publisher)"]
+    assert said == [f"info: still no first sample after 5 s, waiting for {MONITOR}: has not said ready yet "
+                    "(its subscriptions have not matched a publisher, or a monitor's outputs not yet their readers)"]
     clock.advance(WAIT_REPORT_S)
     assert not gate.check(TOPICS) and len(log.having("still no first sample")) == 2
 

@@ -53,7 +53,7 @@ def test_monitor_and_recorder_see_the_whole_run_in_either_start_order(order, rcl
     total = REVS * values["samples_per_revolution"]
     bag = tmp_path / "bag"
     # wait_for_ackers, as the README says for a lossless start in any order: without it the
-    # simulator has only discovery_wait_s (2 s) to find acknowledgers already up, which a loaded
+    # simulator has only discovery_wait_s (4 s) to find acknowledgers already up, which a loaded
     # machine can exceed (a participant missed in DDS's first announcements waits for the next,
     # 3 s later; seen in CI and under two CPU hogs, 3 runs in 6: the recorder not found, 0 samples)
     sim_args = ["--scenario", "moscow_stable", "--ros-args", "-p", f"revolutions:={REVS}", "-p", "wait_for_ackers:=2"]

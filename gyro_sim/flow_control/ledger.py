@@ -160,7 +160,8 @@ class AckLedger:
                 out[name] = (f"acknowledges in the old format ('{name}' with no count), so it never says "
                              "ready: restart it with this version, or stop it")
             elif st is None or not st.ready:
-                out[name] = "not ready yet (its subscriptions have not matched a publisher)"
+                out[name] = ("has not said ready yet (its subscriptions have not matched a publisher, or a "
+                             "monitor's outputs not yet their readers)")
         return out
 
     def begin(self) -> None:
