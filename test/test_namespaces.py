@@ -54,6 +54,8 @@ def test_a_bags_instrument_is_its_only_one_or_the_one_named():
     with pytest.raises(BagError, match=r"no instrument in namespace /esg3 in this bag \(its instruments' "
                                        r"namespaces: /esg1, /esg2\)"):
         instrument_namespace(two, "/esg3", "bag")
+    with pytest.raises(BagError, match=r"in namespaces /esg1, /esg2: play one instrument's topics with --topics$"):
+        instrument_namespace(two, None, "bag", hint="play one instrument's topics with --topics")
     assert normalise_namespace("esg1/") == "/esg1" and normalise_namespace("") == "/"
 
 
@@ -90,3 +92,32 @@ def test_a_second_clock_publisher_is_named():
     assert other_clock_publishers(["/esg1/gyro_sim"], "/esg1/gyro_sim") == []
     assert other_clock_publishers(["/esg1/gyro_sim", None, "/esg2/gyro_sim"], "/esg1/gyro_sim") == ["/esg2/gyro_sim"]
     assert other_clock_publishers(["/gyro_sim", "/gyro_sim"], "/gyro_sim") == ["/gyro_sim"]
+
+
+def test_gyro_monitor_refuses_namespace_without_bag(capsys):
+    from gyro_sim.app.monitor import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--namespace", "esg1"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == "gyro_monitor: error: --namespace needs --bag (see gyro_monitor --help)\n"
+
+
+def test_gyro_replay_refuses_a_bag_of_two_instruments_without_topics(tmp_path, capsys):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from gyro_sim.recording.writer import BagWriter
+    from gyro_sim.ros.replay_node import main
+
+    bag = tmp_path / "two"
+    writer = BagWriter(bag)
+    for i, ns in enumerate(("/esg1", "/esg2")):
+        writer.add_topic(f"{ns}/gyro/config", "std_msgs/msg/String", [])
+        writer.write(f"{ns}/gyro/config", serialize_message(String(data="gyro_sim: {}")), i + 1, i + 1)
+    writer.finish()
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(bag)])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == (f"gyro_replay: error: {bag}: 2 instruments in this bag, in namespaces "
+                                       "/esg1, /esg2: play one instrument's topics with --topics\n")

@@ -22,10 +22,11 @@ def normalise_namespace(namespace: str) -> str:
     return "/" + namespace.strip("/")
 
 
-def instrument_namespace(topic_names: Iterable[str], namespace: Optional[str], source: str) -> str:
+def instrument_namespace(topic_names: Iterable[str], namespace: Optional[str], source: str,
+                         hint: str = "give one with --namespace NS") -> str:
     """The namespace of the instrument to read among a bag's ``topic_names``: ``namespace`` if
     given (it must be one of the bag's), else the only one there is.  :class:`BagError` with the
-    namespaces found when there are several (or the one asked for is not there)."""
+    namespaces found when there are several, ending with ``hint`` (or the one asked for is not there)."""
     found = instrument_namespaces(topic_names)
     if namespace is not None:
         wanted = normalise_namespace(namespace)
@@ -34,6 +35,5 @@ def instrument_namespace(topic_names: Iterable[str], namespace: Optional[str], s
                            f"(its instruments' namespaces: {', '.join(found) or 'none'})")
         return wanted
     if len(found) > 1:
-        raise BagError(f"{source}: {len(found)} instruments in this bag, in namespaces {', '.join(found)}: "
-                       "give one with --namespace NS")
+        raise BagError(f"{source}: {len(found)} instruments in this bag, in namespaces {', '.join(found)}: {hint}")
     return found[0] if found else "/"

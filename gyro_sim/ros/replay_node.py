@@ -97,7 +97,9 @@ def _open(args) -> BagReader:
             if missing:
                 raise BagError(f"{args.bag}: no topic {', '.join(missing)} in the bag "
                                f"(it has {', '.join(reader.topics)})")
-        args.source_ns = instrument_namespace(reader.topics, None, str(args.bag))
+        # the instrument played: the bag's only one, or the only one among --topics
+        args.source_ns = instrument_namespace(args.topics or reader.topics, None, str(args.bag),
+                                              hint="play one instrument's topics with --topics")
         if args.salvage and reader.problems:
             print(f"{PROG}: salvaging {args.bag}: {reader.message_count} intact messages; "
                   + "; ".join(reader.problems), file=sys.stderr)
