@@ -29,6 +29,7 @@ from .intervals import (
     eta_revolutions,
     first_order_guess,
     mean_rho_deg,
+    robust_covariance,
     track_cycle,
 )
 from .model import LOCK_COS_MIN, TORQUES, predict
@@ -258,7 +259,8 @@ class CycleFitter:
     def _result(self, fit: Fit, tau: np.ndarray, y1: np.ndarray, y2: np.ndarray,
                 base: Dict[str, Any]) -> FittedCycle:
         nf = len(fit.free)
-        sd = fit.sd
+        robust = robust_covariance(fit)
+        sd = np.sqrt(np.diag(robust.cov))
         torques_sd = {t: (float(sd[2 + fit.free.index(t)]) if t in fit.free else 0.0) for t in TORQUES}
         b1, b2 = float(fit.z[-2]), float(fit.z[-1])
         fitted = dict(
@@ -266,7 +268,7 @@ class CycleFitter:
             fixed_torques=tuple(t for t in TORQUES if t not in fit.free),
             bias_rad=(b1, b2), bias_sd_rad=(float(sd[-2]), float(sd[-1])),
             noise_rad=fit.noise, residual_rms_rad=fit.rms, residual_lag1=fit.lag1, iterations=fit.iterations,
-            **base)
+            interval_method=robust.method, interval_quantile=robust.quantile, **base)
         if fit.lag1 > MAX_LAG1 and fit.rms > MODEL_FLOOR_RAD:
             return FittedCycle("failed", f"the residuals are correlated (lag-1 autocorrelation {fit.lag1:.2f} > "
                                f"{MAX_LAG1}): the model does not describe these data", **base)
@@ -283,7 +285,9 @@ class CycleFitter:
                                + (f"; unstable: {others}" if others else ""), **fitted)
         if grad is None:
             return FittedCycle("failed", "the return map does not exist next to the fitted cycle", **fitted)
-        half_rho, half_mult = ci95_halfwidths(grad, fit.cov[2:2 + nf, 2:2 + nf])
+        half_rho, half_mult = ci95_halfwidths(grad, robust.cov[2:2 + nf, 2:2 + nf], robust.quantile)
+        # today's interval (white residuals), kept for comparison (bench/bench_coverage.py)
+        half_white = ci95_halfwidths(grad, fit.cov[2:2 + nf, 2:2 + nf])[0]
         rho_now = mean_rho_deg(params, *_last_span(tau, y1 - b1, y2 - b2, cycle.period_tau))
         if half_rho > self.options["max_halfwidth_deg"]:
             return FittedCycle("not_enough_data",
@@ -300,6 +304,7 @@ class CycleFitter:
             mean_rho_deg=cycle.mean_rho_deg, ci95_deg=(cycle.mean_rho_deg - half_rho, cycle.mean_rho_deg + half_rho),
             multiplier=cycle.multiplier,
             multiplier_ci95=(cycle.multiplier - half_mult, cycle.multiplier + half_mult),
+            ci95_white_deg=(cycle.mean_rho_deg - half_white, cycle.mean_rho_deg + half_white),
             period_tau=cycle.period_tau, section_rho_deg=cycle.section_rho_deg,
             rho_now_deg=rho_now, eta_revolutions=eta, **fitted)
 

@@ -10,6 +10,7 @@ of the return map (:func:`cycle_gradient`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
@@ -20,8 +21,11 @@ from gyro_sim.theory.section_map import sigma_rates
 
 from ..verdict import Z95
 from .model import CS, TORQUES, FixedStepRun, lock_shrink
+from .solver import Fit
+from .walk_cov import METHOD, walk_covariance
 
 __all__ = ["track_cycle", "first_order_guess", "choose_cycle", "cycle_gradient", "ci95_halfwidths",
+           "RobustCovariance", "robust_covariance",
            "mean_rho_deg", "eta_revolutions"]
 
 TWO_PI = 2.0 * math.pi
@@ -155,11 +159,31 @@ def cycle_gradient(params: EsgParams, cycle: ExactCycle,
 
 
 
-def ci95_halfwidths(grad: np.ndarray, cov: np.ndarray) -> Tuple[float, ...]:
-    """The delta method: 95% half-widths of the quantities whose gradients in the fitted
-    torques are the rows of ``grad``, given the torques' covariance ``cov``."""
+def ci95_halfwidths(grad: np.ndarray, cov: np.ndarray, quantile: float = Z95) -> Tuple[float, ...]:
+    """The delta method: 95% half-widths (``quantile`` sd) of the quantities whose gradients in the
+    fitted torques are the rows of ``grad``, given the torques' covariance ``cov``."""
     var = np.einsum("ij,jk,ik->i", grad, cov, grad)
-    return tuple(Z95 * math.sqrt(max(0.0, float(v))) for v in var)
+    return tuple(quantile * math.sqrt(max(0.0, float(v))) for v in var)
+
+
+@dataclass(frozen=True)
+class RobustCovariance:
+    """The unknowns' covariance that holds when the residuals carry a wandering bias, and its 95% quantile."""
+
+    cov: np.ndarray
+    #: the 95% two-sided quantile to use with it
+    quantile: float
+    #: the error model's variances: white (rad^2 per sample) and random walk (rad^2 per unit tau), per angle
+    white_var: Tuple[float, float]
+    walk_var_per_tau: Tuple[float, float]
+    method: str = METHOD
+
+
+def robust_covariance(fit: Fit) -> RobustCovariance:
+    """The sandwich covariance of ``fit`` under white noise plus a random-walk bias (:mod:`.walk_cov`)."""
+    cov, var = walk_covariance(fit.jac, fit.res, fit.tau)
+    return RobustCovariance(cov=cov, quantile=Z95, white_var=(float(var[0]), float(var[1])),
+                            walk_var_per_tau=(float(var[2]), float(var[3])))
 
 
 def mean_rho_deg(params: EsgParams, tau: np.ndarray, alpha1: np.ndarray, alpha2: np.ndarray) -> float:

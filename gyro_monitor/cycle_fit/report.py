@@ -43,6 +43,18 @@ class FittedCycle:
     rho_now_deg: Optional[float] = None
     eta_revolutions: Optional[float] = None
     iterations: int = 0
+    #: how the intervals are made (walk_cov.METHOD) and their 95% quantile
+    interval_method: Optional[str] = None
+    interval_quantile: Optional[float] = None
+    #: the cycle's 95% interval as the delta method on white residuals gives it (the interval before issue 20)
+    ci95_white_deg: Optional[Tuple[float, float]] = None
+
+    @property
+    def torques_ci95(self) -> Dict[str, List[float]]:
+        """Each torque's 95% interval: +- ``interval_quantile`` sd (a held torque: its value)."""
+        q = self.interval_quantile or 0.0
+        return {t: [v - q * self.torques_sd.get(t, 0.0), v + q * self.torques_sd.get(t, 0.0)]
+                for t, v in self.torques.items()}
 
     @property
     def half_width_deg(self) -> Optional[float]:
@@ -79,5 +91,9 @@ class FittedCycle:
             "rho_now_deg": self.rho_now_deg,
             "eta_revolutions": self.eta_revolutions,
             "iterations": self.iterations,
+            "torques_ci95": self.torques_ci95,
+            "interval_method": self.interval_method,
+            "interval_quantile": self.interval_quantile,
+            "ci95_white_deg": pair(self.ci95_white_deg),
         }
 

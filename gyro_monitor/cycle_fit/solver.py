@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Dict, Mapping, Tuple
+from typing import Dict, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -42,6 +42,12 @@ class Fit:
     iterations: int
     #: lag-1 autocorrelation of the residuals, the larger of the two angles'
     lag1: float
+    #: residuals ``[alpha1; alpha2]`` (rad) and their Jacobian in ``z`` at the
+    #: last model run (one linear step from ``z``): the robust covariance's inputs
+    res: Optional[np.ndarray] = None
+    jac: Optional[np.ndarray] = None
+    #: the sample times (tau) of the fit
+    tau: Optional[np.ndarray] = None
 
     @property
     def sd(self) -> np.ndarray:
@@ -110,7 +116,8 @@ def least_squares(params: EsgParams, free: Tuple[str, ...], fixed: Mapping[str, 
             torques = dict(zip(TORQUES, (float(t) for t in torque_values(free, fixed, z))))
             return Fit(z=z, cov=cov, free=free, torques=torques,
                         noise=math.sqrt(s2), rms=math.sqrt(cost / m), n_samples=len(tau),
-                        tau0=float(tau[0]), tau1=float(tau[-1]), run=run, iterations=it, lag1=lag1)
+                        tau0=float(tau[0]), tau1=float(tau[-1]), run=run, iterations=it, lag1=lag1,
+                       res=res, jac=jac, tau=tau)
         trial = evaluate(z + step)
         if trial is not None and trial[3] < cost:
             z, cur = z + step, trial
