@@ -20,12 +20,14 @@ squared differences of residuals at time lags of one sample interval and of
 :data:`LONG_LAGS_REVOLUTIONS` (pairs by time, so a gap is no
 difference), ``E[q] = tr(D^T D M Sigma M)``, which is linear in
 ``(W_1^2, W_2^2, N_1^2, N_2^2)``: up to eight equations, solved by least squares with
-the variances kept non-negative (scipy.optimize.nnls).  A walk variance within
-:data:`NULL_Z` sd of zero is null: under white noise alone the sum of ``m``
-squared lag differences has variance about ``12 m W^4`` (each term ``8 W^4``, and
-neighbours sharing a sample ``2 W^4`` each), so at the longest lag its ``N^2`` has
-sd ``sqrt(12 m) W^2 / c`` with ``c`` the walk's coefficient; dropped walks are
-then refitted without them.  This keeps a white-noise interval near today's
+the variances kept non-negative (scipy.optimize.nnls).  The walks are null unless
+the two angles' walk variances, in sd of their estimate under white noise alone,
+sum to more than :data:`NULL_Z` times sqrt(2) (a one-sided test on both angles
+together, about 7% false alarms): under white noise the sum of ``m`` squared lag
+differences has variance about ``12 m W^4`` (each term ``8 W^4``, and neighbours
+sharing a sample ``2 W^4`` each), so at the longest lag ``N^2`` has sd
+``sqrt(12 m) W^2 / c``, ``c`` the walk's coefficient; null walks are then
+refitted without them.  This keeps a white-noise interval near today's
 (the non-negative estimate of a zero variance is biased up).  Every trace is a sum over pairs and
 samples in O(n p^2): ``K`` enters through cumulative sums of the Jacobian
 (``J^T K J = sum_j dt_j T_j T_j^T``, ``T_j`` the Jacobian summed from sample
@@ -53,7 +55,7 @@ METHOD = "sandwich_white_plus_random_walk_moments"
 #: the long lags of the moments, in revolutions (2 pi of tau); those longer than half the data's span are left out
 LONG_LAGS_REVOLUTIONS = (0.25, 0.5, 1.0)
 #: a walk variance below this many of its sd under white noise alone is null
-NULL_Z = 1.0
+NULL_Z = 1.5
 
 
 def _pairs(t: np.ndarray, lag: float) -> Tuple[np.ndarray, np.ndarray]:
@@ -115,7 +117,9 @@ def walk_covariance(jac: np.ndarray, res: np.ndarray, t: np.ndarray) -> Tuple[np
     rows_m, moments_m = np.array(rows), np.array(moments)
     var, _ = nnls(rows_m, moments_m)
     # a walk not told apart from white noise at the longest lag is taken as absent (see the module's doc)
-    keep = [0, 1] + [2 + a for a in range(2) if var[2 + a] > NULL_Z * null_sd[a] * var[a]]
+    z = [var[2 + a] / (null_sd[a] * var[a]) if var[a] > 0.0 else 0.0 for a in range(2)]
+    walking = (z[0] + z[1]) / np.sqrt(2.0) > NULL_Z
+    keep = [0, 1] + [2 + a for a in range(2) if walking and var[2 + a] > 0.0]
     if len(keep) < 4:
         var = np.zeros(4)
         var[keep] = nnls(rows_m[:, keep], moments_m)[0]
