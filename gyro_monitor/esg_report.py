@@ -19,6 +19,7 @@ from .data_only_cycle import DataOnlyPrediction
 from .drift_identification import Identification
 from .polar_regime import SpiralFit
 from .predictions import Predictions
+from .residual_noise import noise_key_values
 from .verdict import ERROR, OK, WARN, Value, Verdict
 from .verdict_machine import ConvergenceMachine
 
@@ -148,6 +149,10 @@ def verdict(est: EstimatorResults) -> Verdict:
             if fit.noise_rad is not None:
                 v["fitted_noise_rad"] = fit.noise_rad
             v["fitted_revolutions_used"] = fit.revolutions_used
+            if fit.interval_method is not None:
+                v["fitted_interval_method"] = fit.interval_method
+            if fit.residual_noise is not None:
+                v.update(noise_key_values(fit.residual_noise.to_json()["noise_terms"], "fitted_residual"))
     j = m.judged
     if j is not None:
         v["judged_against"] = j.source

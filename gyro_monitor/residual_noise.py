@@ -70,7 +70,7 @@ from scipy.optimize import brentq, nnls
 
 __all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
            "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
-           "residual_noise", "sampled_stretches"]
+           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text"]
 
 #: IEEE Std 952-1997: a flicker (bias instability) coefficient B gives the flat Allan deviation 0.664 B
 FLICKER_FLOOR = 0.664
@@ -391,6 +391,42 @@ def fit_noise_terms(variances: AllanVariances, tau0: float,
         terms[weakest] = found[weakest][1]
         keep.remove(weakest)
     return NoiseTerms(terms[0], terms[1], terms[2], q_part), lik.nu
+
+
+def noise_key_values(noise_terms: Sequence[Dict[str, Any]], prefix: str = "residual") -> Dict[str, float]:
+    """The noise terms of :meth:`ResidualNoise.to_json` as flat ``/diagnostics`` keys, units in the names.
+
+    Angle ``i`` (1, 2): ``{prefix}{i}_white_rad``, ``..._bias_random_walk_rad_per_sqrt_s``,
+    ``..._bias_instability_rad`` (a null term leaves its value out), each interval as
+    ``..._ci95_low``/``_high`` (an unbounded end left out), ``..._quantization_part_rad``.
+    """
+    out: Dict[str, float] = {}
+    for i, terms in enumerate(noise_terms, start=1):
+        for key, value in terms.items():
+            name = f"{prefix}{i}_{key}"
+            if key.endswith("_ci95"):
+                for end, bound in zip(("low", "high"), value or ()):
+                    if bound is not None:
+                        out[f"{name}_{end}"] = float(bound)
+            elif value is not None:
+                out[name] = float(value)
+    return out
+
+
+def noise_terms_text(noise_terms: Sequence[Dict[str, Any]]) -> str:
+    """One line for a verdict table: each angle's terms with their 95% intervals, ``null (< upper)`` if null."""
+
+    def term(d: Dict[str, Any], key: str, unit: str) -> str:
+        ci = d.get(key + "_ci95") or [None, None]
+        high = "inf" if ci[1] is None else f"{ci[1]:.2g}"
+        if d.get(key) is None:
+            return f"null (< {high}) {unit}" if d.get(key + "_ci95") else "null"
+        return f"{d[key]:.3g} [{ci[0]:.2g}, {high}] {unit}"
+
+    return "; ".join(
+        f"alpha{i}: white {term(d, 'white_rad', 'rad')}, "
+        f"walk {term(d, 'bias_random_walk_rad_per_sqrt_s', 'rad/sqrt(s)')}, "
+        f"instability {term(d, 'bias_instability_rad', 'rad')}" for i, d in enumerate(noise_terms, start=1))
 
 
 def allan_deviation(variances: AllanVariances, edf: np.ndarray, tau0: float) -> AllanDeviation:

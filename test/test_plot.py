@@ -256,6 +256,13 @@ def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
     assert np.asarray(rho.get_ydata())[0] == pytest.approx(60.0, abs=1.0)
     # x in sidereal days: the last sample is at revolutions / samples_per_revolution ...
     assert t[-1] == pytest.approx(summary["samples_published"] / 360.0, rel=1e-9)
+    # the log-log panel of the fit's residuals: each angle's Allan deviation at its taus (issue 20)
+    for i in (1, 2):
+        (adev,) = by_gid(fig, f"adev{i}")
+        expected = summary["fitted_cycle"]["residual_adev"][i - 1]
+        assert list(adev.get_xdata()) == expected["tau_s"]
+        assert list(adev.get_ydata()) == expected["adev_rad"]
+        assert adev.axes.get_xscale() == "log" and adev.axes.get_yscale() == "log"
 
 
 def _bag_positions(path: Path):

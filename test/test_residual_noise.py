@@ -14,7 +14,15 @@ import math
 import numpy as np
 import pytest
 
-from gyro_monitor.residual_noise import FILL_MAX_SAMPLES, _basis, allan_variances, residual_noise, sampled_stretches
+from gyro_monitor.residual_noise import (
+    FILL_MAX_SAMPLES,
+    _basis,
+    allan_variances,
+    noise_key_values,
+    noise_terms_text,
+    residual_noise,
+    sampled_stretches,
+)
 from gyro_sim.model.sensor import Sensor
 from gyro_sim.params import resolve
 
@@ -173,6 +181,20 @@ def test_to_json_gives_the_issues_keys_per_angle():
         # a null term: null, with the interval from 0 to its upper bound
         assert terms["bias_random_walk_rad_per_sqrt_s"] is None
         assert terms["bias_random_walk_rad_per_sqrt_s_ci95"][0] == 0.0
+
+
+def test_diagnostics_keys_and_table_text_of_the_terms():
+    """/diagnostics: flat keys with units, a null term without a value; the table: one line per run."""
+    terms = residual_noise(T, _sensor_series(6, noise_sigma_rad=[SIGMA, SIGMA])).to_json()["noise_terms"]
+    kv = noise_key_values(terms, "fitted_residual")
+    for i in (1, 2):
+        assert kv[f"fitted_residual{i}_white_rad"] == terms[i - 1]["white_rad"]
+        assert kv[f"fitted_residual{i}_white_rad_ci95_low"] == terms[i - 1]["white_rad_ci95"][0]
+        assert f"fitted_residual{i}_bias_random_walk_rad_per_sqrt_s" not in kv  # null
+        assert kv[f"fitted_residual{i}_bias_random_walk_rad_per_sqrt_s_ci95_low"] == 0.0
+    text = noise_terms_text(terms)
+    assert text.startswith(f"alpha1: white {terms[0]['white_rad']:.3g} [")
+    assert "walk null (< " in text and "rad/sqrt(s)" in text and "; alpha2: " in text
 
 
 @pytest.mark.parametrize("t,r,q,words", [

@@ -22,6 +22,7 @@ from gyro_sim.model.esg import EsgParams, alpha_from_k
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.theory import ExactCycle, exact
 
+from ..residual_noise import ResidualNoise, residual_noise
 from .intervals import (
     choose_cycle,
     ci95_halfwidths,
@@ -118,6 +119,10 @@ class CycleFitter:
             raise ValueError(f"bad nominal parameters: {exc}") from None
         self.params = params
         self.nominal = {t: float(getattr(params, t)) for t in TORQUES}
+        # the residuals' Allan deviation is in seconds, and knows the readout's step
+        self._earth_rate = float(values["earth_rate"])
+        step = values.get("quantization_rad")
+        self._quantization = float(step) if step else None
         self._prev = None
         self._cycle = None
 
@@ -268,7 +273,8 @@ class CycleFitter:
             fixed_torques=tuple(t for t in TORQUES if t not in fit.free),
             bias_rad=(b1, b2), bias_sd_rad=(float(sd[-2]), float(sd[-1])),
             noise_rad=fit.noise, residual_rms_rad=fit.rms, residual_lag1=fit.lag1, iterations=fit.iterations,
-            interval_method=robust.method, interval_quantile=robust.quantile, **base)
+            interval_method=robust.method, interval_quantile=robust.quantile,
+            residual_noise=_residual_noise(fit, self._earth_rate, self._quantization), **base)
         if fit.lag1 > MAX_LAG1 and fit.rms > MODEL_FLOOR_RAD:
             return FittedCycle("failed", f"the residuals are correlated (lag-1 autocorrelation {fit.lag1:.2f} > "
                                f"{MAX_LAG1}): the model does not describe these data", **base)
@@ -307,6 +313,15 @@ class CycleFitter:
             ci95_white_deg=(cycle.mean_rho_deg - half_white, cycle.mean_rho_deg + half_white),
             period_tau=cycle.period_tau, section_rho_deg=cycle.section_rho_deg,
             rho_now_deg=rho_now, eta_revolutions=eta, **fitted)
+
+
+def _residual_noise(fit: Fit, earth_rate: float, quantization: Optional[float]) -> Optional[ResidualNoise]:
+    """The fit's residuals of each angle as an Allan deviation with the noise terms (None if it cannot be had)."""
+    n = len(fit.tau)
+    try:
+        return residual_noise(fit.tau / earth_rate, fit.res.reshape(2, n).T, quantization)
+    except (ValueError, ArithmeticError):
+        return None
 
 
 def _last_span(tau: np.ndarray, a1: np.ndarray, a2: np.ndarray,

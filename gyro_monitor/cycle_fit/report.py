@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Tuple
 
+from ..residual_noise import ResidualNoise
+
 __all__ = ["STATUSES", "FittedCycle"]
 
 STATUSES = ("ok", "not_enough_data", "no_cycle", "failed")
@@ -48,6 +50,8 @@ class FittedCycle:
     interval_quantile: Optional[float] = None
     #: the cycle's 95% interval as the delta method on white residuals gives it (the interval before issue 20)
     ci95_white_deg: Optional[Tuple[float, float]] = None
+    #: the residuals of each angle as an overlapping Allan deviation, and the IEEE noise terms (docs/noise.md)
+    residual_noise: Optional[ResidualNoise] = None
 
     @property
     def torques_ci95(self) -> Dict[str, List[float]]:
@@ -95,5 +99,7 @@ class FittedCycle:
             "interval_method": self.interval_method,
             "interval_quantile": self.interval_quantile,
             "ci95_white_deg": pair(self.ci95_white_deg),
+            **(self.residual_noise.to_json() if self.residual_noise is not None
+               else {"residual_adev": None, "noise_terms": None}),
         }
 

@@ -21,6 +21,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
+from gyro_monitor.residual_noise import noise_terms_text
 from gyro_monitor.verdict import SETTLED_STATES, Z95, Held, settled
 from gyro_sim.cli import ArgumentParser, add_scenario_args, json_safe, params_path, ros_args_split, run, stop_signals
 from gyro_sim.errors import GyroSimError, ParamsError
@@ -272,6 +273,8 @@ def format_table(r: StackResult) -> str:
             rows.append(("fitted torques (95%)", torques))
             rows.append(("fitted noise, bias", f"{fit['noise_rad']:.3g} rad; "
                                                + ", ".join(f"{b:.3g}" for b in fit.get("bias_rad") or []) + " rad"))
+        if fit.get("noise_terms"):
+            rows.append(("residual noise (Allan, 95%)", noise_terms_text(fit["noise_terms"])))
     d = r.get("data_only") or {}
     if d:
         rows.append(("data-only prediction", _interval_text(d, "mean_rho_ci95_deg", "multiplier_ci95")

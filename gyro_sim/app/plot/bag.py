@@ -143,7 +143,14 @@ def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: 
     rate = float(values["earth_rate"])
     t = trace.days(rate)
     rho = np.asarray(trace.instantaneous_deg)
-    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
+    adev = _residual_adev(summary)
+    if adev:
+        grid = fig.add_gridspec(3, 1, height_ratios=(3, 2, 2), hspace=0.45)
+        top = fig.add_subplot(grid[0])
+        bottom = fig.add_subplot(grid[1], sharex=top)
+        _adev_panel(fig.add_subplot(grid[2]), adev)
+    else:
+        top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     (line,) = top.plot(t, rho, color="C0", lw=0.8, label="ρ(t), instantaneous")
     line.set_gid("rho")
     truth = _truth_rho_deg(trace.bag, values) if trace.bag is not None else None
@@ -175,6 +182,31 @@ def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: 
     fig.suptitle(f"{name}: gyroscope, {_esg_description(values)}, ρ0 = {_num(values['rho0_deg'])}°\n"
                  f"{_verdict_text(summary, 110)}", fontsize=10,
                  color=_LEVEL_COLOURS.get(summary.get("level"), "black"))
+
+
+def _residual_adev(summary: Mapping[str, Any]) -> Sequence[Mapping[str, Any]]:
+    """The fitted cycle's residual Allan deviations (docs/outputs.md ``fitted_cycle.residual_adev``), or none."""
+    return (summary.get("fitted_cycle") or {}).get("residual_adev") or ()
+
+
+def _adev_panel(ax: Axes, adev: Sequence[Mapping[str, Any]]) -> None:
+    """Log-log panel: each angle's overlapping Allan deviation of the fit's residuals with its 95% interval."""
+    for i, a in enumerate(adev):
+        tau = np.asarray(a["tau_s"], dtype=float)
+        dev = np.asarray(a["adev_rad"], dtype=float)
+        lo = np.asarray(a["ci95_low_rad"], dtype=float)
+        hi = np.asarray(a["ci95_high_rad"], dtype=float)
+        colour = f"C{i + 2}"
+        (line,) = ax.loglog(tau, dev, "o-", color=colour, ms=3, lw=0.8,
+                            label=f"α{i + 1} residuals ({a.get('sampling', '')})")
+        line.set_gid(f"adev{i + 1}")
+        ax.fill_between(tau, lo, hi, color=colour, alpha=0.2, lw=0)
+    ax.grid(True, which="both", color="0.9")
+    ax.set_xlabel("averaging time τ, s")
+    ax.set_ylabel("Allan deviation, rad")
+    ax.set_title("the fit's residuals: overlapping Allan deviation, 95% intervals (docs/noise.md)",
+                 fontsize=9, loc="left")
+    ax.legend(loc="best", fontsize=8, framealpha=0.9)
 
 
 def _unwrap_near(target: float, data: np.ndarray) -> float:
@@ -235,7 +267,7 @@ def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None,
     if summary is not None:
         shown.update({k: summary[k] for k in ("verdict", "level", "message") if k in summary})
     name = Path(bag_dir).name
-    fig = _figure(9.0, 6.6)
+    fig = _figure(9.0, 8.8 if _residual_adev(shown) else 6.6)
     if trace.estimator.values.get("model") == "gyrocompass":
         _plot_compass_bag(fig, shown, trace, name)
     else:
