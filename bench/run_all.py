@@ -34,6 +34,7 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_recording.py": (["100000"], ["30000"], "table"),
     "bench_csv.py": (["100000"], ["30000"], "table"),
     "bench_residual_noise.py": (["--seeds", "200"], ["--seeds", "20"], "table"),
+    "bench_coverage.py": (["--seeds", "20"], ["--seeds", "4", "--revolutions", "3"], "table"),
     "bench_live.py": (["--json"], ["--json", "--quick"], "json"),
     "bench_scale.py": (["--json"], ["--json", "--revolutions", "100", "1000", "3000"], "json"),
     "bench_data_only.py": ([], ["--revolutions", "20", "100"], "table"),
