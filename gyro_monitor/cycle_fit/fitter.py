@@ -22,6 +22,7 @@ from gyro_sim.model.esg import EsgParams, alpha_from_k
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.theory import ExactCycle, exact
 
+from ..residual_noise import ResidualNoise, residual_noise
 from ..sample_check import BadSample, read_sample
 from .intervals import (
     choose_cycle,
@@ -30,6 +31,7 @@ from .intervals import (
     eta_revolutions,
     first_order_guess,
     mean_rho_deg,
+    robust_covariance,
     track_cycle,
 )
 from .report import FittedCycle
@@ -118,6 +120,10 @@ class CycleFitter:
             raise ValueError(f"bad nominal parameters: {exc}") from None
         self.params = params
         self.nominal = {t: float(getattr(params, t)) for t in TORQUES}
+        # the residuals' Allan deviation is in seconds, and knows the readout's step
+        self._earth_rate = float(values["earth_rate"])
+        step = values.get("quantization_rad")
+        self._quantization = float(step) if step else None
         self._prev = None
         self._cycle = None
 
@@ -265,7 +271,8 @@ class CycleFitter:
     def _result(self, fit: Fit, tau: np.ndarray, y1: np.ndarray, y2: np.ndarray,
                 base: Dict[str, Any]) -> FittedCycle:
         nf = len(fit.free)
-        sd = fit.sd
+        robust = robust_covariance(fit)
+        sd = np.sqrt(np.diag(robust.cov))
         torques_sd = {t: (float(sd[2 + fit.free.index(t)]) if t in fit.free else 0.0) for t in TORQUES}
         b1, b2 = float(fit.z[-2]), float(fit.z[-1])
         fitted = dict(
@@ -273,7 +280,8 @@ class CycleFitter:
             fixed_torques=tuple(t for t in TORQUES if t not in fit.free),
             bias_rad=(b1, b2), bias_sd_rad=(float(sd[-2]), float(sd[-1])),
             noise_rad=fit.noise, residual_rms_rad=fit.rms, residual_lag1=fit.lag1, iterations=fit.iterations,
-            **base)
+            interval_method=robust.method, interval_quantile=robust.quantile,
+            residual_noise=_residual_noise(fit, self._earth_rate, self._quantization), **base)
         if fit.lag1 > MAX_LAG1 and fit.rms > MODEL_FLOOR_RAD:
             return FittedCycle("failed", f"the residuals are correlated (lag-1 autocorrelation {fit.lag1:.2f} > "
                                f"{MAX_LAG1}): the model does not describe these data", **base)
@@ -290,7 +298,9 @@ class CycleFitter:
                                + (f"; unstable: {others}" if others else ""), **fitted)
         if grad is None:
             return FittedCycle("failed", "the return map does not exist next to the fitted cycle", **fitted)
-        half_rho, half_mult = ci95_halfwidths(grad, fit.cov[2:2 + nf, 2:2 + nf])
+        half_rho, half_mult = ci95_halfwidths(grad, robust.cov[2:2 + nf, 2:2 + nf], robust.quantile)
+        # today's interval (white residuals), kept for comparison (bench/bench_coverage.py)
+        half_white = ci95_halfwidths(grad, fit.cov[2:2 + nf, 2:2 + nf])[0]
         rho_now = mean_rho_deg(params, *_last_span(tau, y1 - b1, y2 - b2, cycle.period_tau))
         if half_rho > self.options["max_halfwidth_deg"]:
             return FittedCycle("not_enough_data",
@@ -307,8 +317,18 @@ class CycleFitter:
             mean_rho_deg=cycle.mean_rho_deg, ci95_deg=(cycle.mean_rho_deg - half_rho, cycle.mean_rho_deg + half_rho),
             multiplier=cycle.multiplier,
             multiplier_ci95=(cycle.multiplier - half_mult, cycle.multiplier + half_mult),
+            ci95_white_deg=(cycle.mean_rho_deg - half_white, cycle.mean_rho_deg + half_white),
             period_tau=cycle.period_tau, section_rho_deg=cycle.section_rho_deg,
             rho_now_deg=rho_now, eta_revolutions=eta, **fitted)
+
+
+def _residual_noise(fit: Fit, earth_rate: float, quantization: Optional[float]) -> Optional[ResidualNoise]:
+    """The fit's residuals of each angle as an Allan deviation with the noise terms (None if it cannot be had)."""
+    n = len(fit.tau)
+    try:
+        return residual_noise(fit.tau / earth_rate, fit.res.reshape(2, n).T, quantization)
+    except (ValueError, ArithmeticError):
+        return None
 
 
 def _last_span(tau: np.ndarray, a1: np.ndarray, a2: np.ndarray,
