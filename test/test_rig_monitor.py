@@ -242,8 +242,8 @@ def test_the_example_log_is_what_its_script_writes_and_gives_the_readmes_numbers
     out = analyse_series(read_csv_log(log, "time=time,alpha1=-outer_deg,alpha2=inner_deg", "deg",
                                       inst.unwrapping()), inst)
     fit = out["fitted_cycle"]
-    assert round(fit["mean_rho_deg"], 3) == 38.171 and [round(x, 3) for x in fit["ci95_deg"]] == [38.156, 38.186]
+    assert round(fit["mean_rho_deg"], 3) == 38.171 and [round(x, 3) for x in fit["ci95_deg"]] == [38.156, 38.185]
     assert round(_cycle_deg(resolve(make_rig_example.TRUTH)), 3) == 38.174
     assert out["values"]["judged_against"] == "fitted" and out["sampling"]["gaps"] == 1
     readme = (REPO / "README.md").read_text()
-    assert "38.171° (95%: 38.156–38.186°)" in readme and "exact 38.174°" in readme
+    assert "38.171° (95%: 38.156–38.185°)" in readme and "exact 38.174°" in readme

@@ -29,7 +29,7 @@ from gyro_sim.cli import ArgumentParser, run
 from gyro_sim.errors import BagError
 from gyro_sim.params import config_yaml
 from gyro_sim.rigdata import Instrument, RigSeries, load_instrument, read_csv_log, read_foreign_bag
-from gyro_sim.topics import CLOCK, CONFIG, GIMBAL
+from gyro_sim.topics import CLOCK, CONFIG, GIMBAL, full_name
 
 from .rig_analysis import rig_values
 
@@ -67,19 +67,21 @@ def write_import(series: RigSeries, instrument: Instrument, out: Path) -> Dict[s
     latched_qos = [QosProfile(history="unknown", depth=0, reliability="reliable", durability="transient_local")]
     custom = {"gyro_import_source": series.source, "first_stamp_ns": str(int(series.stamps_ns[0]))}
     with BagWriter(out, custom_data=custom) as writer:
-        writer.add_topic(CONFIG.name, CONFIG.type, latched_qos)
-        writer.add_topic(CLOCK.name, CLOCK.type, data_qos)
-        writer.add_topic(GIMBAL.name, GIMBAL.type, data_qos)
+        # a bag holds resolved names: the import's instrument is in the root namespace
+        config_topic, clock_topic, gimbal_topic = (full_name(t.name) for t in (CONFIG, CLOCK, GIMBAL))
+        writer.add_topic(config_topic, CONFIG.type, latched_qos)
+        writer.add_topic(clock_topic, CLOCK.type, data_qos)
+        writer.add_topic(gimbal_topic, GIMBAL.type, data_qos)
         config = types[CONFIG.type](data=config_yaml(values))
-        writer.write(CONFIG.name, store.serialize_cdr(config, CONFIG.type), 0, 0)
+        writer.write(config_topic, store.serialize_cdr(config, CONFIG.type), 0, 0)
         rel = (series.stamps_ns - series.stamps_ns[0]).tolist()
         for t_ns, a1, a2 in zip(rel, series.alpha1.tolist(), series.alpha2.tolist()):
             sec, nanosec = divmod(int(t_ns), 1_000_000_000)
             stamp = Time(sec=sec, nanosec=nanosec)
             msg = types[GIMBAL.type](header=Header(stamp=stamp, frame_id="base"), name=_JOINTS,
                                      position=np.array([a1, a2]), velocity=empty, effort=empty)
-            writer.write(CLOCK.name, store.serialize_cdr(types[CLOCK.type](clock=stamp), CLOCK.type), t_ns, t_ns)
-            writer.write(GIMBAL.name, store.serialize_cdr(msg, GIMBAL.type), t_ns, t_ns)
+            writer.write(clock_topic, store.serialize_cdr(types[CLOCK.type](clock=stamp), CLOCK.type), t_ns, t_ns)
+            writer.write(gimbal_topic, store.serialize_cdr(msg, GIMBAL.type), t_ns, t_ns)
         counts = writer.counts
     return counts
 
@@ -121,7 +123,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         except BaseException:
             shutil.rmtree(args.output, ignore_errors=True)  # nothing half-written
             raise
-        print(f"{args.output}: {counts.get(GIMBAL.name, 0)} samples from {series.source} "
+        print(f"{args.output}: {counts.get(full_name(GIMBAL.name), 0)} samples from {series.source} "
               f"({series.samples_skipped} without both angles), torques unknown: "
               f"{', '.join(instrument.torques_unknown) or 'none'}")
         return 0
