@@ -125,7 +125,9 @@ def test_grid_rows_equal_gyro_predict(grid_run):
         pred = json.loads(proc.stdout)
         params = pred.pop("params")
         assert pred.pop("model") == "esg"
-        assert {k: r[f"params.{k}"] for k in params} == params
+        # as the table stores them (flatten: an empty list, such as unknown_torques', is JSON text)
+        flat_params = flatten(params, "params")
+        assert {k: r[k] for k in flat_params} == flat_params
         flat = flatten(pred, "theory")
         theory_cols = {k: v for k, v in r.items() if k.startswith("theory.")}
         # the same columns with the same values (a None mapping is one None column, as flatten makes it)

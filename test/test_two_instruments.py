@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 from bag_support import every_sample_missing
-from test_ros2_tools import TOOL_TIMEOUT_S, Tools, poll, ros2_env, ros2_tools  # noqa: F401 - fixtures
+from support import wait_until
+from test_ros2_tools import TOOL_TIMEOUT_S, Tools, ros2_env, ros2_tools  # noqa: F401 - fixtures
 
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import load_params_file, resolve
@@ -64,8 +65,8 @@ def _watch_graph(want: set, running, timeout_s: float) -> dict:
                                                     if i.node_name != UNKNOWN_NODE)
             return all(seen.get(t) for t in want) and not running()
 
-        poll(done, timeout_s, "every instrument topic on the graph and the runs' end "
-                              f"(not seen: {sorted(t for t in want if not seen.get(t))})")
+        wait_until(None, done, timeout_s, "every instrument topic on the graph and the runs' end "
+                   f"(not seen: {sorted(t for t in want if not seen.get(t))})")
         return {name: sorted(nodes) for name, nodes in seen.items()}
     finally:
         node.destroy_node()
