@@ -156,8 +156,8 @@ def _is_ruff(args) -> bool:
 class _TierGuard:
     """While installed, starting a process or initialising an rclpy context raises :class:`TierError`.
 
-    Installed around a whole test outside the ``ros`` tier, its setup and teardown included, so that
-    module- and session-scoped fixtures the test is the first to need are caught as well.
+    Installed around the setup and the call of a test outside the ``ros`` tier, so that module- and
+    session-scoped fixtures the test is the first to need are caught as well.
     """
 
     _OS_CALLS = ("system", "fork", "forkpty", "posix_spawn", "posix_spawnp")
@@ -200,8 +200,8 @@ class _TierGuard:
             setattr(owner, name, original)
 
 
-@pytest.hookimpl(wrapper=True)
-def pytest_runtest_protocol(item, nextitem):
+def _guarded(item):
+    """Run the wrapped phase of ``item`` under a :class:`_TierGuard` unless it is a ``ros`` test."""
     if item.get_closest_marker("ros") is not None:
         return (yield)
     guard = _TierGuard(item)
@@ -210,6 +210,20 @@ def pytest_runtest_protocol(item, nextitem):
         return (yield)
     finally:
         guard.uninstall()
+
+
+# Setup (every fixture the test is the first to need, whatever its scope) and the call are
+# guarded; teardown is not: after a test, pytest also finalizes the module- and session-scoped
+# fixtures that *earlier* (ros) tests set up and no later test needs, and in a shuffled order that
+# can fall on a quick test (a ros2 daemon stopped in its teardown was refused as if it were its own).
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item):
+    return (yield from _guarded(item))
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item):
+    return (yield from _guarded(item))
 
 
 @pytest.fixture
