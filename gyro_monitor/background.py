@@ -10,7 +10,12 @@ When requests come faster than refits, the worker fits the newest data and
 skips the requests it has fallen behind on (the samples are all kept), so it
 refits every revolution whenever the run is paced slower than a refit (any
 real-time run) and as often as it can otherwise.  :meth:`BackgroundFitter.final`
-waits for a fit of every sample, so a run's last answer covers all of it.
+gives a fit of every sample, so a run's last answer covers all of it: the
+worker's, when its newest answer already covers every sample, otherwise one
+fitted in the caller's process.  The worker runs niced below the run, so on a
+loaded machine it may be far behind when the run ends; waited for, it kept a
+Ctrl-C'd ``gyro_stack`` beside two CPU hogs up to 69 s in its last fit
+(measured), while the run it was niced for was already over.
 
 :class:`InlineFitter` has the same interface and fits in the caller's
 thread, every time it is asked: ``gyro_monitor --bag`` uses it, and its
@@ -25,13 +30,15 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from typing import Any, List, Mapping, Optional, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 __all__ = ["InlineFitter", "BackgroundFitter", "make_fitter"]
 
 Sample = Tuple[float, float, float]
 #: the worker's niceness: below the run it watches
 WORKER_NICE = 10
+#: how long :meth:`BackgroundFitter.close` gives the worker to take "stop" before it is killed, s
+STOP_WAIT_S = 0.5
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -59,7 +66,7 @@ class InlineFitter:
     def latest(self) -> Any:
         return self._latest
 
-    def final(self, timeout_s: float = 60.0) -> Any:
+    def final(self) -> Any:
         """The fit of every sample added: the last refit's if none came since, else a new one."""
         if self._latest is None or self._fitted_at != self._added:
             self.request()
@@ -100,7 +107,7 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
                 batch.append(conn.recv())
             except (EOFError, OSError):
                 return
-        want: Optional[Tuple[str, int]] = None
+        want: Optional[int] = None  # the newest refit request's ticket
         for kind, payload, ticket in batch:
             if kind == "samples":
                 for s in payload:
@@ -110,9 +117,8 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
                     fitter.set_nominal(payload)
                 fitter.reset()
                 want = None
-            elif kind in ("refit", "final"):
-                if want is None or want[0] != "final":
-                    want = (kind, ticket)
+            elif kind == "refit":
+                want = ticket
             elif kind == "stop":
                 return
         if want is not None:
@@ -121,7 +127,7 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
             except Exception as exc:  # noqa: BLE001 - a fitter bug must not leave the monitor waiting
                 result = ("error", f"{type(exc).__name__}: {exc}")
             try:
-                conn.send((want[1], result))
+                conn.send((want, result))
             except (BrokenPipeError, OSError):
                 return
 
@@ -146,20 +152,33 @@ class BackgroundFitter:
                 else:
                     os.environ[k] = v
         child.close()
+        from .cycle_fit import CycleFitter
+
+        #: the same samples in this process, for a last fit the worker has not caught up with (final)
+        self._mirror = CycleFitter(values, options)
         self._pending: List[Sample] = []
         self._ticket = 0
         self._answered = 0
+        #: samples added in all, and how many each request's fit covers (by ticket)
+        self._added = 0
+        self._covers: Dict[int, int] = {}
+        self._latest_covers = -1
+        #: answers to tickets up to this one were asked before the last reset, and are dropped
+        self._reset_ticket = 0
         self._latest: Any = None
         self.error: Optional[str] = None
 
     def add(self, tau: float, alpha1: float, alpha2: float) -> None:
         self._pending.append((tau, alpha1, alpha2))
+        self._mirror.add(tau, alpha1, alpha2)
+        self._added += 1
 
     def _send(self, kind: str, payload: Any = None) -> int:
         if self._pending:
             self._conn.send(("samples", self._pending, 0))
             self._pending = []
         self._ticket += 1
+        self._covers[self._ticket] = self._added
         self._conn.send((kind, payload, self._ticket))
         return self._ticket
 
@@ -171,23 +190,19 @@ class BackgroundFitter:
             self.error = f"the fit worker is gone: {exc}"
         self._collect()
 
-    def _collect(self, block_for: Optional[int] = None, timeout_s: float = 0.0) -> None:
-        import time
-
-        deadline = time.monotonic() + timeout_s
+    def _collect(self) -> None:
+        """Take every answer already waiting (never blocks)."""
         try:
-            while True:
-                wait = max(0.0, deadline - time.monotonic()) if block_for is not None else 0.0
-                if not self._conn.poll(wait):
-                    return
+            while self._conn.poll(0.0):
                 ticket, result = self._conn.recv()
                 self._answered = max(self._answered, ticket)
+                covers = self._covers.pop(ticket, -1)
+                if ticket <= self._reset_ticket:
+                    continue  # a fit of the samples before the reset
                 if isinstance(result, tuple) and result and result[0] == "error":
                     self.error = result[1]
                 else:
-                    self._latest = result
-                if block_for is not None and ticket >= block_for:
-                    return
+                    self._latest, self._latest_covers = result, covers
         except (EOFError, OSError) as exc:
             self.error = f"the fit worker is gone: {exc}"
 
@@ -196,31 +211,40 @@ class BackgroundFitter:
         self._collect()
         return self._latest
 
-    def final(self, timeout_s: float = 60.0) -> Any:
-        """A fit of every sample so far (waits for it, at most ``timeout_s``)."""
-        try:
-            ticket = self._send("final")
-        except (BrokenPipeError, OSError) as exc:
-            self.error = f"the fit worker is gone: {exc}"
+    def final(self) -> Any:
+        """A fit of every sample so far: the worker's newest answer if it covers them all, else one
+        fitted here, at the caller's priority (a cold start, as the worker's first fit), and the
+        worker stops (the end of the data: nothing is asked of it after this)."""
+        self._collect()
+        if self._latest is not None and self._latest_covers == self._added:
             return self._latest
-        self._collect(block_for=ticket, timeout_s=timeout_s)
+        self._stop_worker()
+        self._latest, self._latest_covers = self._mirror.refit(), self._added
         return self._latest
 
     def reset(self, values: Optional[Mapping[str, Any]] = None) -> None:
         self._pending = []
-        self._latest = None
+        self._latest, self._latest_covers = None, -1
+        if values is not None:
+            self._mirror.set_nominal(values)
+        self._mirror.reset()
         try:
-            self._send("reset", None if values is None else dict(values))
+            self._reset_ticket = self._send("reset", None if values is None else dict(values))
         except (BrokenPipeError, OSError) as exc:
             self.error = f"the fit worker is gone: {exc}"
 
-    def close(self) -> None:
+    def _stop_worker(self) -> None:
         try:
             self._conn.send(("stop", None, 0))
         except (BrokenPipeError, OSError):
             pass
+
+    def close(self) -> None:
+        self._stop_worker()
         self._conn.close()
-        self._proc.join(timeout=5.0)
+        # an idle worker takes "stop" at once; a busy one would finish its refit first, niced, on a
+        # loaded machine for seconds, and nothing waits for that refit any more: it is killed
+        self._proc.join(timeout=STOP_WAIT_S)
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join()

@@ -1,0 +1,92 @@
+"""The fitted cycle's worker process (gyro_monitor.background): its last answer covers every sample.
+
+The worker runs niced below the run it watches.  Beside CPU hogs it falls far behind, and
+``gyro_stack`` once waited more than a minute for its last fit after a Ctrl-C (a CI failure:
+"stack still running after 30 s").  Stopping the worker (SIGSTOP) is that starvation made
+exact: :meth:`BackgroundFitter.final` must still answer at once, with a fit of every sample.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+from estimator_support import samples
+from support import scenario, wait_until
+
+from gyro_monitor.background import BackgroundFitter
+from gyro_monitor.cycle_fit import CycleFitter
+
+pytestmark = pytest.mark.ros  # a worker process
+
+SPR = 90
+OPTIONS = {"window_revolutions": 10.0}
+
+
+def _data():
+    values = scenario("moscow_stable", samples_per_revolution=SPR, noise_sigma_rad=[0.0, 0.0])
+    taus = [(t_ns * 1e-9 * values["earth_rate"], a1, a2) for t_ns, (a1, a2) in samples(values, 4)]
+    return values, taus
+
+
+def _cold(values, taus):
+    """The fit of every sample by a fitter that has not fitted before (the worker's first fit)."""
+    ref = CycleFitter(values, OPTIONS)
+    for s in taus:
+        ref.add(*s)
+    return ref.refit()
+
+
+def test_a_starved_worker_does_not_hold_the_last_fit():
+    values, taus = _data()
+    fitter = BackgroundFitter(values, OPTIONS)
+    try:
+        for i, s in enumerate(taus[:3 * SPR], 1):
+            fitter.add(*s)
+            if i % SPR == 0:
+                fitter.request()
+        wait_until(None, lambda: fitter.latest() is not None, 60, "the worker's first answer")
+        os.kill(fitter._proc.pid, signal.SIGSTOP)  # starved: it answers nothing more
+        for s in taus[3 * SPR:]:
+            fitter.add(*s)
+        fitter.request()
+        last = fitter.final()
+        assert last.samples_used == len(taus), last.message
+        assert last.to_json() == _cold(values, taus).to_json()  # the same fit, made in this process
+    finally:
+        os.kill(fitter._proc.pid, signal.SIGCONT)
+        fitter.close()
+    assert not fitter._proc.is_alive()
+
+
+def test_a_worker_that_has_caught_up_gives_the_last_fit():
+    values, taus = _data()
+    fitter = BackgroundFitter(values, OPTIONS)
+    try:
+        for s in taus:
+            fitter.add(*s)
+        fitter.request()
+        wait_until(None, lambda: fitter.latest() is not None, 60, "the worker's answer")
+        answered = fitter.latest()
+        assert answered.samples_used == len(taus)
+        assert fitter.final() is answered  # nothing fitted again here
+    finally:
+        fitter.close()
+
+
+def test_after_a_reset_the_last_fit_is_of_the_new_samples_only():
+    values, taus = _data()
+    fitter = BackgroundFitter(values, OPTIONS)
+    try:
+        for s in taus:
+            fitter.add(*s)
+        fitter.request()
+        fitter.reset()
+        for s in taus[:3 * SPR]:
+            fitter.add(*s)
+        last = fitter.final()
+        assert last.samples_used == 3 * SPR
+        assert last.to_json() == _cold(values, taus[:3 * SPR]).to_json()
+    finally:
+        fitter.close()
