@@ -50,6 +50,9 @@ TOOLS_ENV = "GYRO_ROS2_TOOLS"
 SAMPLED = tuple(topics.full_name(t) for t in topics.PER_SAMPLE if not topics.BY_NAME[t].optional)
 #: how long a tool may take to answer here (2 shared cores; a participant takes 1..3 s to discover)
 TOOL_TIMEOUT_S = 90
+#: the simulator's line on its first sample (not "still no first sample after 5 s", its wait: under load a
+#: test that took that for the first sample Ctrl-C'd a launch that had published nothing, a CI failure)
+FIRST_SAMPLE = re.compile(r"\]: first sample after [0-9.]+ s:")
 
 
 def _tools_folder() -> Optional[Path]:
@@ -216,7 +219,7 @@ def live(tools) -> Live:
     params.write_text(yaml.safe_dump({SIM_NODE: {"ros__parameters": values}}))
     sim = tools.start("sim", "run", "gyro_sim", "gyro_sim", "--ros-args", "--params-file", str(params))
     monitor = tools.start("monitor", "run", "gyro_sim", "gyro_monitor")
-    wait_until(None, lambda: "first sample after" in tools.log(sim), TOOL_TIMEOUT_S, "the simulator's first sample")
+    wait_until(None, lambda: FIRST_SAMPLE.search(tools.log(sim)), TOOL_TIMEOUT_S, "the simulator's first sample")
     return Live(sim, monitor, values, tools)
 
 
@@ -314,7 +317,7 @@ def test_ros2_node_list_and_ctrl_c_of_ros2_launch(tools, tmp_path):
     values = resolve(load_params_file(scenario_file("moscow_stable")))
     dt_s = sample_period_s(values)
     launch = _launch(tools, tmp_path, "revolutions:=0", f"real_time_factor:={RATE_HZ * dt_s}")
-    wait_until(None, lambda: "first sample after" in tools.log(launch), TOOL_TIMEOUT_S, "the simulator's first sample")
+    wait_until(None, lambda: FIRST_SAMPLE.search(tools.log(launch)), TOOL_TIMEOUT_S, "the simulator's first sample")
     # `ros2 node list` is a new participant that lists what it discovered within its spin time:
     # under load it missed two nodes once (CI rehearsal under two hogs; the next announcement is
     # DDS's 3 s later), so ask again until the graph it sees holds all three, as a user would
