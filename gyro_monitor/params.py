@@ -15,7 +15,7 @@ from typing import Any, Dict, Mapping
 
 from gyro_sim.params import ParamSpec, resolve
 
-__all__ = ["MONITOR_NODE", "MONITOR_PARAMS", "resolve_options"]
+__all__ = ["MONITOR_NODE", "MONITOR_PARAMS", "NODE_ONLY", "resolve_options"]
 
 MONITOR_NODE = "gyro_monitor"
 
@@ -40,7 +40,15 @@ MONITOR_PARAMS = (
     ParamSpec("diagnostics_period_s", 1.0, "node: /diagnostics at least this often (wall clock), s", 0.01, 3600.0),
     ParamSpec("config_timeout_s", 5.0, "node: without /gyro/config after this long (wall clock), run on the "
               "simulator's defaults plus this node's own overrides, s", 0.0, 1e6),
+    ParamSpec("instrument", "", "node: a rig's instrument file (docs/rig-data.md); configures the monitor from it "
+              "instead of /gyro/config, which it then neither needs nor reads; empty: none", read_only=True),
+    ParamSpec("joints", [], "node, with instrument: the outer and inner ring joints of the JointState topic "
+              "(remap gyro/gimbal to the driver's), by name; empty: alpha1, alpha2", read_only=True),
+    ParamSpec("idle_fit_s", 2.0, "node, with instrument: once its topic has been quiet this long (wall clock), "
+              "the fitted cycle is fitted to every sample so far (a run's final answer), s", 0.01, 1e6),
 )
+#: the parameters only a node reads (an offline analysis takes its own flags for them)
+NODE_ONLY = ("instrument", "joints")
 
 
 def resolve_options(options: Mapping[str, Any]) -> Dict[str, Any]:

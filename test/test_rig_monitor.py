@@ -115,11 +115,11 @@ def test_the_cli_json_lists_the_torques_nominal_and_unknown(rig, capsys):
 
 @pytest.mark.parametrize("args, words", [
     (["--csv", "log.csv"], "--csv needs --params FILE"),
-    (["--params", "instrument.yaml"], "--params needs --bag or --csv"),
+    (["--params", "instrument.yaml", "--json"], "--json needs --bag or --csv"),
     (["--csv", "log.csv", "--bag", "mcap", "--params", "instrument.yaml"], "--bag and --csv: give one of them"),
     (["--bag", "mcap", "--columns", "time=t"], "--columns needs --csv"),
-    (["--bag", "mcap", "--topic", "/x"], "--topic needs --bag and --params"),
-    (["--csv", "log.csv", "--params", "instrument.yaml", "--joints", "a,b"], "--joints needs --bag and --params"),
+    (["--bag", "mcap", "--topic", "/x"], "--topic needs --params FILE"),
+    (["--csv", "log.csv", "--params", "instrument.yaml", "--joints", "a,b"], "--joints reads a JointState topic"),
     (["--bag", "mcap", "--params", "instrument.yaml", "--salvage"], "--salvage reads this project's own bags"),
     (["--csv", "log.csv", "--params", "instrument.yaml", "--set", "m21=0.1"], "--set takes monitor parameters"),
     (["--csv", "log.csv", "--params", "instrument.yaml"], "no column 'alpha1'"),

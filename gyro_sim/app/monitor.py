@@ -1,6 +1,9 @@
 """``gyro_monitor``: the monitor node, or the same estimator over a recorded bag.
 
 * ``gyro_monitor [--ros-args ...]`` runs node ``gyro_monitor`` (see :mod:`gyro_sim.ros.monitor_node`).
+* ``gyro_monitor --params FILE [--topic NAME] [--joints A1,A2]`` runs it on a rig driver's
+  JointState topic, configured by the instrument file, no ``/gyro/config``: the same
+  as ``--ros-args -p instrument:=FILE -r gyro/gimbal:=NAME -p joints:=[A1, A2]``.
 * ``gyro_monitor --bag DIR [--json]`` reads the bag with the project's reader
   (no DDS, no ``rclpy.init``: only rclpy's CDR deserialiser), configures the
   estimator from the bag's ``/gyro/config`` and feeds it every ``/gyro/gimbal``
@@ -25,7 +28,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
+from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS, NODE_ONLY
 from gyro_monitor.session import MonitorSession
 from gyro_monitor.verdict import LEVEL_NAMES, format_value
 from gyro_sim.cli import ArgumentParser, check_params_files, fail, json_safe, ros_args_split, run
@@ -54,6 +57,9 @@ def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]
             value = load_yaml(text)
         except yaml.YAMLError:
             raise ParamsError(f"--set {name}: cannot read the value {text!r}") from None
+        if name in NODE_ONLY:
+            raise ParamsError(f"--set {name}: a node's parameter; offline, give "
+                              f"{'--params FILE' if name == 'instrument' else '--joints A1,A2'}")
         if name in _MONITOR:
             reason = _MONITOR[name].check(value)
             target = options
@@ -167,7 +173,6 @@ def _run_node(ros: List[str]) -> None:
     from gyro_sim.cli import stop_signals
     from gyro_sim.ros.monitor_node import GyroMonitorNode
     from gyro_sim.ros.spinning import WindDown, spin_until_done, teardown
-    from gyro_sim.topics import GIMBAL
 
     check_params_files(PROG, ros, MONITOR_NODE, (*MONITOR_PARAMS, *SIM_PARAMS))
     # our own SIGINT/SIGTERM handling: rclpy's would invalidate the context mid-callback
@@ -181,7 +186,7 @@ def _run_node(ros: List[str]) -> None:
                 fail(PROG, str(exc))
             # a stop signal (perhaps the simulator's too, from the same Ctrl-C): the samples still on
             # their way are processed and acknowledged first (gyro_sim.ros.spinning)
-            wind_down = WindDown(lambda: node.samples_received, lambda: node.count_publishers(GIMBAL.name) > 0)
+            wind_down = WindDown(lambda: node.samples_received, lambda: node.count_publishers(node.gimbal_topic) > 0)
             spin_until_done([node], lambda: bool(stop) and wind_down.done(), stop)
         except ExternalShutdownException:
             pass
@@ -192,14 +197,29 @@ def _run_node(ros: List[str]) -> None:
             teardown([node])
 
 
+def _live_ros_args(args: argparse.Namespace) -> List[str]:
+    """``--params``, ``--topic`` and ``--joints`` of a live run as the node's ``--ros-args``."""
+    if args.params is None:
+        return []
+    out = ["--ros-args", "-p", f"instrument:={json.dumps(str(args.params.resolve()))}"]
+    if args.topic is not None:
+        out += ["-r", f"{GIMBAL.name}:={args.topic}"]
+    if args.joints is not None:
+        out += ["-p", f"joints:=[{', '.join(json.dumps(j) for j in args.joints)}]"]
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog=PROG,
         description="Check a gyroscope's motion against theory: the monitor node (subscribes /gyro/gimbal "
                     "and /gyro/config; publishes /gyro/cone_angle, /gyro/cone_angle_mean, /gyro/converged, "
-                    "/diagnostics, /gyro/markers), or with --bag the same estimator over a recording, offline.",
+                    "/diagnostics, /gyro/markers), with --params FILE --topic NAME the node on a rig driver's "
+                    "JointState topic, or with --bag or --csv the same estimator over a recording, offline.",
         epilog="Node parameters: --ros-args -p tolerance_deg:=0.05 -p hold_revolutions:=3 ... "
-               "Simulator parameters given to the node (e.g. -p m21:=0.1) override /gyro/config.")
+               "Simulator parameters given to the node (e.g. -p m21:=0.1) override /gyro/config. "
+               "Live on a rig's driver: gyro_monitor --params rig.yaml --topic /rig/joint_states --joints outer,inner "
+               "(or --ros-args -p instrument:=rig.yaml -r gyro/gimbal:=/rig/joint_states -p joints:=[outer,inner]).")
     parser.add_argument("--bag", metavar="DIR", type=Path, help="analyse a recorded bag offline (no DDS)")
     parser.add_argument("--json", action="store_true",
                         help="with --bag: print the result as JSON (keys: docs/outputs.md)")
@@ -209,12 +229,16 @@ def _parser() -> argparse.ArgumentParser:
     rig = parser.add_argument_group("a rig's own data (docs/rig-data.md)")
     rig.add_argument("--csv", metavar="FILE", type=Path, help="analyse a rig logger's CSV (needs --params)")
     rig.add_argument("--params", metavar="FILE", type=Path,
-                     help="with --csv or --bag: the instrument file (model, latitude_deg, base, earth_rate, the "
-                          "torques it knows); with --bag, reads any rosbag2 bag's JointState topic")
+                     help="the instrument file (model, latitude_deg, base, earth_rate, the torques it knows): "
+                          "with --csv or --bag, reads a rig's log or any rosbag2 bag's JointState topic; "
+                          "without, runs the node on a rig driver's topic (no /gyro/config)")
     rig.add_argument("--columns", metavar="SPEC", help="with --csv: time=COL,alpha1=[-]COL,alpha2=[-]COL")
     rig.add_argument("--units", choices=("rad", "deg"), default=None, help="with --csv: angle units (default rad)")
-    rig.add_argument("--topic", metavar="NAME", help="with --bag --params: the JointState topic (a full name)")
-    rig.add_argument("--joints", metavar="A1,A2", help="with --bag --params: the outer and inner joint names")
+    rig.add_argument("--topic", metavar="NAME",
+                     help="with --params (and --bag, or live): the JointState topic, a full name; live, default "
+                          "/gyro/gimbal")
+    rig.add_argument("--joints", metavar="A1,A2",
+                     help="with --params (and --bag, or live): the outer and inner ring joint names")
     parser.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                         help="with --bag: a monitor parameter (tolerance_deg=0.1) or a simulator parameter "
                              "overriding the bag's configuration; repeatable")
@@ -231,13 +255,23 @@ def _check_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> N
             parser.error(f"{flag} needs --bag or --csv")
     if args.csv is not None and args.params is None:
         parser.error("--csv needs --params FILE (the instrument file)")
-    if args.params is not None and not offline:
-        parser.error("--params needs --bag or --csv")
-    for flag, given, needs in (("--columns", args.columns, args.csv), ("--units", args.units, args.csv),
-                               ("--topic", args.topic, args.bag if args.params else None),
-                               ("--joints", args.joints, args.bag if args.params else None)):
-        if given is not None and needs is None:
-            parser.error(f"{flag} needs {'--csv' if flag in ('--columns', '--units') else '--bag and --params'}")
+    for flag, given in (("--columns", args.columns), ("--units", args.units)):
+        if given is not None and args.csv is None:
+            parser.error(f"{flag} needs --csv")
+    for flag, given in (("--topic", args.topic), ("--joints", args.joints)):
+        if given is None:
+            continue
+        if args.csv is not None:
+            parser.error(f"{flag} reads a JointState topic (with --bag, or live), not a --csv log")
+        if args.params is None:
+            parser.error(f"{flag} needs --params FILE (the instrument file)")
+    if args.topic is not None and not args.topic.startswith("/"):
+        parser.error(f"--topic {args.topic!r}: give a full name, like /rig/joint_states")
+    if args.joints is not None:
+        args.joints = [j.strip() for j in args.joints.split(",")]
+        if len(args.joints) != 2 or not all(args.joints) or args.joints[0] == args.joints[1]:
+            parser.error(f"--joints {','.join(args.joints)}: give two different names, the outer and the inner "
+                         "ring's: A1,A2")
     if args.salvage and args.params is not None:
         parser.error("--salvage reads this project's own bags only, not with --params")
     if args.namespace is not None:
@@ -259,8 +293,7 @@ def analyse_rig(args: argparse.Namespace, options: Dict[str, Any]) -> Dict[str, 
     if args.csv is not None:
         series = read_csv_log(args.csv, args.columns, args.units or "rad", how)
     else:
-        joints = None if args.joints is None else [j.strip() for j in args.joints.split(",")]
-        series = read_foreign_bag(args.bag, args.topic, joints, how)
+        series = read_foreign_bag(args.bag, args.topic, args.joints, how)
     out = analyse_series(series, instrument, options)
     out["samples_recorded"] = len(series) + series.samples_skipped
     out["samples_published"] = None
@@ -275,7 +308,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     args = parser.parse_args(own)
     _check_flags(parser, args)
     if args.bag is None and args.csv is None:
-        _run_node(ros)
+        _run_node(ros + _live_ros_args(args))
         return
 
     def body() -> int:

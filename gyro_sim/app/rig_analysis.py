@@ -28,15 +28,13 @@ import numpy as np
 from gyro_monitor.session import MonitorSession
 from gyro_sim.errors import RigDataError
 from gyro_sim.model.esg import TORQUE_NAMES
-from gyro_sim.params import resolve
 from gyro_sim.rigdata import Instrument, RigSeries
+from gyro_sim.rigdata.live import SESSION_JOINTS
 
 __all__ = ["GAP_INTERVALS", "analyse_series", "rig_values", "sampling_summary", "torque_keys", "torque_table"]
 
 #: an interval longer than this many median sample intervals is a gap (counted and reported, a warning)
 GAP_INTERVALS = 5.0
-#: joint names the session reads the series' angles under
-_JOINTS = ("alpha1", "alpha2")
 #: the fewest samples a series may have (a fit needs more; the monitor says so)
 _MIN_SAMPLES = 2
 
@@ -91,13 +89,9 @@ def _held_note(table: Mapping[str, Mapping[str, Any]]) -> str:
 
 def rig_values(series: RigSeries, instrument: Instrument) -> Dict[str, Any]:
     """The estimator's parameter set for this series: the instrument's, with the nominal sample
-    period the data's median interval (its hole and reset thresholds scale with it; nothing else
-    assumes a period).  What ``gyro_import`` writes as ``/gyro/config``."""
-    median = sampling_summary(series)["median_interval_s"]
-    values = dict(instrument.values)
-    per_rev = 2.0 * math.pi / (values["earth_rate"] * median)
-    values["samples_per_revolution"] = int(min(max(round(per_rev), 4), 100000))
-    return resolve(values)
+    period the data's median interval (:meth:`~gyro_sim.rigdata.Instrument.monitor_values`).
+    What ``gyro_import`` writes as ``/gyro/config``."""
+    return instrument.monitor_values(sampling_summary(series)["median_interval_s"])
 
 
 def analyse_series(series: RigSeries, instrument: Instrument, options: Optional[Mapping[str, Any]] = None
@@ -111,7 +105,7 @@ def analyse_series(series: RigSeries, instrument: Instrument, options: Optional[
     session.configure(rig_values(series, instrument), f"from {instrument.source}")
     rel = series.stamps_ns - series.stamps_ns[0]
     for t_ns, a1, a2 in zip(rel.tolist(), series.alpha1.tolist(), series.alpha2.tolist()):
-        session.on_sample(t_ns, _JOINTS, (a1, a2))
+        session.on_sample(t_ns, SESSION_JOINTS, (a1, a2))
     session.finish()
     session.close()
     out = session.summary()

@@ -9,13 +9,16 @@ model's branch.  docs/rig-data.md says what the readers accept.
 from .csv_log import Columns, parse_columns, read_csv_log
 from .foreign_bag import read_foreign_bag
 from .instrument import Instrument, instrument_from_values, load_instrument
+from .live import LiveRig
 from .series import RigSeries
 from .simulated import simulate_log
-from .unwrap import Predictor, Unwrapping, free_rotation_change, onto_branch
+from .unwrap import BranchTracker, Predictor, Unwrapping, free_rotation_change, onto_branch
 
 __all__ = [
+    "BranchTracker",
     "Columns",
     "Instrument",
+    "LiveRig",
     "Predictor",
     "RigSeries",
     "Unwrapping",

@@ -39,8 +39,10 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 DEFAULT_JOINTS = ("alpha1", "alpha2")
 
 
-def choose_topic(joint_state_topics: Sequence[str], topic: Optional[str], source: str) -> str:
-    """The topic to read among a bag's JointState topics (see the module doc)."""
+def choose_topic(joint_state_topics: Sequence[str], topic: Optional[str], source: str,
+                 hint: str = "give one as topic") -> str:
+    """The topic to read among a bag's JointState topics (see the module doc); ``hint`` ends the
+    error that lists several.  ``gyro_replay`` paces a driver's bag by the same choice."""
     if topic is not None:
         if topic not in joint_state_topics:
             have = ", ".join(sorted(joint_state_topics)) or "none"
@@ -54,7 +56,7 @@ def choose_topic(joint_state_topics: Sequence[str], topic: Optional[str], source
         return candidates[0]
     if not candidates:
         raise RigDataError(f"{source}: no {JOINT_STATE} topic in this bag")
-    raise RigDataError(f"{source}: {len(candidates)} {JOINT_STATE} topics, give one as topic: "
+    raise RigDataError(f"{source}: {len(candidates)} {JOINT_STATE} topics, {hint}: "
                        f"{', '.join(sorted(candidates))}")
 
 

@@ -14,6 +14,7 @@ knows: they are accepted and left out.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Tuple, Union
@@ -63,6 +64,15 @@ class Instrument:
     @property
     def earth_rate(self) -> float:
         return self.values["earth_rate"]
+
+    def monitor_values(self, sample_interval_s: float) -> Dict[str, Any]:
+        """The estimator's parameter set for data sampled about every ``sample_interval_s``: the
+        instrument's, with the nominal sample period that interval (the estimator's hole and
+        reset thresholds scale with it; nothing else assumes a period)."""
+        values = dict(self.values)
+        per_rev = 2.0 * math.pi / (values["earth_rate"] * sample_interval_s)
+        values["samples_per_revolution"] = int(min(max(round(per_rev), 4), 100000))
+        return resolve(values)
 
     def unwrapping(self, predictor: Optional[Predictor] = None) -> Unwrapping:
         """How to bring this instrument's encoder angles onto the model's branch."""

@@ -27,7 +27,7 @@ import numpy as np
 from gyro_sim.model.esg import U_XI, Mat3, alpha_from_k, base_matrix, k_from_alpha, mat_vec
 from gyro_sim.params import SIM_PARAMS
 
-__all__ = ["GAP_TURNS", "Predictor", "Unwrapping", "onto_branch", "free_rotation_change"]
+__all__ = ["GAP_TURNS", "BranchTracker", "Predictor", "Unwrapping", "onto_branch", "free_rotation_change"]
 
 TWO_PI = 2.0 * math.pi
 #: a step whose expected alpha1 motion (Earth rate times its length) exceeds this many turns is a gap
@@ -77,23 +77,47 @@ def free_rotation_change(alpha1: float, alpha2: float, dt_s: float, earth_rate: 
     return a1 - alpha1
 
 
+def _on_branch(a2: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """alpha2 on the branch and the shift that takes the encoder's alpha1 there (module doc)."""
+    a2w = np.mod(a2 + math.pi, TWO_PI) - math.pi  # [-pi, pi)
+    flip = np.abs(a2w) > math.pi / 2.0
+    # (a1, a2) and (a1 + pi, pi - a2) are one spin axis (module doc); pi - a2, wrapped, is sign(a2) pi - a2
+    return np.where(flip, np.copysign(math.pi, a2w) - a2w, a2w), np.where(flip, math.pi, 0.0)
+
+
+def _gap_turns(t0: float, t1: float, a1_raw0: float, d: float, shift0: float, shift1: float, a2_0: float,
+               how: Unwrapping) -> float:
+    """The encoder's turns across a gap from ``t0`` to ``t1``: those that match the prediction."""
+    before = a1_raw0 + shift0
+    if how.predictor is not None:
+        expected = float(how.predictor(t1)) - float(how.predictor(t0))
+    else:
+        expected = free_rotation_change(before, a2_0, t1 - t0, how.earth_rate, how.base)
+    # the encoder's step that matches: the branch's step less the change of shift
+    want = expected - (shift1 - shift0)
+    return float(np.round((want - d) / TWO_PI))
+
+
+def _start_turns(t0: float, a1: float, how: Unwrapping) -> float:
+    """Whole turns that put the first sample's alpha1 nearest the predictor's, or in (-pi, pi]."""
+    start = float(how.predictor(t0)) if how.predictor is not None else math.remainder(a1, TWO_PI)
+    return float(round((start - a1) / TWO_PI))
+
+
 def onto_branch(t_s: np.ndarray, alpha1: np.ndarray, alpha2: np.ndarray,
                 how: Unwrapping = Unwrapping()) -> Tuple[np.ndarray, np.ndarray]:
     """``(alpha1, alpha2)`` on the model's branch from wrapped encoder angles, rad.
 
     ``t_s`` increasing (any origin: the predictor is called on it).  The first
     sample's alpha1 is taken on the turn nearest the predictor's, or in (-pi, pi].
+    :class:`BranchTracker` does the same one sample at a time.
     """
     t_s = np.asarray(t_s, dtype=np.float64)
     a1_raw = np.asarray(alpha1, dtype=np.float64)
     a2 = np.asarray(alpha2, dtype=np.float64)
     if not len(t_s):
         return a1_raw.copy(), a2.copy()
-    a2w = np.mod(a2 + math.pi, TWO_PI) - math.pi  # [-pi, pi)
-    flip = np.abs(a2w) > math.pi / 2.0
-    # (a1, a2) and (a1 + pi, pi - a2) are one spin axis (module doc); pi - a2, wrapped, is sign(a2) pi - a2
-    a2_out = np.where(flip, np.copysign(math.pi, a2w) - a2w, a2w)
-    shift = np.where(flip, math.pi, 0.0)  # alpha1 on the branch = encoder alpha1 + shift
+    a2_out, shift = _on_branch(a2)  # alpha1 on the branch = encoder alpha1 + shift
 
     # The encoder's alpha1 is continuous (its ring turns): unwrap it by the nearest turn,
     # then shift it onto the branch.  Turns counted as integers, so that nothing accumulates.
@@ -101,20 +125,40 @@ def onto_branch(t_s: np.ndarray, alpha1: np.ndarray, alpha2: np.ndarray,
     turns = -np.round(d / TWO_PI)
     gaps = np.flatnonzero(np.diff(t_s) > how.gap_s)
     for i in gaps:  # the step from sample i to i + 1
-        before = a1_raw[i] + shift[i]
-        if how.predictor is not None:
-            expected = float(how.predictor(float(t_s[i + 1]))) - float(how.predictor(float(t_s[i])))
-        else:
-            expected = free_rotation_change(before, float(a2_out[i]), float(t_s[i + 1] - t_s[i]),
-                                            how.earth_rate, how.base)
-        # the encoder's step that matches: the branch's step less the change of shift
-        want = expected - (shift[i + 1] - shift[i])
-        turns[i] = np.round((want - d[i]) / TWO_PI)
+        turns[i] = _gap_turns(float(t_s[i]), float(t_s[i + 1]), float(a1_raw[i]), float(d[i]), float(shift[i]),
+                              float(shift[i + 1]), float(a2_out[i]), how)
     count = np.concatenate(([0.0], np.cumsum(turns)))
     a1 = a1_raw + shift + TWO_PI * count
-    if how.predictor is not None:
-        start = float(how.predictor(float(t_s[0])))
-    else:
-        start = math.remainder(float(a1[0]), TWO_PI)  # (-pi, pi], as the simulator starts
-    a1 += TWO_PI * round((start - float(a1[0])) / TWO_PI)
+    a1 += TWO_PI * _start_turns(float(t_s[0]), float(a1[0]), how)
     return a1, a2_out
+
+
+class BranchTracker:
+    """:func:`onto_branch` one sample at a time, for a live topic: the same turns, the same branch.
+
+    Call it with each sample in increasing time; it returns that sample's ``(alpha1, alpha2)``.
+    """
+
+    def __init__(self, how: Unwrapping = Unwrapping()):
+        self.how = how
+        #: the last sample: t_s, encoder alpha1, its shift, alpha2 on the branch
+        self._last: Optional[Tuple[float, float, float, float]] = None
+        self._count = 0.0
+        self._start = 0.0
+
+    def __call__(self, t_s: float, alpha1: float, alpha2: float) -> Tuple[float, float]:
+        a2_arr, shift_arr = _on_branch(np.float64(alpha2))
+        a2_out, shift = float(a2_arr), float(shift_arr)
+        last = self._last
+        if last is not None:
+            t0, a1_raw0, shift0, a2_0 = last
+            d = alpha1 - a1_raw0
+            if t_s - t0 > self.how.gap_s:
+                self._count += _gap_turns(t0, t_s, a1_raw0, d, shift0, shift, a2_0, self.how)
+            else:
+                self._count += -float(np.round(d / TWO_PI))
+        a1 = alpha1 + shift + TWO_PI * self._count
+        if last is None:
+            self._start = _start_turns(t_s, a1, self.how)
+        self._last = (t_s, alpha1, shift, a2_out)
+        return a1 + TWO_PI * self._start, a2_out

@@ -18,13 +18,26 @@ Messages in, plain numbers to the session, its outputs out as messages:
 Its topics are relative names (:mod:`gyro_sim.topics`): in a namespace it reads and
 acknowledges that instrument's, and its ``/diagnostics`` status carries its fully
 qualified name.  Runs on sim time unless ``use_sim_time`` is given explicitly.
+
+A rig's driver instead (parameter ``instrument``, a rig's instrument file, and
+``joints``; ``gyro/gimbal`` remapped to the driver's JointState topic): the node
+configures from the file (:class:`gyro_sim.rigdata.LiveRig`: nominal and unknown
+torques as ``gyro_monitor --bag DIR --params FILE`` takes them, the nominal sample
+period from the first messages' stamps), neither reads nor waits for
+``gyro/config``, and gaps are warnings, not errors (a rig drops samples).  It
+acknowledges each message with the stamp it came with, so ``gyro_replay
+--wait-for-ackers 1`` of a driver's bag loses nothing, while a driver, which reads
+no acknowledgements, is never held back.  Once the topic has been quiet for
+``idle_fit_s`` the fitted cycle is fitted to every sample so far: the answer
+``gyro_monitor --bag`` gives on the same data.  Runs on the system clock unless
+``use_sim_time`` is given (a driver publishes no ``/clock``).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,8 +53,11 @@ from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
 from gyro_monitor.session import MonitorSession, Outputs
 from gyro_monitor.verdict import Estimator, Verdict, format_value
 from gyro_sim import topics
+from gyro_sim.errors import ParamsError
 from gyro_sim.flow_control.gate import OutputsMatched
 from gyro_sim.params import SIM_PARAMS
+from gyro_sim.rigdata import Instrument, LiveRig, load_instrument
+from gyro_sim.rigdata.live import SESSION_JOINTS
 from gyro_sim.ros import internals
 from gyro_sim.ros.flow import Acker, NodeGraph, subscribe_draining
 from gyro_sim.ros.local import LocalBus, publisher_factory
@@ -76,20 +92,29 @@ class GyroMonitorNode(Node, Outputs):
         super().__init__(MONITOR_NODE, **kwargs)
         # Sim time by default: the stamps are sim time and timers should follow /clock.
         overrides = internals.parameter_overrides(self)  # what --ros-args / params files set
-        if "use_sim_time" not in overrides:
-            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        rig = "instrument" in overrides and bool(overrides["instrument"].value)
+        if "use_sim_time" not in overrides:  # a driver's topic comes with no /clock
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, not rig)])
         self._specs = {s.name: s for s in MONITOR_PARAMS}
-        TypedParameters(self, self._specs, lambda params: check_parameters(params, self._specs, role="monitor"))
+        declared = False  # read-only parameters (instrument, joints) are set at start-up only
+        TypedParameters(self, self._specs, lambda params: check_parameters(params, self._specs, running=declared,
+                                                                           role="monitor"))
         self.add_post_set_parameters_callback(self._apply)
         for spec in MONITOR_PARAMS:
             self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        declared = True
         options = {s.name: s.coerce(self.get_parameter(s.name).value) for s in MONITOR_PARAMS}
         # simulator parameters given to this node override the configuration's (ParamsError names a bad one)
         own = {name: p.value for name, p in overrides.items() if name in _SIM_NAMES}
-        # live: nothing may be lost, so a gap is an ERROR on /diagnostics (MonitorSession);
-        # the fitted cycle refits on another core
-        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH, gaps_are_errors=True,
-                                      background_ok=True)
+        # live: nothing may be lost, so a gap is an ERROR on /diagnostics (MonitorSession), but for a
+        # rig's driver, whose sensor drops samples; the fitted cycle refits on another core
+        self.rig = _rig_feed(options, own, bus)
+        self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH,
+                                      gaps_are_errors=self.rig is None, background_ok=True)
+        if self.rig is not None:
+            self.rig = LiveRig(self.session, *self.rig)
+        self._last_arrival = time.monotonic()
+        self._unfitted = False  # samples came since the last fit of every sample (rig: idle_fit_s)
 
         publisher = publisher_factory(self, bus)
         self._pub_cone = publisher(Float64, topics.CONE_ANGLE.name, profile(topics.CONE_ANGLE))
@@ -111,11 +136,16 @@ class GyroMonitorNode(Node, Outputs):
         self._t_start = time.monotonic()
         self._diag_timer = self._make_timer(options["diagnostics_period_s"])
         own_text = self.session.own_values
-        self.get_logger().info(f"waiting for {self.resolve_topic_name(topics.CONFIG.name)} and "
-                               f"{self.resolve_topic_name(topics.GIMBAL.name)}"
-                               + (f" (own overrides: {own_text})" if own_text else ""))
+        if self.rig is not None:
+            self.get_logger().info(f"monitoring {self.resolve_topic_name(topics.GIMBAL.name)} (joints "
+                                   f"{', '.join(self.rig.joints)}) with the instrument {self.rig.instrument.source}")
+        else:
+            self.get_logger().info(f"waiting for {self.resolve_topic_name(topics.CONFIG.name)} and "
+                                   f"{self.resolve_topic_name(topics.GIMBAL.name)}"
+                                   + (f" (own overrides: {own_text})" if own_text else ""))
         if bus is None:
-            self.create_subscription(String, topics.CONFIG.name, self._on_config, profile(topics.CONFIG))
+            if self.rig is None:
+                self.create_subscription(String, topics.CONFIG.name, self._on_config, profile(topics.CONFIG))
             self._gimbal_sub = subscribe_draining(self, JointState, topics.GIMBAL.name,
                                                   lambda msg, _info: self._on_gimbal(msg), profile(topics.GIMBAL))
         else:  # last: a latched configuration already on the bus comes at once
@@ -139,6 +169,11 @@ class GyroMonitorNode(Node, Outputs):
     def samples_received(self) -> int:
         return self.session.samples_received
 
+    @property
+    def gimbal_topic(self) -> str:
+        """The samples' topic, resolved and remapped (a driver's, for a rig)."""
+        return self.resolve_topic_name(topics.GIMBAL.name)
+
     # -- parameters -------------------------------------------------------
     def _make_timer(self, period_s: float):
         return self.create_timer(period_s, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -157,9 +192,24 @@ class GyroMonitorNode(Node, Outputs):
         self.session.on_config(msg.data)
 
     def _on_gimbal(self, msg: JointState) -> None:
-        self.session.on_sample(stamp_ns(msg.header.stamp), msg.name, msg.position)
+        if self.rig is None:
+            self.session.on_sample(stamp_ns(msg.header.stamp), msg.name, msg.position)
+            return
+        self._last_arrival, self._unfitted = time.monotonic(), True
+        # a driver that stamps nothing: the arrival time (LiveRig)
+        self.rig.on_message(stamp_ns(msg.header.stamp) or self.get_clock().now().nanoseconds, msg.name,
+                            msg.position)
 
     def _on_timer(self) -> None:
+        if self.rig is not None:
+            if self._unfitted and time.monotonic() - self._last_arrival >= self.session.options["idle_fit_s"]:
+                self._unfitted = False
+                if not self.rig.configured:  # fewer than LiveRig's PERIOD_SAMPLES came
+                    self.rig.configure()
+                self.session.finish()  # publishes the verdict
+                return
+            self.session.publish_verdict()
+            return
         if self.session.estimator is None:
             waited = time.monotonic() - self._t_start
             if waited >= self.session.options["config_timeout_s"]:
@@ -174,7 +224,7 @@ class GyroMonitorNode(Node, Outputs):
     # -- the session's outputs ------------------------------------------------
     def processed(self, t_ns: int) -> None:
         if self.acker is not None:
-            self.acker.processed(t_ns)
+            self.acker.processed(t_ns if self.rig is None else self.rig.stamp_ns(t_ns))
 
     def cone_angle(self, t_ns: int, rad: float) -> None:
         self._pub_cone.publish(Float64(data=rad))
@@ -191,6 +241,8 @@ class GyroMonitorNode(Node, Outputs):
 
     def verdict(self, verdict: Verdict, estimator: Estimator, t_ns: int) -> None:
         # stamped with the last sample's sim time (never zero): nothing before the first one
+        if self.rig is not None:
+            t_ns = self.rig.stamp_ns(t_ns)
         t_ns = t_ns or self.get_clock().now().nanoseconds
         if t_ns <= 0:
             return
@@ -223,6 +275,27 @@ class GyroMonitorNode(Node, Outputs):
             m.header.stamp = stamp
             markers.append(m)
         self._pub_markers.publish(MarkerArray(markers=markers))
+
+
+def _rig_feed(options: Dict[str, Any], own: Dict[str, Any], bus: Optional[LocalBus]
+              ) -> Optional[Tuple[Instrument, Tuple[str, ...]]]:
+    """The instrument and joints of a rig's driver (parameters ``instrument`` and ``joints``), or None;
+    ParamsError (one line) for a file that cannot be read or joints that are not two names."""
+    path, joints = options["instrument"], tuple(options["joints"])
+    if not path:
+        if joints:
+            raise ParamsError(f"joints {', '.join(joints)}: give the instrument too (-p instrument:=FILE): "
+                              "the joints are a rig driver's; /gyro/gimbal's are alpha1, alpha2")
+        return None
+    if bus is not None:
+        raise ParamsError("instrument: a rig's driver feeds this monitor, not gyro_stack's simulator")
+    if own:
+        raise ParamsError(f"instrument: the instrument file gives the gyroscope's parameters, not this node "
+                          f"(got {', '.join(own)})")
+    if joints and len(joints) != 2:
+        raise ParamsError(f"joints must name two joints, the outer and the inner ring, got {len(joints)}: "
+                          f"{', '.join(joints)}")
+    return load_instrument(path), joints or SESSION_JOINTS
 
 
 def _arrow(mid: int, stamp, tip, colour: ColorRGBA, text: str) -> Marker:

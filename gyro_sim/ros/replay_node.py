@@ -12,7 +12,9 @@ NS instead (``/esg1/gyro/gimbal`` as ``/NS/gyro/gimbal``; ``/diagnostics``
 stays), and ``--remap FROM:=TO`` renames a topic, as ``ros2 bag play
 --remap`` does.  ``/clock`` goes out from the stamps of the instrument's own
 per-sample messages (a recorded ``/clock``, perhaps another instrument's, is
-not played), so a monitor on sim time follows the bag.
+not played), so a monitor on sim time follows the bag.  A driver's bag, with no
+topic of this project's, has its JointState topic for them: the one
+``gyro_monitor --bag DIR --params FILE`` reads (:func:`sample_topic`).
 
 Lossless for acknowledging subscribers (:mod:`gyro_sim.flow_control`), at any
 rate: like the simulator, the player (in the instrument's namespace) tracks
@@ -39,10 +41,10 @@ from gyro_sim.recording.msgdefs import has_leading_stamp, leading_stamp_ns
 from gyro_sim.recording.reader import BagReader
 from gyro_sim.ros.messages import message_class
 from gyro_sim.ros.spinning import teardown
-from gyro_sim.topics import CLOCK, GIMBAL, GYRO_PREFIX, full_name
+from gyro_sim.topics import CLOCK, GIMBAL, GYRO_PREFIX, full_name, instrument_namespaces
 from gyro_sim.topics import PER_SAMPLE as PER_SAMPLE_TOPICS
 
-__all__ = ["main", "parse_args", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
+__all__ = ["main", "parse_args", "sample_topic", "ACK_WINDOW", "PER_SAMPLE_TOPICS"]
 
 PROG = "gyro_replay"
 #: Samples the player may run ahead of the slowest acknowledging subscriber;
@@ -100,6 +102,8 @@ def _open(args) -> BagReader:
         # the instrument played: the bag's only one, or the only one among --topics
         args.source_ns = instrument_namespace(args.topics or reader.topics, None, str(args.bag),
                                               hint="play one instrument's topics with --topics")
+        args.driver_topic = sample_topic(reader.topics, [t for t in (args.topics or reader.topics) if t != CLOCK.name],
+                                         str(args.bag), required=args.wait_for_ackers > 0)
         if args.salvage and reader.problems:
             print(f"{PROG}: salvaging {args.bag}: {reader.message_count} intact messages; "
                   + "; ".join(reader.problems), file=sys.stderr)
@@ -107,6 +111,27 @@ def _open(args) -> BagReader:
         reader.close()
         raise
     return reader
+
+
+def sample_topic(topics: Dict[str, TopicInfo], selected: Sequence[str], source: str, required: bool) -> Optional[str]:
+    """A driver's bag (no instrument topic of this project's): its samples' topic, the JointState
+    topic among ``selected`` that ``gyro_monitor --bag`` reads (:func:`gyro_sim.rigdata.foreign_bag.choose_topic`).
+    None for a bag of this project's, one without JointState, or, unless ``required``
+    (acknowledgers are waited for), one with several (else the error lists them)."""
+    from gyro_sim.errors import RigDataError
+    from gyro_sim.rigdata.foreign_bag import JOINT_STATE, choose_topic
+
+    if instrument_namespaces(topics):
+        return None
+    joint_states = [t for t in selected if topics[t].type == JOINT_STATE]
+    if not joint_states:
+        return None
+    try:
+        return choose_topic(joint_states, None, source, hint="play one with --topics")
+    except RigDataError:
+        if required:
+            raise
+        return None
 
 
 def played_name(topic: str, source_ns: str, namespace: Optional[str], remaps: Dict[str, str]) -> str:
@@ -152,6 +177,10 @@ class _Player:
         #: the instrument's own per-sample topics, as recorded: what sim time and the window follow
         self.per_sample = acknowledged_topics(PER_SAMPLE_TOPICS, lambda t: full_name(t, ns))
         self.gimbal = full_name(GIMBAL.name, ns)
+        driver = args.driver_topic
+        if driver is not None:  # a driver's bag: its JointState topic stands for gyro/gimbal
+            self.per_sample = frozenset({driver})
+            self.gimbal = driver
         self.pubs = {}
         for name in self.selected:
             info = reader.topics[name]
