@@ -142,6 +142,7 @@ def test_a_replayed_driver_bag_into_the_live_monitor_uses_every_sample_and_gives
     assert abs(float(last["fitted_rho_deg"]) - offline["fitted_cycle"]["mean_rho_deg"]) < SAME_DEG, last
     print(f"live {last['fitted_rho_deg']} offline {offline['fitted_cycle']['mean_rho_deg']}")
     assert last["state"] == offline["verdict"] and int(last["revolutions"]) == offline["revolutions"]
+    assert last["judged_against"] == "fitted"  # each revolution judged on its own fit, in line as offline
     # a rig's sensor drops samples and its log has a gap: counted, no error live (the simulator's would be)
     assert int(last["gaps"]) > 0 and offline["counters"]["gaps"] > 0 and last["level"] < 2, last
 

@@ -18,8 +18,10 @@ What ``gyro_monitor --bag DIR --params FILE`` does to a bag's messages
   every sample at its own stamp).  The session keeps the messages that come
   before it (its pending buffer) and takes them once configured.
 
-A zero header stamp (a driver that stamps nothing) is taken at its arrival,
-on the clock the caller gives (offline: the bag's receive time).
+The header stamps are taken as they are, a zero one too (this project's bags and
+``gyro_import``'s start at 0).  Offline a zero stamp is the bag's receive time, on
+the stamps' clock; live there is no such time (the arrival is on another clock),
+so a driver that stamps nothing cannot be monitored live.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ class LiveRig:
         return rel_ns + (self._origin_ns or 0)
 
     def on_message(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
-        """One JointState message: its header stamp (or its arrival time), joint names and positions."""
+        """One JointState message: its header stamp, joint names and positions."""
         if self._origin_ns is None:
             self._origin_ns = stamp_ns
         rel = stamp_ns - self._origin_ns

@@ -24,7 +24,8 @@ A rig's driver instead (parameter ``instrument``, a rig's instrument file, and
 configures from the file (:class:`gyro_sim.rigdata.LiveRig`: nominal and unknown
 torques as ``gyro_monitor --bag DIR --params FILE`` takes them, the nominal sample
 period from the first messages' stamps), neither reads nor waits for
-``gyro/config``, and gaps are warnings, not errors (a rig drops samples).  It
+``gyro/config``, gaps are warnings, not errors (a rig drops samples), and the
+fitted cycle refits in line, as offline (``fit_mode`` auto; a rig's revolution is a day).  It
 acknowledges each message with the stamp it came with, so ``gyro_replay
 --wait-for-ackers 1`` of a driver's bag loses nothing, while a driver, which reads
 no acknowledgements, is never held back.  Once the topic has been quiet for
@@ -107,10 +108,11 @@ class GyroMonitorNode(Node, Outputs):
         # simulator parameters given to this node override the configuration's (ParamsError names a bad one)
         own = {name: p.value for name, p in overrides.items() if name in _SIM_NAMES}
         # live: nothing may be lost, so a gap is an ERROR on /diagnostics (MonitorSession), but for a
-        # rig's driver, whose sensor drops samples; the fitted cycle refits on another core
+        # rig's driver, whose sensor drops samples; the fitted cycle refits on another core, but for a
+        # rig's, whose revolution is a day: in line, as offline, so each revolution is judged on its own fit
         self.rig = _rig_feed(options, own, bus)
         self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH,
-                                      gaps_are_errors=self.rig is None, background_ok=True)
+                                      gaps_are_errors=self.rig is None, background_ok=self.rig is None)
         if self.rig is not None:
             self.rig = LiveRig(self.session, *self.rig)
         self._last_arrival = time.monotonic()
@@ -196,9 +198,7 @@ class GyroMonitorNode(Node, Outputs):
             self.session.on_sample(stamp_ns(msg.header.stamp), msg.name, msg.position)
             return
         self._last_arrival, self._unfitted = time.monotonic(), True
-        # a driver that stamps nothing: the arrival time (LiveRig)
-        self.rig.on_message(stamp_ns(msg.header.stamp) or self.get_clock().now().nanoseconds, msg.name,
-                            msg.position)
+        self.rig.on_message(stamp_ns(msg.header.stamp), msg.name, msg.position)
 
     def _on_timer(self) -> None:
         if self.rig is not None:
