@@ -113,8 +113,9 @@ def _replay_into(monitor_args, driver_bag, rclpy_node, procs):
     wait_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/ack") >= 1 or monitor.poll() is not None,
                30, "the monitor's gyro/ack")
     assert monitor.poll() is None, procs.log(monitor)
+    # the default --delay: the player discovers this test's /clock subscription too
     replay = procs.python("gyro_sim.ros.replay_node", str(bag), "--rate", "0", "--wait-for-ackers", "1",
-                          "--delay", "0.2", name="replay")
+                          name="replay")
     wait_until(rclpy_node, lambda: replay.poll() is not None, 120, "the replay to finish")
     assert replay.returncode == 0, procs.log(replay)
     used = offline["fitted_cycle"]["revolutions_used"]
