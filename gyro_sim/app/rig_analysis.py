@@ -29,7 +29,7 @@ from gyro_monitor.session import MonitorSession
 from gyro_sim.errors import RigDataError
 from gyro_sim.model.esg import TORQUE_NAMES
 from gyro_sim.rigdata import Instrument, RigSeries
-from gyro_sim.rigdata.live import SESSION_JOINTS
+from gyro_sim.rigdata.foreign_bag import DEFAULT_JOINTS
 
 __all__ = ["GAP_INTERVALS", "analyse_series", "rig_values", "sampling_summary", "torque_keys", "torque_table"]
 
@@ -105,7 +105,7 @@ def analyse_series(series: RigSeries, instrument: Instrument, options: Optional[
     session.configure(rig_values(series, instrument), f"from {instrument.source}")
     rel = series.stamps_ns - series.stamps_ns[0]
     for t_ns, a1, a2 in zip(rel.tolist(), series.alpha1.tolist(), series.alpha2.tolist()):
-        session.on_sample(t_ns, SESSION_JOINTS, (a1, a2))
+        session.on_sample(t_ns, DEFAULT_JOINTS, (a1, a2))
     session.finish()
     session.close()
     out = session.summary()

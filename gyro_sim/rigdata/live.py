@@ -32,22 +32,21 @@ from typing import List, Optional, Sequence, Tuple
 
 from gyro_monitor.session import MonitorSession
 
+from .foreign_bag import DEFAULT_JOINTS
 from .instrument import Instrument
 from .unwrap import BranchTracker
 
-__all__ = ["PERIOD_SAMPLES", "SESSION_JOINTS", "LiveRig"]
+__all__ = ["PERIOD_SAMPLES", "LiveRig"]
 
 #: messages whose stamps give the nominal sample period (their median interval) before configuring
 PERIOD_SAMPLES = 5
-#: the joint names the session reads the angles under (the esg model's)
-SESSION_JOINTS = ("alpha1", "alpha2")
 _NAN = (math.nan, math.nan)
 
 
 class LiveRig:
     """One driver's topic into ``session`` (see the module)."""
 
-    def __init__(self, session: MonitorSession, instrument: Instrument, joints: Sequence[str] = SESSION_JOINTS):
+    def __init__(self, session: MonitorSession, instrument: Instrument, joints: Sequence[str] = DEFAULT_JOINTS):
         self.session = session
         self.instrument = instrument
         self.joints: Tuple[str, str] = (joints[0], joints[1])
@@ -69,7 +68,7 @@ class LiveRig:
         if self._origin_ns is None:
             self._origin_ns = stamp_ns
         rel = stamp_ns - self._origin_ns
-        self.session.on_sample(rel, SESSION_JOINTS, self._angles(rel, list(names), positions))
+        self.session.on_sample(rel, DEFAULT_JOINTS, self._angles(rel, list(names), positions))
         if not self.configured:
             self._first.append(rel)
             if len(self._first) >= PERIOD_SAMPLES:

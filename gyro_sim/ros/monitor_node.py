@@ -58,7 +58,7 @@ from gyro_sim.errors import ParamsError
 from gyro_sim.flow_control.gate import OutputsMatched
 from gyro_sim.params import SIM_PARAMS
 from gyro_sim.rigdata import Instrument, LiveRig, load_instrument
-from gyro_sim.rigdata.live import SESSION_JOINTS
+from gyro_sim.rigdata.foreign_bag import DEFAULT_JOINTS
 from gyro_sim.ros import internals
 from gyro_sim.ros.flow import Acker, NodeGraph, subscribe_draining
 from gyro_sim.ros.local import LocalBus, publisher_factory
@@ -295,7 +295,7 @@ def _rig_feed(options: Dict[str, Any], own: Dict[str, Any], bus: Optional[LocalB
     if joints and len(joints) != 2:
         raise ParamsError(f"joints must name two joints, the outer and the inner ring, got {len(joints)}: "
                           f"{', '.join(joints)}")
-    return load_instrument(path), joints or SESSION_JOINTS
+    return load_instrument(path), joints or DEFAULT_JOINTS
 
 
 def _arrow(mid: int, stamp, tip, colour: ColorRGBA, text: str) -> Marker:
