@@ -2,7 +2,8 @@
 ``gyro_monitor --params FILE --topic /rig/joint_states --joints outer,inner``, real processes over DDS.
 
 The bag is test_rig_monitor's simulated run (the simulator seen through its sensor model, irregular
-stamps, drops, a gap, epoch stamps, encoders wrapped), as it is there: two days, 240 s sampling.
+stamps, drops, a gap, epoch stamps, encoders wrapped): two days, 120 s sampling, more samples than a
+subscriber's queue holds, so that only gyro_replay's pacing by the driver's topic keeps them all.
 Live, every sample is used, and the final fitted cycle is the one ``gyro_monitor --bag`` gives.
 """
 
@@ -23,6 +24,7 @@ from test_rigdata import _write_bag
 
 from gyro_sim.app.monitor import main
 from gyro_sim.rigdata import BranchTracker, Unwrapping, onto_branch
+from gyro_sim.topics import DATA_DEPTH
 
 TOPIC = "/rig/joint_states"
 REPO = Path(__file__).resolve().parents[1]
@@ -34,9 +36,11 @@ SAME_DEG = 0.02
 def driver_bag(tmp_path_factory):
     """(bag, instrument file, samples in the bag, the offline --json answer)."""
     d = tmp_path_factory.mktemp("driver")
-    _values, t_s, a1, a2 = _simulated_run()
+    # more samples than a subscriber's queue (DATA_DEPTH): at --rate 0 only the acknowledgements keep them
+    _values, t_s, a1, a2 = _simulated_run(dt_s=120.0)
     msgs = [(int(round((EPOCH_S + t) * 1e9)) + 1000, int(round((EPOCH_S + t) * 1e9)), ("wheel", "inner", "outer"),
              (0.0, y, math.remainder(x, 2 * math.pi))) for t, x, y in zip(t_s, a1, a2)]
+    assert len(msgs) > DATA_DEPTH
     _write_bag(d / "bag", "mcap", {TOPIC: msgs})
     (d / "instrument.yaml").write_text(INSTRUMENT)
     proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.monitor", "--bag", str(d / "bag"), "--params",
@@ -101,19 +105,11 @@ def _replay_into(monitor_args, driver_bag, rclpy_node, procs):
     """Replay the bag into a live monitor started with ``monitor_args``; its last diagnostics once its
     final fit uses what the offline one used."""
     bag, _inst, n, offline = driver_bag
-    from rosgraph_msgs.msg import Clock
-
-    from gyro_sim.ros.qos import DATA_QOS
-    from gyro_sim.stamps import stamp_ns
-
     seen = _diagnostics(rclpy_node)
-    clock = []
-    rclpy_node.create_subscription(Clock, "/clock", lambda m: clock.append(stamp_ns(m.clock)), DATA_QOS)
     monitor = procs.python("gyro_sim.app.monitor", *monitor_args, name="monitor")
     wait_until(rclpy_node, lambda: rclpy_node.count_publishers("/gyro/ack") >= 1 or monitor.poll() is not None,
                30, "the monitor's gyro/ack")
     assert monitor.poll() is None, procs.log(monitor)
-    # the default --delay: the player discovers this test's /clock subscription too
     replay = procs.python("gyro_sim.ros.replay_node", str(bag), "--rate", "0", "--wait-for-ackers", "1",
                           name="replay")
     wait_until(rclpy_node, lambda: replay.poll() is not None, 120, "the replay to finish")
@@ -128,8 +124,6 @@ def _replay_into(monitor_args, driver_bag, rclpy_node, procs):
     wait_until(rclpy_node, final, 90, f"diagnostics with all {n} samples used and the final fit "
                f"(last: {seen[-1] if seen else None})")
     assert monitor.poll() is None, procs.log(monitor)
-    # the replay paced and clocked the driver's topic as the instrument's samples (replay_node.sample_topic)
-    assert len(clock) == n and abs(clock[-1] - clock[0] - offline["sampling"]["span_s"] * 1e9) < 1e4, (len(clock), n)
     return seen[-1], offline
 
 

@@ -229,9 +229,11 @@ class _Player:
             while not self.stop and len(self.tracker.ackers()) < ackers:
                 self._spin(0.05)
         deadline = time.monotonic() + limit_s
+        # /clock too, and each on the name it is played on (--namespace, --remap)
+        pubs = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub is not None else [])]
         while not self.stop and time.monotonic() < deadline:
-            if all(pub.get_subscription_count() >= len(self.node.get_subscriptions_info_by_topic(topic))
-                   for topic, pub in self.pubs.items()):
+            if all(pub.get_subscription_count() >= len(self.node.get_subscriptions_info_by_topic(pub.topic_name))
+                   for pub in pubs):
                 return
             self._spin(0.02)
 
