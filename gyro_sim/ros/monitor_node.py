@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Dict, List, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Dict, List, Optional, Tuple
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -57,8 +57,6 @@ from gyro_sim import topics
 from gyro_sim.errors import ParamsError
 from gyro_sim.flow_control.gate import OutputsMatched
 from gyro_sim.params import SIM_PARAMS
-from gyro_sim.rigdata import Instrument, LiveRig, load_instrument
-from gyro_sim.rigdata.foreign_bag import DEFAULT_JOINTS
 from gyro_sim.ros import internals
 from gyro_sim.ros.flow import Acker, NodeGraph, subscribe_draining
 from gyro_sim.ros.local import LocalBus, publisher_factory
@@ -66,6 +64,9 @@ from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, 
 from gyro_sim.ros.qos import profile
 from gyro_sim.stamps import stamp_ns, to_time
 from gyro_sim.topics import DATA_DEPTH
+
+if TYPE_CHECKING:
+    from gyro_sim.rigdata import Instrument
 
 __all__ = ["GyroMonitorNode", "diagnostic_status"]
 
@@ -114,6 +115,8 @@ class GyroMonitorNode(Node, Outputs):
         self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH,
                                       gaps_are_errors=self.rig is None, background_ok=self.rig is None)
         if self.rig is not None:
+            from gyro_sim.rigdata import LiveRig
+
             self.rig = LiveRig(self.session, *self.rig)
         self._last_arrival = time.monotonic()
         self._unfitted = False  # samples came since the last fit of every sample (rig: idle_fit_s)
@@ -278,7 +281,7 @@ class GyroMonitorNode(Node, Outputs):
 
 
 def _rig_feed(options: Dict[str, Any], own: Dict[str, Any], bus: Optional[LocalBus]
-              ) -> Optional[Tuple[Instrument, Tuple[str, ...]]]:
+              ) -> Optional[Tuple["Instrument", Tuple[str, ...]]]:
     """The instrument and joints of a rig's driver (parameters ``instrument`` and ``joints``), or None;
     ParamsError (one line) for a file that cannot be read or joints that are not two names."""
     path, joints = options["instrument"], tuple(options["joints"])
@@ -292,6 +295,10 @@ def _rig_feed(options: Dict[str, Any], own: Dict[str, Any], bus: Optional[LocalB
     if own:
         raise ParamsError(f"instrument: the instrument file gives the gyroscope's parameters, not this node "
                           f"(got {', '.join(own)})")
+    # the rig readers bring rosbags and pyarrow (0.6 s): imported for a rig's monitor only
+    from gyro_sim.rigdata import load_instrument
+    from gyro_sim.rigdata.foreign_bag import DEFAULT_JOINTS
+
     if joints and len(joints) != 2:
         raise ParamsError(f"joints must name two joints, the outer and the inner ring, got {len(joints)}: "
                           f"{', '.join(joints)}")

@@ -118,11 +118,11 @@ def sample_topic(topics: Dict[str, TopicInfo], selected: Sequence[str], source: 
     topic among ``selected`` that ``gyro_monitor --bag`` reads (:func:`gyro_sim.rigdata.foreign_bag.choose_topic`).
     None for a bag of this project's, one without JointState, or, unless ``required``
     (acknowledgers are waited for), one with several (else the error lists them)."""
-    from gyro_sim.errors import RigDataError
-    from gyro_sim.rigdata.foreign_bag import JOINT_STATE, choose_topic
-
     if instrument_namespaces(topics):
         return None
+    from gyro_sim.errors import RigDataError
+    from gyro_sim.rigdata.foreign_bag import JOINT_STATE, choose_topic  # rosbags and pyarrow: a driver's bag only
+
     joint_states = [t for t in selected if topics[t].type == JOINT_STATE]
     if not joint_states:
         return None
