@@ -66,7 +66,7 @@ from gyro_sim.stamps import stamp_ns, to_time
 from gyro_sim.topics import DATA_DEPTH
 
 if TYPE_CHECKING:
-    from gyro_sim.rigdata import Instrument
+    from gyro_sim.rigdata import Instrument, LiveRig
 
 __all__ = ["GyroMonitorNode", "diagnostic_status"]
 
@@ -111,13 +111,15 @@ class GyroMonitorNode(Node, Outputs):
         # live: nothing may be lost, so a gap is an ERROR on /diagnostics (MonitorSession), but for a
         # rig's driver, whose sensor drops samples; the fitted cycle refits on another core, but for a
         # rig's, whose revolution is a day: in line, as offline, so each revolution is judged on its own fit
-        self.rig = _rig_feed(options, own, bus)
+        feed = _rig_feed(options, own, bus)
         self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH,
-                                      gaps_are_errors=self.rig is None, background_ok=self.rig is None)
-        if self.rig is not None:
+                                      gaps_are_errors=feed is None, background_ok=feed is None)
+        #: a rig driver's topic into the session, or None (the simulator's)
+        self.rig: Optional["LiveRig"] = None
+        if feed is not None:
             from gyro_sim.rigdata import LiveRig
 
-            self.rig = LiveRig(self.session, *self.rig)
+            self.rig = LiveRig(self.session, *feed)
         self._last_arrival = time.monotonic()
         self._unfitted = False  # samples came since the last fit of every sample (rig: idle_fit_s)
 
