@@ -19,7 +19,7 @@ from gyro_sim.model.stepper import esg_params, make_stepper, sample_period_s
 from gyro_sim.params import resolve
 from gyro_sim.theory import exact
 
-__all__ = ["NOISES", "case_values", "truth_deg", "fit_case"]
+__all__ = ["NOISES", "case_values", "truth_deg", "fit_case", "covers", "torque_covers"]
 
 SIGMA = 1e-4
 #: the noise cases: sensor parameters on top of white noise ``SIGMA`` (rad) on both angles
@@ -69,3 +69,11 @@ def fit_case(noise: str, seed: int, revolutions: float, samples_per_revolution: 
 def covers(result: fc.FittedCycle, truth: float, interval: str = "ci95_deg") -> bool:
     ci = getattr(result, interval)
     return result.status == "ok" and ci[0] <= truth <= ci[1] and math.isfinite(truth)
+
+
+def torque_covers(result: fc.FittedCycle, values: Dict[str, Any]) -> Dict[str, bool]:
+    """Per fitted torque of an "ok" fit: whether its 95% interval holds the true (nominal) torque."""
+    if result.status != "ok":
+        return {}
+    return {name: low <= float(values[name]) <= high for name, (low, high) in result.torques_ci95.items()
+            if name not in result.fixed_torques}

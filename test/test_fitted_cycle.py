@@ -210,7 +210,9 @@ def test_bias_is_identified():
     seed = 3
     y, _ = measure(alpha, seed, sigma=1e-3, bias=bias)
     result = fit(values, tau, y)
-    check_bounds(result, exact_cycle(values).mean_rho_deg, 0.05, seed)
+    # 0.06, not 0.05: this white-noise fit is one of the about 1 in 6 whose walk is kept (walk_cov.NULL_Z = 1 sd),
+    # with a wider interval (0.055 deg)
+    check_bounds(result, exact_cycle(values).mean_rho_deg, 0.06, seed)
     for i in range(2):
         assert abs(result.bias_rad[i] - bias[i]) <= Z95 * result.bias_sd_rad[i], (seed, i, result.bias_rad)
 
@@ -282,6 +284,7 @@ def test_data_the_model_cannot_describe_fail():
     y, _ = measure(alpha, 1, sigma=1e-4)
     result = fit(values, tau, y)
     assert result.status == "failed", result
+    assert "the residuals are correlated (lag-1 autocorrelation 1.00 > 0.8)" in result.message, result.message
     assert result.mean_rho_deg is None and result.to_json()["ci95_deg"] is None
 
 

@@ -54,10 +54,15 @@ DEFAULT_OPTIONS: Dict[str, float] = {
     # method's linearisation is not trusted that far
     "max_halfwidth_deg": 2.0,
 }
-#: Residuals of a model that describes the data are white; a lag-1
-#: autocorrelation above this means it does not (a torque changed in the
-#: window, a random drift torque, a wrong base or latitude): no answer.
-MAX_LAG1 = 0.5
+#: Residuals of a model that describes the data are white noise plus the slow
+#: noise the interval models (a wandering bias, a drift torque's noise:
+#: .walk_cov); a lag-1 autocorrelation above this means they are mostly a
+#: smooth misfit (a torque changed in the window, a wrong base or latitude):
+#: no answer.  Measured (bench/bench_coverage.py, 40 seeds of each noise at 3
+#: and 8 revolutions): at most 0.67 with those noises, whose intervals cover
+#: (a bias instability reaches 0.61 and was refused at 0.5 in 17 of 40 fits
+#: at 8 revolutions); 0.95 to 1.00 for a latitude 0.8 to 36 deg off.
+MAX_LAG1 = 0.8
 #: Residuals below this RMS are the fit's own integration error, not a misfit: the
 #: data are noise-free (the simulator without a sensor model), where the model is
 #: exact and its residuals are smooth (correlated) rounding; no whiteness test then.

@@ -16,6 +16,7 @@ from typing import Any, Optional, Sequence, Tuple
 import numpy as np
 
 from gyro_sim.model.esg import EsgParams, k_from_alpha, mat_vec
+from gyro_sim.model.sensor import DRIFT_TORQUES
 from gyro_sim.theory import SECTION_SIGMA, ExactCycle, exact, first_order
 from gyro_sim.theory.section_map import sigma_rates
 
@@ -164,7 +165,8 @@ def ci95_halfwidths(grad: np.ndarray, cov: np.ndarray, quantile: float = Z95) ->
 
 @dataclass(frozen=True)
 class RobustCovariance:
-    """The unknowns' covariance that holds when the residuals carry a wandering bias, and its 95% quantile."""
+    """The unknowns' covariance that holds when the residuals carry a wandering bias or a random drift torque,
+    and its 95% quantile."""
 
     cov: np.ndarray
     #: the 95% two-sided quantile to use with it
@@ -172,14 +174,18 @@ class RobustCovariance:
     #: the error model's variances: white (rad^2 per sample) and random walk (rad^2 per unit tau), per angle
     white_var: Tuple[float, float]
     walk_var_per_tau: Tuple[float, float]
+    #: the density of the white noise on each drift torque (dimensionless torque^2 per unit tau, :mod:`.torque_noise`)
+    torque_noise_per_tau: float = 0.0
     method: str = METHOD
 
 
 def robust_covariance(fit: Fit) -> RobustCovariance:
-    """The sandwich covariance of ``fit`` under white noise plus a random-walk bias (:mod:`.walk_cov`)."""
-    cov, var = walk_covariance(fit.jac, fit.res, fit.tau)
+    """The sandwich covariance of ``fit`` under white noise, a random-walk bias and white noise on the free
+    drift torques (:mod:`.walk_cov`)."""
+    cols = [2 + fit.free.index(t) for t in DRIFT_TORQUES if t in fit.free]
+    cov, var = walk_covariance(fit.jac, fit.res, fit.tau, cols)
     return RobustCovariance(cov=cov, quantile=Z95, white_var=(float(var[0]), float(var[1])),
-                            walk_var_per_tau=(float(var[2]), float(var[3])))
+                            walk_var_per_tau=(float(var[2]), float(var[3])), torque_noise_per_tau=float(var[4]))
 
 
 def mean_rho_deg(params: EsgParams, tau: np.ndarray, alpha1: np.ndarray, alpha2: np.ndarray) -> float:
