@@ -9,7 +9,8 @@ and the ros2 tools of this venv), while ``--hogs`` busy loops compete for the
 cores.  Every bag is read by an independent reader (rosbags) and must hold every
 message of the monitor's outputs: one ``gyro/cone_angle`` per ``gyro/gimbal``
 sample, and one ``gyro/cone_angle_mean`` per revolution the monitor counted (its
-last ``/diagnostics`` status in the bag, ``revolutions``).  A benchmark that prints
+last ``/diagnostics`` status in the bag, ``revolutions``); ``whole`` is 1 when
+both hold and the launch exited 0.  A benchmark that prints
 a table, not a test: the tests (test_ros2_tools, test_two_instruments) check the
 same on shorter runs.
 """
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
                 ok = proc.returncode == 0 and gimbal > 0 and cone == gimbal and means == got["revolutions"]
                 whole += ok
                 rows.append(f"{run:3d} {wall:6.1f} {gimbal:6d} {cone:10d} {means:5d} {got['revolutions']!s:>4} "
-                            f"{'yes' if ok else 'NO':>5}")
+                            f"{int(ok):5d}")
                 print(rows[-1], flush=True)
                 if not ok:
                     print(log[-3000:], file=sys.stderr)

@@ -42,10 +42,11 @@ KNOWN: Dict[str, Tuple[List[str], List[str], str]] = {
     "bench_sweep.py": (["--json"], ["--json", "--theory", "16", "--sim", "2", "--search-sets", "16",
                                     "--map-points", "400"], "json"),
     "bench_sweep_memory.py": (["--json"], ["--json", "--big", "100000", "--window", "20", "--small", "400"], "json"),
+    "bench_launch_bags.py": ([], ["--runs", "2", "--revolutions", "5"], "table"),
 }
 TIMEOUT_S = 1200
-#: run only when named with --only: bench_soak.py starts CPU hogs of its own and takes minutes
-OPT_IN = frozenset({"bench_soak.py"})
+#: run only when named with --only: these start CPU hogs of their own and take minutes
+OPT_IN = frozenset({"bench_soak.py", "bench_launch_bags.py"})
 
 _NUMBER = re.compile(r"^-?[\d,]*\.?\d+(?:[eE][+-]?\d+)?x?%?$")
 

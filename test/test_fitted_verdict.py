@@ -38,7 +38,7 @@ def _run(values, revolutions: int, nominal=None, options=None):
         y = stepper.measurement()
         if y is not None:
             session.on_sample(int(round(i * dt * 1e9)), ["alpha1", "alpha2"], list(y))
-        state = session.estimator.verdict().state
+        state = session.estimator.state  # the verdict's state (verdict() builds every value: 8% of this run)
         if not states or states[-1] != state:
             states.append(state)
     session.finish()
