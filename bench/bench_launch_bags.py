@@ -32,6 +32,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
 import support  # noqa: E402  (test/support.py: the suite's colcon build and claimed ROS domains)
+from hogs import cpu_hogs  # noqa: E402
 
 #: the hogs end by themselves after this long, whatever happens to this script, s
 HOG_LIMIT_S = 3600
@@ -83,11 +84,9 @@ def main(argv=None) -> int:
         print(f"# {args.runs} launches of moscow_stable, {args.revolutions} revolutions, {args.hogs} CPU hog(s), "
               f"{os.cpu_count()} cores, ROS_DOMAIN_ID {domain}")
         print(f"{'run':>3} {'wall_s':>6} {'gimbal':>6} {'cone_angle':>10} {'means':>5} {'revs':>4} {'whole':>5}")
-        hogs = [subprocess.Popen(["timeout", str(HOG_LIMIT_S), sys.executable, "-c", "while True: pass"])
-                for _ in range(args.hogs)]
         whole = 0
         rows: List[str] = []
-        try:
+        with cpu_hogs(args.hogs, HOG_LIMIT_S):
             for run in range(1, args.runs + 1):
                 bag = root / f"bag{run}"
                 t0 = time.monotonic()
@@ -113,10 +112,6 @@ def main(argv=None) -> int:
                 print(rows[-1], flush=True)
                 if not ok:
                     print(log[-3000:], file=sys.stderr)
-        finally:
-            for h in hogs:
-                h.kill()
-                h.wait()
         print(f"# whole: {whole} of {args.runs}")
         return 0 if whole == args.runs else 1
 

@@ -34,6 +34,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
 import support  # noqa: E402  (test/support.py: claimed ROS domains, the test suite's isolation)
+from hogs import start_hogs, stop_hogs  # noqa: E402
 
 PER_SAMPLE = ("/clock", "/gyro/gimbal", "/gyro/spin_axis")
 #: the CPU hogs end by themselves after this long, whatever happens to this script, s
@@ -87,8 +88,7 @@ def soak(revolutions: int, spr: int, hogs: int, rss_period_s: float, log) -> Dic
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, support.keep_all_qos())
         # bounded even if this script dies: timeout ends them after HOG_LIMIT_S (SIGTERM reaches them
         # through timeout, which forwards it)
-        hog_procs = [subprocess.Popen(["timeout", str(HOG_LIMIT_S), sys.executable, "-c", "while True: pass"])
-                     for _ in range(hogs)]
+        hog_procs = start_hogs(hogs, HOG_LIMIT_S)
         py = [sys.executable, "-m"]
         errs = {name: open(tmp / f"{name}.err", "w") for name in ("monitor", "record", "sim")}
         procs: Dict[str, subprocess.Popen] = {}
@@ -119,9 +119,7 @@ def soak(revolutions: int, spr: int, hogs: int, rss_period_s: float, log) -> Dic
             while monitor_values.get("samples_used", 0) < n and time.monotonic() < end:
                 rclpy.spin_once(node, timeout_sec=0.05)
         finally:
-            for p in hog_procs:
-                p.terminate()
-                p.wait()
+            stop_hogs(hog_procs)
             for name in ("monitor", "record", "sim"):
                 p = procs.get(name)
                 if p is not None and p.poll() is None:
