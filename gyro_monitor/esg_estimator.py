@@ -247,7 +247,7 @@ class EsgEstimator:
         if self._fitter is not None:
             self._fitter.add(tau, a1, a2)
         if run.polar is not None:
-            regime = run.polar.sample(a1, a2, gap, rho, self.options["polar_rho_deg"])
+            regime = run.polar.sample(tau, a1, a2, gap, rho, self.options["polar_rho_deg"])
             if regime == POLAR_FOCUS and not machine.locked:
                 machine.state = "POLAR_FOCUS"
             elif regime == LEFT and not machine.locked:

@@ -41,13 +41,21 @@ class SpiralFit:
 
 
 def fit_spiral(alpha1: Sequence[float], alpha2: Sequence[float], dtau: float,
-               pair_ok: Optional[Sequence[bool]] = None) -> Optional[SpiralFit]:
+               pair_ok: Optional[Sequence[bool]] = None,
+               tau: Optional[Sequence[float]] = None) -> Optional[SpiralFit]:
     """Linear least squares of ``z_{n+1} = q z_n + d`` on ``z = alpha1 + i alpha2``.
 
     The solution (8.2) is ``z - z_c = A exp((-lambda - i nu) tau)``, so the
     centre is ``d / (1 - q)``, ``lambda = -ln|q| / dtau`` and ``nu = -arg(q) / dtau``.
     ``pair_ok[j]`` says whether samples j and j+1 are consecutive (no gap).
+
+    The map needs samples ``dtau`` apart.  ``tau``, the samples' times: where they are
+    not on such a grid (a rig's jittered clock), the angles are first interpolated onto
+    one (linearly, from the last sample back; a point between two samples a gap apart
+    is left out), so that the rates are per unit of tau whatever the sampling.
     """
+    if tau is not None and not _on_grid(tau, dtau):
+        alpha1, alpha2, pair_ok = _onto_grid(tau, alpha1, alpha2, dtau, pair_ok)
     z = np.asarray(alpha1, dtype=float) + 1j * np.asarray(alpha2, dtype=float)
     if len(z) < 3:
         return None
@@ -66,6 +74,32 @@ def fit_spiral(alpha1: Sequence[float], alpha2: Sequence[float], dtau: float,
                      float(-np.angle(q) / dtau), complex(q), int(len(zn)))
 
 
+#: samples this close to a grid of step dtau (relative to dtau) are on it: fitted as they are
+GRID_TOLERANCE = 1e-6
+
+
+def _on_grid(tau: Sequence[float], dtau: float) -> bool:
+    """Every step a whole number of ``dtau`` (the simulator's grid, dropped samples being holes in it)."""
+    steps = np.diff(np.asarray(tau, dtype=float)) / dtau
+    return bool(len(steps) == 0 or np.max(np.abs(steps - np.maximum(np.round(steps), 1.0))) <= GRID_TOLERANCE)
+
+
+def _onto_grid(tau: Sequence[float], alpha1: Sequence[float], alpha2: Sequence[float], dtau: float,
+               pair_ok: Optional[Sequence[bool]]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The angles interpolated at ``tau[-1] - k dtau`` back to the first sample, oldest first,
+    and for each pair of grid points whether every sample interval they span is gap-free."""
+    t = np.asarray(tau, dtype=float)
+    grid = t[-1] - dtau * np.arange(int(math.floor((t[-1] - t[0]) / dtau)) + 1)[::-1]
+    a1 = np.interp(grid, t, np.asarray(alpha1, dtype=float))
+    a2 = np.interp(grid, t, np.asarray(alpha2, dtype=float))
+    ok_interval = np.ones(len(t) - 1, dtype=bool) if pair_ok is None else np.asarray(pair_ok, dtype=bool)
+    # the sample interval each grid point falls in; a grid pair is whole when no interval between is a gap
+    where = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 2)
+    bad = np.concatenate([[0], np.cumsum(~ok_interval[: len(t) - 1])])
+    ok = (bad[where[1:] + 1] - bad[where[:-1]]) == 0
+    return a1, a2, ok
+
+
 class PolarRegime:
     """The spiral near the pole on a polar base (seed 000, section 8).
 
@@ -78,6 +112,7 @@ class PolarRegime:
     def __init__(self, samples_per_revolution: int, dtau: float):
         self._n = samples_per_revolution
         self._dtau = dtau
+        self._tau: Deque[float] = deque()
         self._a1: Deque[float] = deque()
         self._a2: Deque[float] = deque()
         self._gap: Deque[bool] = deque()
@@ -87,15 +122,17 @@ class PolarRegime:
         #: the axis is in the polar regime
         self.active = False
 
-    def sample(self, a1: float, a2: float, gap: bool, rho: float, limit_deg: float) -> Optional[str]:
-        """One gimbal sample (rad; ``gap``: a hole precedes it): :data:`POLAR_FOCUS` while in the
-        regime, :data:`LEFT` on the sample that leaves it, else None."""
+    def sample(self, tau: float, a1: float, a2: float, gap: bool, rho: float, limit_deg: float) -> Optional[str]:
+        """One gimbal sample at ``tau`` (rad; ``gap``: a hole precedes it): :data:`POLAR_FOCUS`
+        while in the regime, :data:`LEFT` on the sample that leaves it, else None."""
         n = self._n
         # alpha1 wrapped: near the pole it is small, whatever turns the ring made before
+        self._tau.append(tau)
         self._a1.append(math.remainder(a1, TWO_PI))
         self._a2.append(a2)
         self._gap.append(gap)
         while len(self._a1) > n:
+            self._tau.popleft()
             self._a1.popleft()
             self._a2.popleft()
             self._gap.popleft()
@@ -104,7 +141,7 @@ class PolarRegime:
         self._since_fit += 1
         if inside and len(self._a1) >= n // 2 and (self.spiral is None or self._since_fit >= n // 4):
             ok = [not g for g in list(self._gap)[1:]]
-            self.spiral = fit_spiral(self._a1, self._a2, self._dtau, ok)
+            self.spiral = fit_spiral(self._a1, self._a2, self._dtau, ok, self._tau)
             self._since_fit = 0
         was = self.active
         # hysteresis: leave the regime only clearly outside it

@@ -64,6 +64,32 @@ def test_spiral_fit_recovers_eq_8_2():
     assert fit.nu == pytest.approx(nu, rel=1e-9)
 
 
+def test_spiral_fit_on_a_jittered_clock_with_a_gap():
+    """A rig's samples: each interval 0.8 to 1.2 of the nominal one and a stop of 30 of them. The map
+    z_{n+1} = q z_n + d needs equal steps, so the fit resamples onto the nominal grid first (the
+    angles taken at their own times, as fitted without the times, are 20 times further off)."""
+    dtau = TWO_PI / 360
+    rng = np.random.default_rng(3)
+    steps = dtau * rng.uniform(0.8, 1.2, 399)
+    steps[200] = 30 * dtau  # the stop: a hole before sample 201
+    tau = np.concatenate([[0.0], np.cumsum(steps)])
+    ok = np.ones(399, dtype=bool)
+    ok[200] = False
+    lam, nu, zc = 0.02, 0.99, 0.0195 - 0.012j
+    z = zc + 0.08 * np.exp((-lam - 1j * nu) * tau)
+    fit = fit_spiral(z.real, z.imag, dtau, ok, tau)
+    err = max(abs(fit.lam - lam) / lam, abs(fit.nu - nu) / nu)
+    assert err < 1e-3, (fit.lam, fit.nu)
+    assert abs(complex(fit.alpha1c, fit.alpha2c) - zc) < 1e-5
+    as_if_regular = fit_spiral(z.real, z.imag, dtau, ok)
+    assert max(abs(as_if_regular.lam - lam) / lam, abs(as_if_regular.nu - nu) / nu) > 20 * err
+    # on the grid (holes allowed) the samples are fitted as they are: the same numbers as without tau
+    grid = np.delete(np.arange(401) * dtau, [150])
+    zg = zc + 0.08 * np.exp((-lam - 1j * nu) * grid)
+    holes = np.diff(grid) < 1.5 * dtau
+    assert fit_spiral(zg.real, zg.imag, dtau, holes, grid) == fit_spiral(zg.real, zg.imag, dtau, holes)
+
+
 # -- interpolation accuracy against a dense reference ----------------------
 def _reference_means(values, revolutions):
     """Section-to-section mean rho from the vector form with tight tolerances (an independent
