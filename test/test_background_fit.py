@@ -60,33 +60,31 @@ def test_a_starved_worker_does_not_hold_the_last_fit():
     assert not fitter._proc.is_alive()
 
 
-def test_a_worker_that_has_caught_up_gives_the_last_fit():
+@pytest.fixture
+def fed():
+    """A worker given every sample and asked for a refit (closed after the test)."""
     values, taus = _data()
     fitter = BackgroundFitter(values, OPTIONS)
-    try:
-        for s in taus:
-            fitter.add(*s)
-        fitter.request()
-        wait_until(None, lambda: fitter.latest() is not None, 60, "the worker's answer")
-        answered = fitter.latest()
-        assert answered.samples_used == len(taus)
-        assert fitter.final() is answered  # nothing fitted again here
-    finally:
-        fitter.close()
+    for s in taus:
+        fitter.add(*s)
+    fitter.request()
+    yield values, taus, fitter
+    fitter.close()
 
 
-def test_after_a_reset_the_last_fit_is_of_the_new_samples_only():
-    values, taus = _data()
-    fitter = BackgroundFitter(values, OPTIONS)
-    try:
-        for s in taus:
-            fitter.add(*s)
-        fitter.request()
-        fitter.reset()
-        for s in taus[:3 * SPR]:
-            fitter.add(*s)
-        last = fitter.final()
-        assert last.samples_used == 3 * SPR
-        assert last.to_json() == _cold(values, taus[:3 * SPR]).to_json()
-    finally:
-        fitter.close()
+def test_a_worker_that_has_caught_up_gives_the_last_fit(fed):
+    _values, taus, fitter = fed
+    wait_until(None, lambda: fitter.latest() is not None, 60, "the worker's answer")
+    answered = fitter.latest()
+    assert answered.samples_used == len(taus)
+    assert fitter.final() is answered  # nothing fitted again here
+
+
+def test_after_a_reset_the_last_fit_is_of_the_new_samples_only(fed):
+    values, taus, fitter = fed
+    fitter.reset()
+    for s in taus[:3 * SPR]:
+        fitter.add(*s)
+    last = fitter.final()
+    assert last.samples_used == 3 * SPR
+    assert last.to_json() == _cold(values, taus[:3 * SPR]).to_json()
