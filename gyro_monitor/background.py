@@ -158,7 +158,6 @@ class BackgroundFitter:
         self._mirror = CycleFitter(values, options)
         self._pending: List[Sample] = []
         self._ticket = 0
-        self._answered = 0
         #: samples added in all, and how many each request's fit covers (by ticket)
         self._added = 0
         self._covers: Dict[int, int] = {}
@@ -195,7 +194,6 @@ class BackgroundFitter:
         try:
             while self._conn.poll(0.0):
                 ticket, result = self._conn.recv()
-                self._answered = max(self._answered, ticket)
                 covers = self._covers.pop(ticket, -1)
                 if ticket <= self._reset_ticket:
                     continue  # a fit of the samples before the reset
