@@ -228,3 +228,15 @@ def colcon_build(root: Path):
     build = subprocess.run([str(colcon), "build", "--event-handlers", "console_direct-"], cwd=root / "ws",
                            env=dict(os.environ), capture_output=True, text=True, timeout=300)
     return root / "ws" / "install", build
+
+
+def refusal_in_one_line(main: Callable[[Sequence[str]], Any], args: Sequence[str], capsys) -> str:
+    """Run a CLI's ``main(args)``: it must exit 2 with one line on stderr, which is returned."""
+    import pytest
+
+    with pytest.raises(SystemExit) as exit_:
+        main(args)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    return err

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import wait_until
+from support import refusal_in_one_line, wait_until
 from test_rig_monitor import EPOCH_S, INSTRUMENT, _simulated_run
 from test_rigdata import _write_bag
 
@@ -160,11 +160,8 @@ def test_the_same_with_plain_ros_args(driver_bag, rclpy_node, procs):
 ])
 def test_bad_live_flags_are_one_line_and_exit_2(tmp_path, capsys, monkeypatch, args, words):
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as exit_:
-        main(args)
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and words in err, err
+    err = refusal_in_one_line(main, args, capsys)
+    assert words in err, err
 
 
 @pytest.mark.ros

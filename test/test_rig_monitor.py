@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import refusal_in_one_line
 from test_rigdata import _write_bag
 
 from gyro_sim.app.monitor import main
@@ -131,11 +132,8 @@ def test_the_cli_json_lists_the_torques_nominal_and_unknown(rig, capsys):
 def test_bad_rig_input_is_one_line_and_exit_2(rig, capsys, monkeypatch, args, words):
     d, _ = rig
     monkeypatch.chdir(d)
-    with pytest.raises(SystemExit) as exit_:
-        main(args)
-    assert exit_.value.code == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and words in err, err
+    err = refusal_in_one_line(main, args, capsys)
+    assert words in err, err
 
 
 def test_a_series_of_one_sample_is_refused(tmp_path):
