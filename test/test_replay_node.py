@@ -67,6 +67,37 @@ def test_rate_zero_is_lossless_and_in_order(tmp_path, ros_env, procs, rclpy_node
     assert f"published {2 * n + 1} messages" in procs.log(proc, "out")
 
 
+def test_an_acknowledger_found_before_its_reader_matched_gets_every_sample(tmp_path, ros_env, procs, rclpy_node):
+    """A monitor's ack writer is on the graph before its sample reader has matched the replay's writer (a
+    monitor still setting up, or discovery under load): the replay waits for its "ready", as the
+    simulator's start gate does, instead of playing into nobody and then waiting for its acks for ever."""
+    from sensor_msgs.msg import JointState
+
+    from gyro_sim.ros.flow import Acker
+    from gyro_sim.ros.qos import DATA_QOS
+    from gyro_sim.stamps import stamp_ns
+
+    n = 600  # more than the window (200): samples played before the reader matched would fill it for good
+    bag = tmp_path / "bag"
+    write_bag(bag, sample_stream(n))
+    readers, stamps = [], []
+    acker = Acker(rclpy_node, ready=lambda: [r.get_publisher_count() for r in readers] or [0])
+
+    def on_gimbal(msg):
+        stamps.append(stamp_ns(msg.header.stamp))
+        acker.processed(stamps[-1])
+
+    proc = _replay(procs, ros_env, bag, "--rate", "0", "--wait-for-ackers", "1")
+    wait_until(rclpy_node, lambda: "acknowledging subscribers: /" in procs.log(proc), 60, "the replay to find us")
+    later = time.monotonic() + 1.0  # the reader comes a second after the ack writer was found
+    wait_until(rclpy_node, lambda: time.monotonic() >= later, 5, "a second")
+    readers.append(rclpy_node.create_subscription(JointState, "/gyro/gimbal", on_gimbal, DATA_QOS))
+    wait_until(rclpy_node, lambda: len(stamps) >= n or proc.poll() is not None, 60, "the replayed samples")
+    wait_until(rclpy_node, lambda: proc.poll() is not None, 30, "gyro_replay to exit")
+    assert proc.returncode == 0, procs.log(proc)
+    assert stamps == [i * DT_NS for i in range(1, n + 1)]
+
+
 def test_recorded_timing_scaled_by_rate_and_latched_config(tmp_path, ros_env, procs, rclpy_node):
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
     from std_msgs.msg import String

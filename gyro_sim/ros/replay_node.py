@@ -64,11 +64,13 @@ def parse_args(argv: Sequence[str]):
     parser.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
     parser.add_argument("--salvage", action="store_true", help="play the intact part of a truncated or corrupt bag")
     parser.add_argument("--delay", type=float, default=1.0, metavar="S",
-                        help="wait S seconds for subscribers to be discovered before playing (default 1); "
-                             "then until every subscriber on the graph is matched (at most 5 s more)")
+                        help="wait S seconds for subscribers to be discovered before playing (default 1; less once "
+                             "--wait-for-ackers are found), then until every subscriber on the graph is matched "
+                             "(at most 1 s more; acknowledging subscribers however long), as the simulator's "
+                             "discovery_wait_s")
     parser.add_argument("--wait-for-ackers", type=int, default=0, metavar="N",
                         help="do not start before N acknowledging subscribers (on the instrument's gyro/ack) are on "
-                             "the graph (as the simulator's wait_for_ackers)")
+                             "the graph, each ready and matched (as the simulator's wait_for_ackers)")
     parser.add_argument("--namespace", metavar="NS",
                         help="play the bag's instrument under namespace NS instead of its recorded one")
     parser.add_argument("--remap", nargs="+", metavar="FROM:=TO", default=[],
@@ -167,7 +169,8 @@ class _Player:
     def __init__(self, node, reader: BagReader, args, stop: List[int]) -> None:
         from rosgraph_msgs.msg import Clock
 
-        from gyro_sim.ros.flow import AckTracker
+        from gyro_sim.flow_control.gate import StartGate
+        from gyro_sim.ros.flow import AckTracker, NodeGraph
         from gyro_sim.ros.qos import DATA_QOS
 
         self.node, self.reader, self.args, self.stop = node, reader, args, stop
@@ -196,7 +199,14 @@ class _Player:
         self._clock_counts = CLOCK.name in reader.topics
         self._clock_msg = Clock()
         self.stamped = {name: has_leading_stamp(reader.topics[name].type) for name in self.selected}
-        self.tracker = AckTracker(node)
+        played = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub is not None else [])]
+        #: the graph as the flow control reads it, with our writers on every topic played (each on its played name)
+        self.graph = NodeGraph(node, {pub.topic_name: pub for pub in played})
+        self.tracker = AckTracker(node, graph=self.graph)
+        gimbal_pub = self.pubs.get(self.gimbal)
+        self.gate = StartGate(self.tracker, self.graph, node.get_logger(), time.monotonic, t0_s=time.monotonic(),
+                              discovery_wait_s=args.delay, wait_for_ackers=args.wait_for_ackers,
+                              acked_topic=(gimbal_pub or played[0]).topic_name)
         self.window: Deque[int] = deque()  # stamps of samples published and not yet acked by everyone
         self.last_sample_ns: Optional[int] = None
         #: stamp of the last /gyro/gimbal message played: acknowledgements name /gyro/gimbal stamps, so a
@@ -214,27 +224,15 @@ class _Player:
             self._executor.add_node(self.node)
         self._executor.spin_once(timeout_sec=timeout_s)
 
-    def wait_for_subscribers(self, delay_s: float, ackers: int = 0, limit_s: float = 5.0) -> None:
-        """Discovery: ``delay_s``, ``ackers`` acknowledging nodes on the graph, then (at most
-        ``limit_s``) until each publisher has matched every subscription the graph lists.
-
-        A reliable volatile subscriber that is on the graph but not yet
-        matched would miss the first messages; the ack window cannot help
-        before its node's first ack.
-        """
-        self._sleep_until(time.monotonic() + delay_s)
-        if ackers and len(self.tracker.ackers()) < ackers:
-            self.node.get_logger().info(f"waiting for {ackers} acknowledging subscriber(s) on "
-                                        f"{self.node.resolve_topic_name(self.tracker.ack_topic)}")
-            while not self.stop and len(self.tracker.ackers()) < ackers:
-                self._spin(0.05)
-        deadline = time.monotonic() + limit_s
-        # /clock too, and each on the name it is played on (--namespace, --remap)
-        pubs = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub is not None else [])]
-        while not self.stop and time.monotonic() < deadline:
-            if all(pub.get_subscription_count() >= len(self.node.get_subscriptions_info_by_topic(pub.topic_name))
-                   for pub in pubs):
-                return
+    def wait_for_start(self) -> None:
+        """Before the first message: the simulator's start gate (:class:`~gyro_sim.flow_control.gate.StartGate`),
+        over every topic played.  ``--delay`` is its discovery wait (shorter once ``--wait-for-ackers`` are
+        found); each acknowledger found must have said "ready" (its subscriptions matched our writers) and
+        be matched by them.  Being on the graph is not enough: a monitor's ack writer is discovered before
+        its sample reader has matched ours, and samples played then never reach it (seen here under load:
+        the window filled with samples it never got, and the replay waited for its acks for ever)."""
+        topics = sorted(self.graph.writers)
+        while not self.stop and not self.gate.check(topics):
             self._spin(0.02)
 
     def _wait_acks(self, stamp_ns: int) -> None:
@@ -331,8 +329,7 @@ def _replay(args, ros_args: List[str]) -> int:
             target = normalise_namespace(args.namespace) if args.namespace is not None else args.source_ns
             node = rclpy.create_node("gyro_replay", namespace=target)
             player = _Player(node, reader, args, stop)
-            player.wait_for_subscribers(args.delay, args.wait_for_ackers)
-            player.tracker.begin()  # the acknowledgers present now are waited for from the first message
+            player.wait_for_start()  # the acknowledgers present then are waited for from the first message
             ackers = sorted(player.tracker.ackers())
             node.get_logger().info(f"playing {reader.message_count} messages at rate {args.rate:g}; "
                                    f"acknowledging subscribers: {', '.join(ackers) or 'none'}")
