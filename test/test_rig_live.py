@@ -14,6 +14,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,38 @@ def test_the_live_branch_tracker_unwraps_as_the_offline_reader():
     tracker = BranchTracker(how)
     live = np.array([tracker(float(x), float(y), float(z)) for x, y, z in zip(t, wrapped, a2)])
     assert np.array_equal(live[:, 0], b1) and np.array_equal(live[:, 1], b2)
+
+
+@pytest.mark.parametrize("source", ["unstamped", "from_zero", "epoch"])
+def test_a_live_rig_times_a_driver_that_stamps_nothing_by_arrival(tmp_path, source):
+    """Two zero stamps in a row: each message's arrival is its time (what rosbag2 records as the receive
+    time, which the offline reader takes for a zero stamp).  A stream that starts at 0 and goes on
+    (this project's bags, gyro_import's) keeps its stamps, as does one in epoch time."""
+    from gyro_monitor.session import MonitorSession, Outputs
+    from gyro_sim.rigdata import LiveRig, load_instrument
+
+    class Processed(Outputs):
+        def __init__(self):
+            self.stamps = []
+
+        def processed(self, t_ns):
+            self.stamps.append(t_ns)
+
+    (tmp_path / "instrument.yaml").write_text(INSTRUMENT)
+    out = Processed()
+    session = MonitorSession({}, outputs=out, gaps_are_errors=False)
+    rig = LiveRig(session, load_instrument(tmp_path / "instrument.yaml"), ("outer", "inner"))
+    _values, t_s, a1, a2 = _simulated_run(hours=2.0, dt_s=240.0)
+    arrivals = [int(round((EPOCH_S + 3.0 + t) * 1e9)) for t in t_s]  # 3 s of transport after the stamp
+    stamps = {"unstamped": [0] * len(t_s), "from_zero": [int(round(t * 1e9)) for t in t_s],
+              "epoch": [int(round((EPOCH_S + t) * 1e9)) for t in t_s]}[source]
+    for stamp, arrival, x, y in zip(stamps, arrivals, a1, a2):
+        rig.on_message(stamp, ("inner", "outer"), (y, x), arrival)
+    rig.release()
+    counters = session.estimator.counters
+    assert counters["samples_used"] == len(t_s) and counters["duplicate_stamps"] == 0, counters
+    assert rig.unstamped is (source == "unstamped")
+    assert [rig.stamp_ns(t) for t in out.stamps] == (arrivals if source == "unstamped" else stamps)
 
 
 def test_a_drivers_bag_is_replayed_paced_by_its_joint_state_topic(tmp_path):
@@ -148,6 +181,37 @@ def test_the_same_with_plain_ros_args(driver_bag, rclpy_node, procs):
     last, offline = _replay_into(["--ros-args", "-p", f"instrument:={inst}", "-r", f"gyro/gimbal:={TOPIC}",
                                   "-p", "joints:=[outer, inner]"], driver_bag, rclpy_node, procs)
     assert abs(float(last["fitted_rho_deg"]) - offline["fitted_cycle"]["mean_rho_deg"]) < SAME_DEG, last
+
+
+@pytest.mark.ros
+def test_a_live_monitor_times_an_unstamped_driver_by_arrival(tmp_path, rclpy_node, procs):
+    """A driver publishing JointState with zero header stamps, live from this process: every message is a
+    sample at its arrival (the node passes rclpy's received_timestamp), none a repeated stamp."""
+    from sensor_msgs.msg import JointState
+
+    from gyro_sim.ros.qos import DATA_QOS
+
+    (tmp_path / "instrument.yaml").write_text(INSTRUMENT)
+    _values, _t, a1, a2 = _simulated_run(hours=2.0, dt_s=240.0)
+    n = len(a1)
+    seen = _diagnostics(rclpy_node)
+    pub = rclpy_node.create_publisher(JointState, TOPIC, DATA_QOS)
+    monitor = procs.python("gyro_sim.app.monitor", "--params", str(tmp_path / "instrument.yaml"), "--topic", TOPIC,
+                           "--joints", "outer,inner", name="monitor")
+    wait_until(rclpy_node, lambda: pub.get_subscription_count() >= 1 or monitor.poll() is not None, 30,
+               "the monitor's subscription")
+    assert monitor.poll() is None, procs.log(monitor)
+    for x, y in zip(a1, a2):
+        pub.publish(JointState(name=["outer", "inner"], position=[float(x), float(y)]))  # header stamp 0
+        later = time.monotonic() + 0.05  # a driver's pace: the arrivals are the samples' times
+        wait_until(rclpy_node, lambda: time.monotonic() >= later, 5, "the next message's time")
+
+    def counted():
+        return bool(seen) and int(seen[-1].get("samples_received", -1)) == n
+
+    wait_until(rclpy_node, counted, 60, f"diagnostics with {n} samples received (last: {seen[-1] if seen else None})")
+    last = seen[-1]
+    assert int(last["samples_used"]) == n and int(last["duplicate_stamps"]) == 0, last
 
 
 @pytest.mark.parametrize("args, words", [

@@ -18,10 +18,13 @@ What ``gyro_monitor --bag DIR --params FILE`` does to a bag's messages
   every sample at its own stamp).  The session keeps the messages that come
   before it (its pending buffer) and takes them once configured.
 
-The header stamps are taken as they are, a zero one too (this project's bags and
-``gyro_import``'s start at 0).  Offline a zero stamp is the bag's receive time, on
-the stamps' clock; live there is no such time (the arrival is on another clock),
-so a driver that stamps nothing cannot be monitored live.
+The header stamps are taken as they are, a first one of zero too (this project's bags
+and ``gyro_import``'s start at 0).  A driver that stamps nothing (two zero stamps
+in a row) is timed by each message's arrival on the system clock, which the node
+passes in (``received_ns``): what a rosbag2 recording of it holds as the receive
+time, which ``gyro_monitor --bag`` takes for a zero stamp, so the driver is timed
+the same live and offline.  A first message stamped 0 waits for the second to
+tell which it is.
 """
 
 from __future__ import annotations
@@ -54,6 +57,9 @@ class LiveRig:
         self._origin_ns: Optional[int] = None
         self._last_ns: Optional[int] = None  # the last stamp unwrapped (the tracker takes increasing times)
         self._first: List[int] = []
+        #: whether the source stamps nothing (its times are arrivals); None until its first nonzero or second stamp
+        self.unstamped: Optional[bool] = None
+        self._held: Optional[Tuple[int, Sequence[str], Sequence[float]]] = None  # a first message stamped 0
 
     @property
     def configured(self) -> bool:
@@ -63,8 +69,29 @@ class LiveRig:
         """The source's stamp of the sample the session knows as ``rel_ns``."""
         return rel_ns + (self._origin_ns or 0)
 
-    def on_message(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
-        """One JointState message: its header stamp, joint names and positions."""
+    def on_message(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
+                   received_ns: Optional[int] = None) -> None:
+        """One JointState message: its header stamp, joint names and positions, and when it came in
+        (ns on the system clock; None: not known, the stamp is taken as it is)."""
+        if self.unstamped is None and received_ns is not None:
+            if stamp_ns == 0 and self._held is None:
+                self._held = (received_ns, names, positions)
+                return
+            self.unstamped = stamp_ns == 0
+            self.release()
+        if self.unstamped and stamp_ns == 0 and received_ns is not None:
+            stamp_ns = received_ns
+        self._take(stamp_ns, names, positions)
+
+    def release(self) -> None:
+        """Pass on a first message stamped 0 still waiting for the second (at its arrival if the source
+        turned out to stamp nothing, else at 0); at the end of the data too."""
+        if self._held is not None:
+            received_ns, names, positions = self._held
+            self._held = None
+            self._take(received_ns if self.unstamped else 0, names, positions)
+
+    def _take(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float]) -> None:
         if self._origin_ns is None:
             self._origin_ns = stamp_ns
         rel = stamp_ns - self._origin_ns
@@ -77,6 +104,7 @@ class LiveRig:
     def configure(self) -> bool:
         """Configure the session from the instrument with the stamps seen so far (at least two);
         False if there are fewer."""
+        self.release()
         stamps = sorted(set(self._first))
         if len(stamps) < 2:
             return False

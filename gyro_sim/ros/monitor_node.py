@@ -26,7 +26,8 @@ torques as ``gyro_monitor --bag DIR --params FILE`` takes them, the nominal samp
 period from the first messages' stamps), neither reads nor waits for
 ``gyro/config``, gaps are warnings, not errors (a rig drops samples), and the
 fitted cycle refits in line, as offline (``fit_mode`` auto; a rig's revolution is a day).  It
-acknowledges each message with the stamp it came with, so ``gyro_replay
+acknowledges each message with the stamp it came with (a driver that stamps nothing: with its
+arrival, :class:`~gyro_sim.rigdata.LiveRig`), so ``gyro_replay
 --wait-for-ackers 1`` of a driver's bag loses nothing, while a driver, which reads
 no acknowledgements, is never held back.  Once the topic has been quiet for
 ``idle_fit_s`` the fitted cycle is fitted to every sample so far: the answer
@@ -154,7 +155,7 @@ class GyroMonitorNode(Node, Outputs):
             if self.rig is None:
                 self.create_subscription(String, topics.CONFIG.name, self._on_config, profile(topics.CONFIG))
             self._gimbal_sub = subscribe_draining(self, JointState, topics.GIMBAL.name,
-                                                  lambda msg, _info: self._on_gimbal(msg), profile(topics.GIMBAL))
+                                                  self._on_gimbal, profile(topics.GIMBAL))
         else:  # last: a latched configuration already on the bus comes at once
             bus.subscribe(self, topics.CONFIG.name, self._on_config)
             bus.subscribe(self, topics.GIMBAL.name, self._on_gimbal)
@@ -198,12 +199,14 @@ class GyroMonitorNode(Node, Outputs):
     def _on_config(self, msg: String) -> None:
         self.session.on_config(msg.data)
 
-    def _on_gimbal(self, msg: JointState) -> None:
+    def _on_gimbal(self, msg: JointState, info: Optional[Dict[str, Any]] = None) -> None:
         if self.rig is None:
             self.session.on_sample(stamp_ns(msg.header.stamp), msg.name, msg.position)
             return
         self._last_arrival, self._unfitted = time.monotonic(), True
-        self.rig.on_message(stamp_ns(msg.header.stamp), msg.name, msg.position)
+        # its arrival (system clock): the time of a driver that stamps nothing (LiveRig)
+        self.rig.on_message(stamp_ns(msg.header.stamp), msg.name, msg.position,
+                            None if info is None else int(info["received_timestamp"]))
 
     def _on_timer(self) -> None:
         if self.rig is not None:
