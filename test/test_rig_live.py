@@ -184,9 +184,12 @@ def test_the_same_with_plain_ros_args(driver_bag, rclpy_node, procs):
 
 
 @pytest.mark.ros
-def test_a_live_monitor_times_an_unstamped_driver_by_arrival(tmp_path, rclpy_node, procs):
+@pytest.mark.parametrize("offer", ["reliable", "best_effort"])
+def test_a_live_monitor_times_an_unstamped_driver_by_arrival(tmp_path, rclpy_node, procs, offer):
     """A driver publishing JointState with zero header stamps, live from this process: every message is a
-    sample at its arrival (the node passes rclpy's received_timestamp), none a repeated stamp."""
+    sample at its arrival (the node passes rclpy's received_timestamp), none a repeated stamp.  A driver
+    that offers best effort (SensorDataQoS) is read best effort: a reliable reader would never match it."""
+    from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
 
     from gyro_sim.ros.qos import DATA_QOS
@@ -195,7 +198,7 @@ def test_a_live_monitor_times_an_unstamped_driver_by_arrival(tmp_path, rclpy_nod
     _values, _t, a1, a2 = _simulated_run(hours=2.0, dt_s=240.0)
     n = len(a1)
     seen = _diagnostics(rclpy_node)
-    pub = rclpy_node.create_publisher(JointState, TOPIC, DATA_QOS)
+    pub = rclpy_node.create_publisher(JointState, TOPIC, DATA_QOS if offer == "reliable" else qos_profile_sensor_data)
     monitor = procs.python("gyro_sim.app.monitor", "--params", str(tmp_path / "instrument.yaml"), "--topic", TOPIC,
                            "--joints", "outer,inner", name="monitor")
     wait_until(rclpy_node, lambda: pub.get_subscription_count() >= 1 or monitor.poll() is not None, 30,
@@ -212,6 +215,7 @@ def test_a_live_monitor_times_an_unstamped_driver_by_arrival(tmp_path, rclpy_nod
     wait_until(rclpy_node, counted, 60, f"diagnostics with {n} samples received (last: {seen[-1] if seen else None})")
     last = seen[-1]
     assert int(last["samples_used"]) == n and int(last["duplicate_stamps"]) == 0, last
+    assert ("offers best effort: reading it best effort" in procs.log(monitor)) == (offer == "best_effort")
 
 
 @pytest.mark.parametrize("args, words", [

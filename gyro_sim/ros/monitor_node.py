@@ -47,6 +47,7 @@ from geometry_msgs.msg import Point
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -210,6 +211,7 @@ class GyroMonitorNode(Node, Outputs):
 
     def _on_timer(self) -> None:
         if self.rig is not None:
+            self._match_driver()
             if self._unfitted and time.monotonic() - self._last_arrival >= self.session.options["idle_fit_s"]:
                 self._unfitted = False
                 if not self.rig.configured:  # fewer than LiveRig's PERIOD_SAMPLES came
@@ -228,6 +230,24 @@ class GyroMonitorNode(Node, Outputs):
                 self.session.configure_defaults()
             return
         self.session.publish_verdict()
+
+    def _match_driver(self) -> None:
+        """A driver that publishes best effort (``SensorDataQoS``) never matches a reliable reader: once
+        one is on the graph, read best effort, as rosbag2's recorder and ``ros2 topic echo`` adapt to
+        the offers (a sample lost in transport is then a gap).  Once switched, it stays."""
+        sub = self._gimbal_sub
+        if sub is None or sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT:
+            return
+        topic, depth = sub.topic_name, sub.qos_profile.depth
+        offers = [info.qos_profile.reliability for info in self.get_publishers_info_by_topic(topic)]
+        if ReliabilityPolicy.BEST_EFFORT not in offers:
+            return
+        self.destroy_subscription(sub)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+        self._gimbal_sub = subscribe_draining(self, JointState, topics.GIMBAL.name, self._on_gimbal, qos)
+        self.get_logger().warning(f"a publisher on {topic} offers best effort: reading it best effort "
+                                  "(a sample lost in transport is counted as a gap)")
 
     # -- the session's outputs ------------------------------------------------
     def processed(self, t_ns: int) -> None:
