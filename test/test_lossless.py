@@ -7,6 +7,7 @@ rclpy nodes in the test process using the real :class:`gyro_sim.ros.flow.Acker`.
 
 from __future__ import annotations
 
+import re
 import shutil
 import signal
 import subprocess
@@ -23,6 +24,7 @@ from gyro_sim.ros.flow import Acker
 from gyro_sim.ros.qos import DATA_QOS
 from gyro_sim.sim_cli import EXIT_SHORT
 from gyro_sim.stamps import stamp_ns
+from gyro_sim.topics import DATA_DEPTH
 
 SIM = "gyro_sim.ros.sim_node"
 SPR = 90
@@ -140,9 +142,16 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
     waits as long as the monitor is frozen (6 s here, below the 20 s DDS lease after which the
     monitor would leave the graph) and nothing is lost."""
     from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
     from support import keep_all_qos
 
     diags = Collector(rclpy_node, DiagnosticArray, "/diagnostics", keep_all_qos()).messages
+    published = [0]  # the last sample's stamp the simulator has published, as /clock shows it
+
+    def on_clock(msg):
+        published[0] = max(published[0], stamp_ns(msg.clock))
+
+    rclpy_node.create_subscription(Clock, "/clock", on_clock, DATA_QOS)
     monitor = procs.python("gyro_sim.app.monitor", name="monitor", env=ros_env)
     revs = 60
     # paced at about 400 samples per wall second, so that the run outlasts the freeze
@@ -156,9 +165,15 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
     try:
         if timeout_s:
             wait_until(rclpy_node, lambda: "dropping /gyro_monitor" in procs.log(sim)[mark:], 30, "the drop")
-            # it goes on without the monitor: 3.5 s more, about 1400 samples, more than the
-            # monitor's queue keeps, so the monitor will be short when it is taken back
-            end = time.monotonic() + 3.5
+            # it goes on without the monitor: 2 DATA_DEPTH samples more, more than the monitor's queue
+            # and what the transport holds for a stopped process (socket buffers, shared-memory ports),
+            # so the monitor will be short when it is taken back.  Counted, not timed: under load the
+            # paced simulator fell behind its 400 samples/s, 3.5 s gave about 1150 samples, and the
+            # monitor lost none.  At most 12 s: the whole freeze must stay below the 20 s DDS lease.
+            at = int(re.search(r"dropping /gyro_monitor: .* at sample (\d+)", procs.log(sim)[mark:]).group(1))
+            past = sample_stamp_ns(at + 2 * DATA_DEPTH, _dt_s())
+            wait_until(rclpy_node, lambda: published[0] >= past, 12, f"{2 * DATA_DEPTH} samples past the drop")
+            end = time.monotonic()
         else:
             wait_until(rclpy_node, lambda: "waiting for acknowledgements" in procs.log(sim)[mark:], 30,
                        "the simulator to say whom it waits for")
