@@ -22,7 +22,6 @@ from gyro_sim.model.esg import EsgParams, alpha_from_k
 from gyro_sim.model.stepper import esg_params
 from gyro_sim.theory import ExactCycle, exact
 
-from ..residual_noise import ResidualNoise, residual_noise
 from ..sample_check import BadSample, read_sample
 from .intervals import (
     choose_cycle,
@@ -34,7 +33,7 @@ from .intervals import (
     robust_covariance,
     track_cycle,
 )
-from .report import FittedCycle
+from .report import FittedCycle, Residuals
 from .residuals import LOCK_COS_MIN, TORQUES, predict
 from .solver import ACCEPT_SD, Fit, FitError, least_squares
 
@@ -286,7 +285,8 @@ class CycleFitter:
             bias_rad=(b1, b2), bias_sd_rad=(float(sd[-2]), float(sd[-1])),
             noise_rad=fit.noise, residual_rms_rad=fit.rms, residual_lag1=fit.lag1, iterations=fit.iterations,
             interval_method=robust.method, interval_quantile=robust.quantile,
-            residual_noise=_residual_noise(fit, self._earth_rate, self._quantization), **base)
+            residuals=Residuals(fit.tau / self._earth_rate, fit.res.reshape(2, len(fit.tau)).T, self._quantization),
+            **base)
         if fit.lag1 > MAX_LAG1 and fit.rms > MODEL_FLOOR_RAD:
             return FittedCycle("failed", f"the residuals are correlated (lag-1 autocorrelation {fit.lag1:.2f} > "
                                f"{MAX_LAG1}): the model does not describe these data", **base)
@@ -325,15 +325,6 @@ class CycleFitter:
             ci95_white_deg=(cycle.mean_rho_deg - half_white, cycle.mean_rho_deg + half_white),
             period_tau=cycle.period_tau, section_rho_deg=cycle.section_rho_deg,
             rho_now_deg=rho_now, eta_revolutions=eta, **fitted)
-
-
-def _residual_noise(fit: Fit, earth_rate: float, quantization: Optional[float]) -> Optional[ResidualNoise]:
-    """The fit's residuals of each angle as an Allan deviation with the noise terms (None if it cannot be had)."""
-    n = len(fit.tau)
-    try:
-        return residual_noise(fit.tau / earth_rate, fit.res.reshape(2, n).T, quantization)
-    except (ValueError, ArithmeticError):
-        return None
 
 
 def _last_span(tau: np.ndarray, a1: np.ndarray, a2: np.ndarray,

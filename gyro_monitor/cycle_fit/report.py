@@ -3,13 +3,28 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Dict, List, Optional, Tuple
 
-from ..residual_noise import ResidualNoise
+import numpy as np
 
-__all__ = ["STATUSES", "FittedCycle"]
+from ..residual_noise import ResidualNoise, residual_noise
+
+__all__ = ["STATUSES", "FittedCycle", "Residuals"]
 
 STATUSES = ("ok", "not_enough_data", "no_cycle", "failed")
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """A fit's residuals as :func:`~gyro_monitor.residual_noise.residual_noise` takes them."""
+
+    #: the samples' times, s
+    t_s: np.ndarray
+    #: the residuals, (n, 2): one column per angle, rad
+    rad: np.ndarray
+    #: the readout's known step, rad, if any
+    quantization_rad: Optional[float] = None
 
 
 @dataclass(frozen=True)
@@ -50,8 +65,21 @@ class FittedCycle:
     interval_quantile: Optional[float] = None
     #: the cycle's 95% interval as the delta method on white residuals gives it (the interval before issue 20)
     ci95_white_deg: Optional[Tuple[float, float]] = None
-    #: the residuals of each angle as an overlapping Allan deviation, and the IEEE noise terms (docs/noise.md)
-    residual_noise: Optional[ResidualNoise] = None
+    #: the fit's residuals, for :attr:`residual_noise`
+    residuals: Optional[Residuals] = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def residual_noise(self) -> Optional[ResidualNoise]:
+        """The residuals of each angle as an overlapping Allan deviation, and the IEEE noise terms
+        (docs/noise.md); None without residuals or where they cannot be had.  Worked out when first
+        asked for: the noise terms' profile likelihoods are about a quarter of a refit, and a
+        monitor's refits that nobody reports on (a verdict's state, a sweep) need none of it."""
+        if self.residuals is None:
+            return None
+        try:
+            return residual_noise(self.residuals.t_s, self.residuals.rad, self.residuals.quantization_rad)
+        except (ValueError, ArithmeticError):
+            return None
 
     @property
     def torques_ci95(self) -> Dict[str, List[float]]:
