@@ -56,8 +56,8 @@ def main(argv=None) -> int:
           f"exact cycle {truth_deg:.4f} deg")
     # numbers last, so that run_all.py reads the rows (the case is "revolution N status")
     print(f"{'revolution':>10} {'status':<15} {'rho_deg':>9} {'half_width_deg':>14} {'error_deg':>9} "
-          f"{'refit_s':>8} {'cpu_s':>7} {'iter':>4} {'samples':>7}")
-    full_times = []
+          f"{'refit_s':>8} {'cpu_s':>7} {'noise_cpu':>9} {'iter':>4} {'samples':>7}")
+    full_times, noise_times = [], []
     for rev in range(1, args.revolutions + 1):
         for j in range(per_rev):
             stepper.advance(dt)
@@ -68,14 +68,18 @@ def main(argv=None) -> int:
         t0, c0 = time.perf_counter(), time.process_time()
         r = fitter.refit()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        c0 = time.process_time()
+        r.residual_noise  # noqa: B018 (the report's Allan analysis, worked out when first asked for)
+        noise_cpu = time.process_time() - c0
         if rev > args.window:
             full_times.append(cpu)
+            noise_times.append(noise_cpu)
         if rev <= 20 or rev % 10 == 0:
             rho = f"{r.mean_rho_deg:9.4f}" if r.mean_rho_deg is not None else f"{'-':>9}"
             hw = f"{r.half_width_deg:14.4f}" if r.half_width_deg is not None else f"{'-':>14}"
             err = f"{r.mean_rho_deg - truth_deg:9.4f}" if r.mean_rho_deg is not None else f"{'-':>9}"
-            print(f"{rev:10d} {r.status:<15} {rho} {hw} {err} {wall:8.3f} {cpu:7.3f} {r.iterations:4d} "
-                  f"{r.samples_used:7d}", flush=True)
+            print(f"{rev:10d} {r.status:<15} {rho} {hw} {err} {wall:8.3f} {cpu:7.3f} {noise_cpu:9.3f} "
+                  f"{r.iterations:4d} {r.samples_used:7d}", flush=True)
     # the same window fitted from scratch (a monitor that starts late, or a bag read at once)
     cold = CycleFitter(values, {"window_revolutions": args.window})
     for t, a1, a2 in zip(fitter._tau, fitter._a1, fitter._a2):
@@ -86,7 +90,8 @@ def main(argv=None) -> int:
           f"{time.process_time() - c0:.3f} s CPU, {r.status}, rho {r.mean_rho_deg}")
     if full_times:
         print(f"# window full (revolutions {int(args.window) + 1}..{args.revolutions}): refit CPU max "
-              f"{max(full_times):.3f} s, median {float(np.median(full_times)):.3f} s")
+              f"{max(full_times):.3f} s, median {float(np.median(full_times)):.3f} s; the residuals' Allan "
+              f"analysis when reported, median {float(np.median(noise_times)):.3f} s more")
     return 0
 
 
