@@ -14,7 +14,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from gyro_sim.errors import BagError, ParamsError, RigDataError
@@ -221,13 +221,19 @@ def test_a_6_hour_gap_takes_the_turn_the_predictor_chooses():
 @given(steps=st.lists(st.floats(min_value=-0.45, max_value=0.45), min_size=1, max_size=60),
        start=st.floats(min_value=-math.pi, max_value=math.pi), inner=st.floats(min_value=-1.5, max_value=1.5),
        zero_to_360=st.booleans())
+@example(steps=[0.0], start=3.1415926535897927, inner=0.0, zero_to_360=False)  # the seam (found by hypothesis)
 def test_any_motion_under_half_a_turn_a_step_unwraps_exactly(steps, start, inner, zero_to_360):
-    """Steps of up to 0.45 turn between samples a minute apart (no gap): the nearest turn is the right one."""
+    """Steps of up to 0.45 turn between samples a minute apart (no gap): the nearest turn is the right one.
+    The first sample is on the model's branch, (-pi, pi]: a start at the seam itself (pi - 4e-16, which an
+    encoder reports as -180 deg) is the same angle a turn away, and every step from there is exact."""
     truth = start + 2 * math.pi * np.concatenate(([0.0], np.cumsum(steps)))
     t = 60.0 * np.arange(len(truth))
     a2 = np.full_like(truth, inner)
     b1, b2 = onto_branch(t, np.radians(_wrap_deg(truth, zero_to_360)), np.radians(_wrap_deg(a2, zero_to_360)))
-    assert np.allclose(b1, truth, atol=1e-9) and np.allclose(b2, a2, atol=1e-12)
+    assert np.allclose(np.diff(b1), np.diff(truth), atol=1e-9) and np.allclose(b2, a2, atol=1e-12)
+    assert abs(math.remainder(b1[0] - truth[0], 2 * math.pi)) < 1e-9
+    if abs(start) < math.pi - 1e-9:  # off the seam: the very turn
+        assert np.allclose(b1, truth, atol=1e-9)
 
 
 def test_the_predictor_chooses_the_first_samples_turn():
