@@ -224,8 +224,9 @@ def test_a_6_hour_gap_takes_the_turn_the_predictor_chooses():
 @example(steps=[0.0], start=3.1415926535897927, inner=0.0, zero_to_360=False)  # the seam (found by hypothesis)
 def test_any_motion_under_half_a_turn_a_step_unwraps_exactly(steps, start, inner, zero_to_360):
     """Steps of up to 0.45 turn between samples a minute apart (no gap): the nearest turn is the right one.
-    The first sample is on the model's branch, (-pi, pi]: a start at the seam itself (pi - 4e-16, which an
-    encoder reports as -180 deg) is the same angle a turn away, and every step from there is exact."""
+    Without a predictor the first sample's turn is the encoder's, in [-pi, pi]: a start at the seam itself
+    (pi - 4e-16, which an encoder wrapped to +-180 deg reports as -180) is the same angle a turn away, and
+    every step from there is exact."""
     truth = start + 2 * math.pi * np.concatenate(([0.0], np.cumsum(steps)))
     t = 60.0 * np.arange(len(truth))
     a2 = np.full_like(truth, inner)

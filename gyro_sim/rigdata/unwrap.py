@@ -109,7 +109,8 @@ def onto_branch(t_s: np.ndarray, alpha1: np.ndarray, alpha2: np.ndarray,
     """``(alpha1, alpha2)`` on the model's branch from wrapped encoder angles, rad.
 
     ``t_s`` increasing (any origin: the predictor is called on it).  The first
-    sample's alpha1 is taken on the turn nearest the predictor's, or in (-pi, pi].
+    sample's alpha1 is taken on the turn nearest the predictor's, or in [-pi, pi]
+    (``math.remainder``: an angle on the seam stays where the encoder put it, +pi or -pi).
     :class:`BranchTracker` does the same one sample at a time.
     """
     t_s = np.asarray(t_s, dtype=np.float64)
