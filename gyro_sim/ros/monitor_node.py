@@ -37,6 +37,7 @@ no acknowledgements, is never held back.  Once the topic has been quiet for
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from typing import TYPE_CHECKING, Any, Dict, List, Optional, Tuple
@@ -47,7 +48,7 @@ from geometry_msgs.msg import Point
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -238,13 +239,13 @@ class GyroMonitorNode(Node, Outputs):
         sub = self._gimbal_sub
         if sub is None or sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT:
             return
-        topic, depth = sub.topic_name, sub.qos_profile.depth
+        topic = sub.topic_name
         offers = [info.qos_profile.reliability for info in self.get_publishers_info_by_topic(topic)]
         if ReliabilityPolicy.BEST_EFFORT not in offers:
             return
         self.destroy_subscription(sub)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                         reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+        qos = copy.copy(profile(topics.GIMBAL))  # the samples' profile, but for its reliability
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
         self._gimbal_sub = subscribe_draining(self, JointState, topics.GIMBAL.name, self._on_gimbal, qos)
         self.get_logger().warning(f"a publisher on {topic} offers best effort: reading it best effort "
                                   "(a sample lost in transport is counted as a gap)")
