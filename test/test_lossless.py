@@ -173,12 +173,11 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
             at = int(re.search(r"dropping /gyro_monitor: .* at sample (\d+)", procs.log(sim)[mark:]).group(1))
             past = sample_stamp_ns(at + 2 * DATA_DEPTH, _dt_s())
             wait_until(rclpy_node, lambda: published[0] >= past, 12, f"{2 * DATA_DEPTH} samples past the drop")
-            end = time.monotonic()
         else:
             wait_until(rclpy_node, lambda: "waiting for acknowledgements" in procs.log(sim)[mark:], 30,
                        "the simulator to say whom it waits for")
             end = time.monotonic() + 6.0
-        wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the freeze")
+            wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the freeze")
         assert sim.poll() is None, "the run ended while the monitor was frozen: make it longer"
         during = procs.log(sim)[mark:]
     finally:
