@@ -5,7 +5,8 @@ A refit of the full model costs tenths of a second of CPU
 a revolution in well under that.  :class:`BackgroundFitter` keeps the
 :class:`~gyro_monitor.cycle_fit.CycleFitter` in a worker process: the
 monitor ships each revolution's samples with a refit request and goes on;
-the worker answers with the newest :class:`~gyro_monitor.cycle_fit.FittedCycle`.
+the worker answers with the newest :class:`~gyro_monitor.cycle_fit.FittedCycle`,
+its residuals' noise terms already worked out (``FittedCycle.residual_noise``).
 When requests come faster than refits, the worker fits the newest data and
 skips the requests it has fallen behind on (the samples are all kept), so it
 refits every revolution whenever the run is paced slower than a refit (any
@@ -124,6 +125,11 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
         if want is not None:
             try:
                 result = fitter.refit()
+                # the residuals' noise terms too, here: the monitor reports them with every fit it
+                # takes (/diagnostics once a revolution), and they cost a third of a refit; worked
+                # out in the monitor's process, they held gyro_stack's run for 44 of its 150 s
+                # (moscow_realistic_noisy, cProfile).  Computed, the value is pickled with the fit.
+                getattr(result, "residual_noise", None)
             except Exception as exc:  # noqa: BLE001 - a fitter bug must not leave the monitor waiting
                 result = ("error", f"{type(exc).__name__}: {exc}")
             try:

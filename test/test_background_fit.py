@@ -73,11 +73,14 @@ def fed():
 
 
 def test_a_worker_that_has_caught_up_gives_the_last_fit(fed):
-    _values, taus, fitter = fed
+    values, taus, fitter = fed
     wait_until(None, lambda: fitter.latest() is not None, 60, "the worker's answer")
     answered = fitter.latest()
     assert answered.samples_used == len(taus)
     assert fitter.final() is answered  # nothing fitted again here
+    # its noise terms came with it, worked out in the worker: reading them costs this process nothing
+    assert "residual_noise" in vars(answered)
+    assert answered.residual_noise.to_json() == _cold(values, taus).residual_noise.to_json()
 
 
 def test_after_a_reset_the_last_fit_is_of_the_new_samples_only(fed):
