@@ -54,3 +54,38 @@ def test_a_field_type_without_a_cdr_size_is_refused_by_name():
 
     with pytest.raises(ValueError, match="'wstring'"):
         cdr_size(Wide())
+
+
+def test_sizes_of_messages_whose_fields_start_anywhere():
+    """Strings of every length before nested fixed-size messages (a Marker's Pose of doubles, its
+    Points, a Header's Time): each fixed part starts at every offset modulo 8, and each size is
+    the one rosbags' decoder (which refuses a wrong size) and rclpy take back."""
+    import random
+
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import Point
+    from rclpy.serialization import deserialize_message
+    from rosbags.typesys import Stores, get_typestore
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    rng = random.Random(5)
+
+    def text(n):
+        return "x" * rng.randint(0, n)
+
+    for _ in range(200):
+        markers = MarkerArray(markers=[Marker(ns=text(9), text=text(5), points=[Point(x=1.0)] * rng.randint(0, 3))
+                                       for _ in range(rng.randint(0, 3))])
+        for m in markers.markers:
+            m.header.frame_id = text(7)
+        diag = DiagnosticArray(status=[
+            DiagnosticStatus(name=text(6), level=bytes([rng.randint(0, 3)]),
+                             values=[KeyValue(key=text(6), value=text(11)) for _ in range(rng.randint(0, 4))])
+            for _ in range(rng.randint(0, 3))])
+        for msg, msgtype in ((markers, "visualization_msgs/msg/MarkerArray"),
+                             (diag, "diagnostic_msgs/msg/DiagnosticArray")):
+            data = serialize(msg)
+            assert len(data) == cdr_size(msg)
+            store.deserialize_cdr(data, msgtype)
+            assert deserialize_message(data, type(msg)) == msg
