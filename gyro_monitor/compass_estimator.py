@@ -195,6 +195,11 @@ class GyrocompassEstimator:
     def converged(self) -> bool:
         return self.attractor is not None and self._held_revolutions() >= self.hold_revolutions
 
+    @property
+    def state(self) -> str:
+        """The verdict's state (:attr:`gyro_monitor.verdict.Estimator.state`)."""
+        return self._state()
+
     def _state(self) -> str:
         if self._pos is None:
             return "WAITING"

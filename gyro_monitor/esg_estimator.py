@@ -299,6 +299,7 @@ class EsgEstimator:
 
     @property
     def state(self) -> str:
+        """The verdict's state (:attr:`gyro_monitor.verdict.Estimator.state`)."""
         return self._run.machine.state
 
     @property

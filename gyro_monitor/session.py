@@ -15,6 +15,10 @@ they arrive, and keeps
 * the outputs, handed to an :class:`Outputs`: a cone angle per sample taken,
   a revolution's mean once per revolution, the verdict after every
   revolution and configuration (and whenever the caller asks), log lines.
+  Outputs that take no verdict (they override neither ``verdict`` nor
+  ``converged``: an offline analysis, a campaign's run) are not handed one
+  after each revolution: building it would cost the newest fit's noise
+  terms each time, for a verdict that only the end of the data needs.
 
 Gaps (samples missing between two that arrived, the estimator's ``gaps``
 and ``missing_samples``) mean different things live and offline.  Live
@@ -125,6 +129,11 @@ class MonitorSession:
         self.options: Dict[str, Any] = resolve_options(options)
         self.own_values: Dict[str, Any] = sim_overrides(own_values or {})
         self.outputs = outputs or Outputs()
+        #: whether the outputs do anything with a verdict: building one after every revolution
+        #: costs the newest fit's noise terms (a third of a refit), which an offline analysis or a
+        #: campaign's run that reads only the end would pay once a revolution for nothing
+        self._takes_verdicts = (type(self.outputs).verdict is not Outputs.verdict
+                                or type(self.outputs).converged is not Outputs.converged)
         self.observe = observe
         self.strict = strict
         self.background_ok = background_ok
@@ -222,7 +231,8 @@ class MonitorSession:
             mean = est.last_revolution_mean_deg()
             if mean is not None:
                 self.outputs.revolution_mean(self.last_ns, math.radians(mean))
-            self.publish_verdict()
+            if self._takes_verdicts:
+                self.publish_verdict()
         self.outputs.processed(t_ns)
 
     # -- results ----------------------------------------------------------

@@ -160,13 +160,12 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         def look(decide: bool) -> None:
             """Progress; with ``decide``, the end of the run once the verdict settles."""
             est = monitor.estimator
-            verdict = est.verdict()
-            revs = est.revolutions
+            state, revs = est.state, est.revolutions  # the state alone: a verdict's values are not free
             if progress is not None:
-                rho = verdict.values.get("rho_mean_deg")
-                progress.update(revs, rho if isinstance(rho, float) else None, verdict.state)
+                rho = est.verdict().values.get("rho_mean_deg")
+                progress.update(revs, rho if isinstance(rho, float) else None, state)
             if decide and sim.limit is not None and sim.published < sim.limit and settled(
-                    held, verdict.state, revs, hold):
+                    held, state, revs, hold):
                 sim.request_stop()
 
         # Each revolution's mean comes in the same call as its last sample, and only there is the

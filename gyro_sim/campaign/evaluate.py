@@ -121,7 +121,7 @@ class _Watch(Outputs):
     def revolution_mean(self, t_ns: int, rad: float) -> None:
         est = self.session.estimator if self.session is not None else None
         if est is not None and not self.stop:
-            self.stop = settled(self.held, est.verdict().state, est.revolutions, self.hold)
+            self.stop = settled(self.held, est.state, est.revolutions, self.hold)
 
 
 def run_headless(values: Mapping[str, Any], options: Mapping[str, Any], max_revolutions: int) -> Dict[str, Any]:
