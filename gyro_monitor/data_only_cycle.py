@@ -39,7 +39,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from scipy.linalg import solveh_banded
-from scipy.stats import chi2
+from scipy.special import chdtrc  # chi2.sf itself; scipy.stats would be half a second of a start
 
 from gyro_sim.theory import rho_deg_of_mu
 
@@ -259,7 +259,7 @@ class _MapFit:
 
     @property
     def p_value(self) -> float:
-        return float(chi2.sf(self.chi2, self.dof)) if self.dof > 0 else 0.0
+        return float(chdtrc(self.dof, self.chi2)) if self.dof > 0 else 0.0
 
 
 def _latest_chain(revs: Sequence[RevolutionSummary]) -> List[RevolutionSummary]:

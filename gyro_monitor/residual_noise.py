@@ -64,9 +64,16 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-import allantools
 import numpy as np
 from scipy.optimize import brentq, nnls
+
+
+def _allantools() -> Any:
+    """allantools, imported when first used: with scipy.stats it is half a second of every monitor
+    process's start, and most of those never fit a cycle (a --help, a refused bag, a short run)."""
+    import allantools
+
+    return allantools
 
 __all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
            "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
@@ -212,7 +219,7 @@ def sampled_stretches(t_s: Sequence[float]) -> Tuple[float, str, List[Stretch]]:
 def _edf(alpha: int, m: int, n_phase: int) -> float:
     """Greenhall's equivalent degrees of freedom of the overlapping Allan variance at ``m`` from
     ``n_phase`` phase points (``n + 1`` for ``n`` averaged samples)."""
-    return float(allantools.edf_greenhall(alpha=alpha, d=2, m=m, N=n_phase, overlapping=True))
+    return float(_allantools().edf_greenhall(alpha=alpha, d=2, m=m, N=n_phase, overlapping=True))
 
 
 def _octaves(longest: int) -> List[int]:
@@ -249,7 +256,7 @@ def allan_variances(parts: Sequence[np.ndarray], tau0: float) -> AllanVariances:
         usable = [i for i, m in enumerate(ms) if len(part) > 2 * m]
         if not usable:
             continue
-        taus, dev, _err, n = allantools.oadev(part, rate=1.0 / tau0, data_type="freq",
+        taus, dev, _err, n = _allantools().oadev(part, rate=1.0 / tau0, data_type="freq",
                                               taus=np.array([ms[i] * tau0 for i in usable]))
         for tau, d, count in zip(taus, dev, n):
             i = ms.index(int(round(tau / tau0)))
@@ -432,7 +439,7 @@ def noise_terms_text(noise_terms: Sequence[Dict[str, Any]]) -> str:
 def allan_deviation(variances: AllanVariances, edf: np.ndarray, tau0: float) -> AllanDeviation:
     """The deviations with their 95% chi^2 intervals (allantools.confidence_interval) for ``edf``."""
     dev = np.sqrt(variances.avar)
-    lo, hi = zip(*(allantools.confidence_interval(float(d), float(e), ci=LEVEL) for d, e in zip(dev, edf)))
+    lo, hi = zip(*(_allantools().confidence_interval(float(d), float(e), ci=LEVEL) for d, e in zip(dev, edf)))
     return AllanDeviation(tuple(float(m * tau0) for m in variances.m), tuple(map(float, dev)),
                           tuple(map(float, lo)), tuple(map(float, hi)), tuple(map(float, edf)))
 

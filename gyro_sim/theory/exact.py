@@ -39,7 +39,6 @@ from collections import defaultdict
 from typing import Callable, Dict, Hashable, Iterable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
-from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from gyro_sim.model.esg import TORQUE_NAMES, EsgParams
@@ -107,6 +106,8 @@ def _one_turn(params: EsgParams, mu: float, rtol: float = RTOL,
     if not -1.0 < mu < 1.0:
         return None
     try:
+        from scipy.integrate import solve_ivp  # here: scipy.integrate is half a second of a process's start
+
         sol = solve_ivp(_sigma_rhs(params), (SECTION_SIGMA, SECTION_SIGMA - 2.0 * math.pi), (mu, 0.0, 0.0),
                         method="DOP853", rtol=rtol, atol=atol)
     except _NoReturn:
