@@ -30,7 +30,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["TorqueNoise", "torque_noise", "pair_moment"]
+__all__ = ["TorqueNoise", "torque_noise", "pair_moment", "quad_sum"]
 
 
 @dataclass(frozen=True)
@@ -65,12 +65,20 @@ def torque_noise(jac: np.ndarray, t: np.ndarray, torque_cols: Sequence[int]) -> 
     u = np.cumsum(du, axis=0)
     a = np.einsum("nis,nip->nsp", phi, rows)  # Phi(t)^T J(t)
     tails = np.cumsum(a[::-1], axis=0)[::-1]
-    meat = np.einsum("nsp,nsr,nrq->pq", tails, du, tails)
-    a_u = np.einsum("nsp,nsr->npr", a, u)
+    # sum_n T_n^T dU_n T_n as one product over the (n, angle) rows (a three-operand einsum summing
+    # over n was 12 ms of a 0.3 s refit at 3,600 samples)
+    meat = tails.reshape(2 * n, p).T @ (du @ tails).reshape(2 * n, p)
+    a_u = a.transpose(0, 2, 1) @ u
     # sum_t J(t)^T Cov(y(t), y(t_k)) = (sum_{t < t_k} a_t^T U(t) + T_k^T U(t_k)) Phi(t_k)^T
     before = np.concatenate([np.zeros((1, p, 2)), np.cumsum(a_u, axis=0)[:-1]])
-    f_base = before + np.einsum("nsp,nsr->npr", tails, u)
+    f_base = before + tails.transpose(0, 2, 1) @ u
     return TorqueNoise(phi=phi, u=u, f_base=f_base, meat=meat)
+
+
+def quad_sum(b: np.ndarray, m: np.ndarray) -> float:
+    """``sum_i b_i^T M b_i`` over the rows ``b_i`` of ``b``: one matrix product (numpy's einsum takes a
+    three-operand sum like this one element at a time, 50 ms of a 0.3 s refit)."""
+    return float(np.sum((b @ m) * b))
 
 
 def pair_moment(tn: TorqueNoise, angle: int, k1: np.ndarray, k2: np.ndarray, bmat: np.ndarray) -> float:
@@ -81,4 +89,4 @@ def pair_moment(tn: TorqueNoise, angle: int, k1: np.ndarray, k2: np.ndarray, bma
     own = np.einsum("mi,mij,mj->m", f2, tn.u[k2], f2) + np.einsum("mi,mij,mj->m", f1, tn.u[k1], f1) \
         - 2.0 * np.einsum("mi,mij,mj->m", f2, tn.u[k1], f1)
     cross = np.einsum("mpr,mr->mp", tn.f_base[k2], f2) - np.einsum("mpr,mr->mp", tn.f_base[k1], f1)
-    return float(np.sum(own) - 2.0 * np.sum(bmat * cross) + np.einsum("ij,jk,ik->", bmat, tn.meat, bmat))
+    return float(np.sum(own) - 2.0 * np.sum(bmat * cross) + quad_sum(bmat, tn.meat))

@@ -65,7 +65,7 @@ from typing import List, Sequence, Tuple
 import numpy as np
 from scipy.optimize import nnls
 
-from .torque_noise import pair_moment, torque_noise
+from .torque_noise import pair_moment, quad_sum, torque_noise
 
 __all__ = ["METHOD", "LONG_LAGS_REVOLUTIONS", "NULL_Z", "NULL_Z_TORQUE", "walk_covariance"]
 
@@ -108,7 +108,7 @@ def walk_covariance(jac: np.ndarray, res: np.ndarray, t: np.ndarray,
     # J_b^T J_b and J_b^T K J_b (tail sums of the Jacobian)
     jtj = [b.T @ b for b in blocks]
     tails = [np.cumsum(b[::-1], axis=0)[::-1] for b in blocks]
-    jkj = [np.einsum("j,ji,jk->ik", dt, tl, tl) for tl in tails]
+    jkj = [(tl * dt[:, None]).T @ tl for tl in tails]
     prefix_j = [np.vstack([np.zeros(jac.shape[1]), np.cumsum(b, axis=0)]) for b in blocks]
     prefix_tj = [np.vstack([np.zeros(jac.shape[1]), np.cumsum(b * t[:, None], axis=0)]) for b in blocks]
     tn = torque_noise(jac, t, torque_cols)
@@ -134,9 +134,8 @@ def walk_covariance(jac: np.ndarray, res: np.ndarray, t: np.ndarray,
             row = np.zeros(5)
             for b in range(2):
                 same = 1.0 if a == b else 0.0
-                row[b] = same * (2.0 * len(k1) - 2.0 * np.sum(bmat * dj)) + np.einsum("ij,jk,ik->", bmat, jtj[b], bmat)
-                row[2 + b] = same * (np.sum(t[k2] - t[k1]) - 2.0 * np.sum(bmat * jkd)) \
-                    + np.einsum("ij,jk,ik->", bmat, jkj[b], bmat)
+                row[b] = same * (2.0 * len(k1) - 2.0 * np.sum(bmat * dj)) + quad_sum(bmat, jtj[b])
+                row[2 + b] = same * (np.sum(t[k2] - t[k1]) - 2.0 * np.sum(bmat * jkd)) + quad_sum(bmat, jkj[b])
             if tn is not None:
                 row[4] = pair_moment(tn, a, k1, k2, bmat)
             rows.append(row)
