@@ -361,21 +361,25 @@ def spin_rate_array_fn(params: EsgParams, torques: Sequence[Any]) -> Callable[[A
     s = params.matrix
     u, h = mat_vec(s, U_XI), mat_vec(s, params.h_xi)
     h_col = _np.array(h)[:, None]
-    # One product gives h x k (rows 0-2), -u x k (rows 3-5) and c = h.k (row 6).
-    linear = _np.vstack([_cross_matrix(h), -_cross_matrix(u), _np.array(h)[None, :]])
     m11, m12, m21, m22, mc1, mc2 = torques
+    # f1 = m11 - 2 m12 c multiplies h x k: with both zero (the conservative torques alone, most
+    # runs) neither that product nor h x k is computed
+    nonconservative = bool(_np.any(m11 != 0.0) or _np.any(m12 != 0.0))
+    # One product gives -u x k (rows 0-2), c = h.k (row 3) and, where f1 acts, h x k (rows 4-6).
+    rows = [-_cross_matrix(u), _np.array(h)[None, :]] + ([_cross_matrix(h)] if nonconservative else [])
+    linear = _np.vstack(rows)
     m12x2, m22x2 = 2.0 * m12, 2.0 * m22
     body = bool(_np.any(mc1 != 0.0) or _np.any(mc2 != 0.0))
 
     def w(k: _np.ndarray) -> _np.ndarray:
         g = linear @ k
-        c = g[..., 6, :]  # cos(gamma), seed eq. (4.1)
-        f1 = m11 - m12x2 * c  # seed eq. (4.2)
-        f2 = m21 - m22x2 * c
+        c = g[..., 3:4, :]  # cos(gamma), seed eq. (4.1), as (..., 1, M)
+        f2 = m21 - m22x2 * c  # seed eq. (4.2)
         # k x (h x k) = h (k.k) - k (k.h): an identity, so the field stays tangent.
-        kk = (k * k).sum(axis=-2)
-        out = f1[..., None, :] * g[..., 0:3, :] + g[..., 3:6, :] + (f2 * kk)[..., None, :] * h_col \
-            - (f2 * c)[..., None, :] * k
+        kk = (k * k).sum(axis=-2, keepdims=True)
+        out = g[..., 0:3, :] + f2 * (kk * h_col - c * k)
+        if nonconservative:
+            out += (m11 - m12x2 * c) * g[..., 4:7, :]
         if body:
             # Body torques on the platform axes, seed eq. (7.2): x1 = (r, -k1 k2 / r,
             # -k1 k3 / r), x2 = (0, k3 / r, -k2 / r), r = cos(alpha2).
