@@ -44,6 +44,12 @@ from shm_ledger import LEDGER  # noqa: E402 - made here, at the start: it knows 
 
 DOMAIN = support.claim_domain()
 os.environ.update(support.ros_env(DOMAIN))
+# BLAS on one thread in the suite's processes: the xdist workers (started after this runs) and every
+# process they start.  The workers already share the machine's cores, and OpenBLAS's threads beside
+# them only spin: bench_fit's refit took 0.30 CPU-s with them and 0.21 without, in the same wall time.
+# A variable already set is kept.  (The fit's worker process runs on one thread anyway, gyro_monitor.background.)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 _MPLCONFIGDIR = os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="gyro_test_mpl_")
 import matplotlib.font_manager  # noqa: E402, F401 - builds the font cache now, outside any test's guard
 
