@@ -13,7 +13,9 @@ refits every revolution whenever the run is paced slower than a refit (any
 real-time run) and as often as it can otherwise.  :meth:`BackgroundFitter.final`
 gives a fit of every sample, so a run's last answer covers all of it: the
 worker's, when its newest answer already covers every sample, otherwise one
-fitted in the caller's process.  The worker runs niced below the run, so on a
+fitted in the caller's process.  Samples and requests go to the worker from a
+thread of their own, so a worker that does not keep up never holds up the run
+(a send blocks once the pipe is full).  The worker runs niced below the run, so on a
 loaded machine it may be far behind when the run ends; waited for, it kept a
 Ctrl-C'd ``gyro_stack`` beside two CPU hogs up to 69 s in its last fit
 (measured), while the run it was niced for was already over.
@@ -31,6 +33,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import queue
+import threading
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 __all__ = ["InlineFitter", "BackgroundFitter", "make_fitter"]
@@ -158,6 +162,13 @@ class BackgroundFitter:
                 else:
                     os.environ[k] = v
         child.close()
+        # What goes to the worker is sent by a thread of its own: a send blocks once the pipe is full,
+        # and a worker starved of CPU (niced, beside busier processes) empties it only as fast as it
+        # runs.  Sent from the caller's thread, gyro_stack beside two CPU hogs ran at the worker's pace,
+        # blocked in the socket's send (221 s instead of 40 s for moscow_realistic).
+        self._outbox: "queue.SimpleQueue[Any]" = queue.SimpleQueue()
+        self._sender = threading.Thread(target=self._send_loop, name="gyro_monitor fit sender", daemon=True)
+        self._sender.start()
         from .cycle_fit import CycleFitter
 
         #: the same samples in this process, for a last fit the worker has not caught up with (final)
@@ -178,13 +189,26 @@ class BackgroundFitter:
         self._mirror.add(tau, alpha1, alpha2)
         self._added += 1
 
+    def _send_loop(self) -> None:
+        """The sender thread: the outbox's messages to the worker in order, until None or a broken pipe."""
+        while True:
+            item = self._outbox.get()
+            if item is None:
+                return
+            try:
+                self._conn.send(item)
+            except (BrokenPipeError, OSError) as exc:
+                self.error = f"the fit worker is gone: {exc}"
+                return
+
     def _send(self, kind: str, payload: Any = None) -> int:
+        """Queue the samples not yet shipped, then the message; returns at once (the sender thread sends)."""
         if self._pending:
-            self._conn.send(("samples", self._pending, 0))
+            self._outbox.put(("samples", self._pending, 0))
             self._pending = []
         self._ticket += 1
         self._covers[self._ticket] = self._added
-        self._conn.send((kind, payload, self._ticket))
+        self._outbox.put((kind, payload, self._ticket))
         return self._ticket
 
     def request(self) -> None:
@@ -238,20 +262,20 @@ class BackgroundFitter:
             self.error = f"the fit worker is gone: {exc}"
 
     def _stop_worker(self) -> None:
-        try:
-            self._conn.send(("stop", None, 0))
-        except (BrokenPipeError, OSError):
-            pass
+        self._outbox.put(("stop", None, 0))
 
     def close(self) -> None:
         self._stop_worker()
-        self._conn.close()
+        self._outbox.put(None)  # the sender's last message
         # an idle worker takes "stop" at once; a busy one would finish its refit first, niced, on a
-        # loaded machine for seconds, and nothing waits for that refit any more: it is killed
+        # loaded machine for seconds, and nothing waits for that refit any more: it is killed (which
+        # also ends a send the sender thread is blocked in)
         self._proc.join(timeout=STOP_WAIT_S)
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join()
+        self._sender.join(timeout=STOP_WAIT_S)
+        self._conn.close()
 
 
 def make_fitter(mode: str, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,

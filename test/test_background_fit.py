@@ -91,3 +91,32 @@ def test_after_a_reset_the_last_fit_is_of_the_new_samples_only(fed):
     last = fitter.final()
     assert last.samples_used == 3 * SPR
     assert last.to_json() == _cold(values, taus[:3 * SPR]).to_json()
+
+
+def test_a_stopped_worker_never_holds_up_the_run():
+    """A worker that takes nothing (SIGSTOP: a niced worker beside busier processes, made exact):
+    the samples and requests of 200 revolutions, far more than a pipe holds, go in without waiting
+    for it.  Sent from the caller's thread, the first full pipe blocked add/request for ever (as
+    gyro_stack beside two CPU hogs ran at the starved worker's pace)."""
+    import threading
+
+    values, taus = _data()
+    fitter = BackgroundFitter(values, OPTIONS)
+    os.kill(fitter._proc.pid, signal.SIGSTOP)
+    fed = threading.Event()
+
+    def feed():
+        for rev in range(200):
+            for tau, a1, a2 in taus[:SPR]:
+                fitter.add(tau + rev * 2 * 3.141592653589793, a1, a2)
+            fitter.request()
+        fed.set()
+
+    threading.Thread(target=feed, daemon=True).start()
+    try:
+        assert fed.wait(60), "add/request waited for a worker that takes nothing"
+        assert fitter.latest() is None  # it answered nothing, and nothing waited for it
+    finally:
+        os.kill(fitter._proc.pid, signal.SIGCONT)
+        fitter.close()
+    assert not fitter._proc.is_alive()
