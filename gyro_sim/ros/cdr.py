@@ -37,12 +37,17 @@ def _align(pos: int, n: int) -> int:
     return pos + (-pos % n)
 
 
+def _plan_of(msg: Any) -> Tuple[List[_Step], bool]:
+    """``msg``'s class's plan (:data:`_PLANS`), made from ``msg`` the first time."""
+    plan = _PLANS.get(type(msg))
+    if plan is None:
+        plan = _PLANS[type(msg)] = _plan(msg)
+    return plan
+
+
 def _message_end(msg: Any, pos: int) -> int:
     cls = type(msg)
-    plan = _PLANS.get(cls)
-    if plan is None:
-        plan = _PLANS[cls] = _plan(msg)
-    steps, fixed = plan
+    steps, fixed = _plan_of(msg)
     if fixed:
         key = (cls, pos % 8)
         size = _FIXED.get(key)
@@ -81,10 +86,7 @@ def _element_fixed(typ: str, value: Optional[Any]) -> bool:
     if typ in _PRIMITIVE_SIZES:
         return True
     if "/" in typ and value is not None:
-        plan = _PLANS.get(type(value))
-        if plan is None:
-            plan = _PLANS[type(value)] = _plan(value)
-        return plan[1]
+        return _plan_of(value)[1]
     return False  # a string, or a message array without an element to look at
 
 
