@@ -67,6 +67,10 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy.optimize import brentq, nnls
 
+__all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
+           "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
+           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text"]
+
 
 def _allantools() -> Any:
     """allantools, imported when first used: with scipy.stats it is half a second of every monitor
@@ -75,9 +79,6 @@ def _allantools() -> Any:
 
     return allantools
 
-__all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
-           "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
-           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text"]
 
 #: IEEE Std 952-1997: a flicker (bias instability) coefficient B gives the flat Allan deviation 0.664 B
 FLICKER_FLOOR = 0.664
@@ -257,7 +258,7 @@ def allan_variances(parts: Sequence[np.ndarray], tau0: float) -> AllanVariances:
         if not usable:
             continue
         taus, dev, _err, n = _allantools().oadev(part, rate=1.0 / tau0, data_type="freq",
-                                              taus=np.array([ms[i] * tau0 for i in usable]))
+                                                 taus=np.array([ms[i] * tau0 for i in usable]))
         for tau, d, count in zip(taus, dev, n):
             i = ms.index(int(round(tau / tau0)))
             sums[i] += count * d * d
