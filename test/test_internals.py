@@ -117,3 +117,21 @@ def test_our_signal_handler_still_runs_after_teardown(ros_env):
     proc = subprocess.run([sys.executable, "-c", _SIGNAL_PROBE], capture_output=True, text=True, timeout=60,
                           env={**os.environ, **ros_env})
     assert proc.returncode == 0 and "survived 1" in proc.stdout, (proc.returncode, proc.stdout, proc.stderr)
+
+
+def test_log_at_takes_any_severity_in_any_order_where_one_call_site_cannot():
+    from rclpy.logging import LoggingSeverity, get_logger
+
+    logger = get_logger("log_at_probe")
+    logger.set_level(LoggingSeverity.DEBUG)
+    for level in internals.LOG_LEVELS + tuple(reversed(internals.LOG_LEVELS)):
+        internals.log_at(logger, level, f"log_at probe: {level}")
+    with pytest.raises(ValueError, match="'fatal' is not one of debug, info, warning, error"):
+        internals.log_at(logger, "fatal", "log_at probe")
+
+    def one_call_site(level: str) -> None:
+        getattr(logger, level)(f"one call site: {level}")
+
+    one_call_site("info")
+    with pytest.raises(ValueError, match="severity cannot be changed"):
+        one_call_site("error")

@@ -94,27 +94,62 @@ def test_the_run_waits_for_an_acknowledgers_reader_not_for_a_probes(rclpy_node, 
         late_node.destroy_node()
 
 
-def test_an_acknowledger_one_sample_short_is_named_with_its_count(rclpy_node, procs, ros_env):
+class HoldingAcker(ProbeAcker):
+    """Takes every sample but withholds its acks of samples ``hold`` (a range) until the first
+    sample past it, then acks them all: dropped by the simulator for its silence, taken back with
+    every sample processed."""
+
+    def __init__(self, node, hold: range):
+        super().__init__(node)
+        self.hold, self.held = hold, []
+
+    def _on(self, msg) -> None:
+        t = stamp_ns(msg.header.stamp)
+        self.stamps.append(t)
+        if len(self.stamps) in self.hold:
+            self.held.append(t)
+            return
+        for held in self.held:
+            self.acker.processed(held)
+        self.held = []
+        self.acker.processed(t)
+
+
+def test_one_acknowledger_short_and_one_dropped_that_caught_up_are_each_named(rclpy_node, procs, ros_env):
     """A subscriber that processed all but sample 17 acks the last stamp all the same; its count
-    gives it away: the simulator names it, with how many it lacks, and exits EXIT_SHORT.  The
-    other acknowledger of the same run, complete, is not named."""
+    gives it away: the simulator names it, with how many it lacks, in an error line, and exits
+    EXIT_SHORT.  Another withholds its acks of samples 50 to 299: the simulator, which may run
+    only ``ack_window`` samples ahead of it, waits, drops it after ``ack_timeout_s``, and goes on;
+    sample 300, published only after the drop, brings all of its acks, so it is taken back and
+    named in a warning as having processed every sample after all.  A third, complete, is not
+    named.  (The error and the warning come from one place in the simulator, where rclpy's logger
+    once refused the second severity and killed the simulator at the end of its run.)"""
     import rclpy
 
-    full_node = rclpy.create_node("lossless_full")
-    skip_node = rclpy.create_node("lossless_skipper")
+    nodes = [rclpy.create_node(name) for name in ("lossless_full", "lossless_skipper", "lossless_sleeper")]
+    revs, window, timeout_s = 6, 200, 2.0
+    total = revs * SPR
     try:
-        full, skipper = ProbeAcker(full_node), ProbeAcker(skip_node, skip={17})
-        sim = _sim(procs, ros_env, "revolutions:=2", "wait_for_ackers:=2")
-        wait_until([rclpy_node, full_node, skip_node], lambda: sim.poll() is not None, 60, "the simulator to finish")
+        full, skipper = ProbeAcker(nodes[0]), ProbeAcker(nodes[1], skip={17})
+        sleeper = HoldingAcker(nodes[2], hold=range(50, 300))
+        assert 50 + window < 300 < total
+        sim = _sim(procs, ros_env, f"revolutions:={revs}", "wait_for_ackers:=3", f"ack_window:={window}",
+                   f"ack_timeout_s:={timeout_s}")
+        wait_until([rclpy_node, *nodes], lambda: sim.poll() is not None, 90, "the simulator to finish")
         err = procs.log(sim)
-        assert sim.returncode == EXIT_SHORT, err[-2000:]
-        assert len(full.stamps) == len(skipper.stamps) == 2 * SPR  # both got everything; one did not process it
-        assert f"/lossless_skipper is short by 1 of {2 * SPR} samples (processed {2 * SPR - 1}" in err
-        assert "/lossless_full is short" not in err
-        assert f"gyro_sim: error: acknowledging subscribers short: /lossless_skipper (1 of {2 * SPR} samples)" in err
+        assert sim.returncode == EXIT_SHORT, err[-3000:]
+        assert "Traceback" not in err, err[-3000:]
+        assert len(full.stamps) == len(skipper.stamps) == len(sleeper.stamps) == total  # all got everything
+        assert re.search(rf"\[ERROR\] .*/lossless_skipper is short by 1 of {total} samples \(processed {total - 1}",
+                         err), err[-3000:]
+        assert "dropping /lossless_sleeper: no acknowledgement for 2 s at sample 249" in err, err[-3000:]
+        assert re.search(r"\[WARN\] .*/lossless_sleeper processed every sample after all "
+                         rf"\(processed {total}, acked up to sample {total}; dropped: ", err), err[-3000:]
+        assert "/lossless_full is short" not in err and "/lossless_full processed" not in err
+        assert f"gyro_sim: error: acknowledging subscribers short: /lossless_skipper (1 of {total} samples)" in err
     finally:
-        full_node.destroy_node()
-        skip_node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
 
 
 def _monitor_level(status_arrays) -> int:

@@ -10,6 +10,7 @@ cone angle), so no sample is lost.
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -142,3 +143,33 @@ def test_late_monitor_learns_the_configuration_and_own_parameters_override(rclpy
     assert float(values["theory_alpha1c_deg"]) == pytest.approx(math.degrees(a1c), abs=1e-8)
     assert float(values["theory_alpha2c_deg"]) == pytest.approx(math.degrees(a2c), abs=1e-8)
     assert values["state"] == "POLAR_FOCUS" and status.level == b"\x00"
+
+
+def test_a_bad_configuration_after_a_good_one_is_refused_and_the_monitor_goes_on(rclpy_node, procs, ros_env):
+    """The monitor logs at several severities from one place (its session's ``log``): "monitoring
+    the esg model" (info), then "ignoring /gyro/config" (error) for a configuration that is not
+    YAML, then "configuration changed" (info) for a good one.  rclpy's logger refuses a second
+    severity from one call site (ValueError), which once killed the monitor on its first error
+    line; here it stays up, says each, and takes the good configuration."""
+    from std_msgs.msg import String
+
+    from gyro_sim.params import config_yaml, resolve
+
+    node = rclpy_node
+    pub = node.create_publisher(String, "/gyro/config", LATCHED_QOS)
+    monitor = procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "config_timeout_s:=0.5",
+                           name="monitor", env=ros_env)
+    log = lambda: procs.log(monitor)  # noqa: E731
+    wait_until(node, lambda: "monitoring the esg model from defaults" in log(), 60, "the monitor on its defaults")
+    # a late joiner's latched message can come before the reader has matched: publish until it is taken
+    refused = re.compile(r"\[ERROR\] \[[\d.]+\] \[gyro_monitor\]: "
+                         r"ignoring /gyro/config: /gyro/config is not valid YAML")
+    wait_until(node, lambda: pub.publish(String(data="gyro_sim: [not yaml")) or refused.search(log())
+               or monitor.poll() is not None, 30, "the bad configuration refused")
+    assert monitor.poll() is None and refused.search(log()), log()[-3000:]
+    taken = "[INFO]", "[gyro_monitor]: configuration changed: m21=0.02"
+    wait_until(node, lambda: pub.publish(String(data=config_yaml(resolve({"m21": 0.02}))))
+               or all(w in log() for w in taken) or monitor.poll() is not None, 30, "the good configuration taken")
+    assert monitor.poll() is None, log()[-3000:]
+    assert all(w in log() for w in taken), log()[-3000:]
+    assert "Traceback" not in log() and "ValueError" not in log(), log()[-3000:]

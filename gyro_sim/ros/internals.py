@@ -18,6 +18,12 @@ against the installed libraries, so an upgrade that breaks one fails there.
   ours for a run's last moments (a late signal once killed a finished run
   there; rclpy 7.1 alone does not reset them in a plain probe, so this is a
   guard, and test_internals checks the invariant it keeps).
+* :func:`log_at`: log at a severity chosen at run time.  rclpy's logger
+  remembers the severity of each call site (function, line, bytecode offset)
+  and raises ``ValueError: Logger severity cannot be changed between calls``
+  when the same call logs at another one, so ``getattr(logger, level)(text)``
+  or ``(logger.error if x else logger.warning)(text)`` fails on its second
+  severity: each severity needs its own call.
 """
 
 from __future__ import annotations
@@ -25,7 +31,11 @@ from __future__ import annotations
 import signal
 from typing import Any, Dict
 
-__all__ = ["InternalsError", "parameter_overrides", "take_message", "serialize", "reinstall_signal_handlers"]
+__all__ = ["InternalsError", "parameter_overrides", "take_message", "serialize", "reinstall_signal_handlers",
+           "log_at", "LOG_LEVELS"]
+
+#: the severities :func:`log_at` takes, as the names of rclpy's logger methods
+LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
 class InternalsError(RuntimeError):
@@ -78,6 +88,20 @@ def reinstall_signal_handlers() -> None:
         handler = signal.getsignal(signum)
         if handler is not None:
             signal.signal(signum, handler)
+
+
+def log_at(logger: Any, level: str, text: str) -> None:
+    """``logger.<level>(text)`` for a ``level`` of :data:`LOG_LEVELS`, each from a call of its own."""
+    if level == "error":
+        logger.error(text)
+    elif level == "warning":
+        logger.warning(text)
+    elif level == "info":
+        logger.info(text)
+    elif level == "debug":
+        logger.debug(text)
+    else:
+        raise ValueError(f"log level {level!r} is not one of {', '.join(LOG_LEVELS)}")
 
 
 def _rclpy_version() -> str:

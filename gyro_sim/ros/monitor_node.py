@@ -266,7 +266,7 @@ class GyroMonitorNode(Node, Outputs):
         self.get_logger().info(f"{verdict.state}: {verdict.message}")
 
     def log(self, level: str, text: str) -> None:
-        getattr(self.get_logger(), level)(text)
+        internals.log_at(self.get_logger(), level, text)
 
     def verdict(self, verdict: Verdict, estimator: Estimator, t_ns: int) -> None:
         # stamped with the last sample's sim time (never zero): nothing before the first one

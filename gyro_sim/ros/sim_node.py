@@ -46,6 +46,7 @@ from gyro_sim.model.stepper import make_stepper, sample_period_s
 from gyro_sim.params import RUNTIME_PARAMS, SIM_NODE, SIM_PARAMS, config_yaml
 from gyro_sim.ros.clock_check import ClockCheck
 from gyro_sim.ros.flow import AckTracker, NodeGraph
+from gyro_sim.ros.internals import log_at
 from gyro_sim.ros.local import LocalBus, publisher_factory
 from gyro_sim.ros.parameters import TypedParameters, check_parameters, coerced, descriptor
 from gyro_sim.ros.qos import profile
@@ -268,7 +269,7 @@ class GyroSimNode(Node):
         one dropped that caught up from its queue)."""
         self.short = self._window.short()
         for name, gap in self.short.items():
-            (self.get_logger().error if gap["short"] else self.get_logger().warning)(describe(name, gap))
+            log_at(self.get_logger(), "error" if gap["short"] else "warning", describe(name, gap))
 
     def cut_short(self) -> None:
         """The grace period after a stop signal ended (or a second signal came) before every
