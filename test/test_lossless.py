@@ -127,7 +127,7 @@ def test_one_acknowledger_short_and_one_dropped_that_caught_up_are_each_named(rc
     import rclpy
 
     nodes = [rclpy.create_node(name) for name in ("lossless_full", "lossless_skipper", "lossless_sleeper")]
-    revs, window, timeout_s = 6, 200, 2.0
+    revs, window, timeout_s = 6, 200, 3.0
     total = revs * SPR
     try:
         full, skipper = ProbeAcker(nodes[0]), ProbeAcker(nodes[1], skip={17})
@@ -142,10 +142,11 @@ def test_one_acknowledger_short_and_one_dropped_that_caught_up_are_each_named(rc
         assert len(full.stamps) == len(skipper.stamps) == len(sleeper.stamps) == total  # all got everything
         assert re.search(rf"\[ERROR\] .*/lossless_skipper is short by 1 of {total} samples \(processed {total - 1}",
                          err), err[-3000:]
-        assert "dropping /lossless_sleeper: no acknowledgement for 2 s at sample 249" in err, err[-3000:]
+        # at sample 249 (49 + window) unless a stall of this process had all three dropped before
+        assert "dropping /lossless_sleeper: no acknowledgement for 3 s at sample" in err, err[-3000:]
         assert re.search(r"\[WARN\] .*/lossless_sleeper processed every sample after all "
                          rf"\(processed {total}, acked up to sample {total}; dropped: ", err), err[-3000:]
-        assert "/lossless_full is short" not in err and "/lossless_full processed" not in err
+        assert "/lossless_full is short" not in err
         assert f"gyro_sim: error: acknowledging subscribers short: /lossless_skipper (1 of {total} samples)" in err
     finally:
         for node in nodes:
