@@ -20,6 +20,14 @@ loaded machine it may be far behind when the run ends; waited for, it kept a
 Ctrl-C'd ``gyro_stack`` beside two CPU hogs up to 69 s in its last fit
 (measured), while the run it was niced for was already over.
 
+That makes a run at full speed depend on the machine's load: which fit a revolution is
+judged on, and so when a verdict settles.  ``lag=k`` makes it deterministic instead
+(``gyro_stack``, whose run ends when its verdict settles): every ``k``-th request is
+fitted, in order, and :meth:`BackgroundFitter.latest` gives the newest of those fits asked
+for at least ``k`` requests ago, waiting for it if it has not come, so the run goes on for
+``k`` revolutions beside each refit; the worker runs at the caller's priority (the run may
+wait for it) and :meth:`~BackgroundFitter.final` waits for its fit of every sample.
+
 :class:`InlineFitter` has the same interface and fits in the caller's
 thread, every time it is asked: ``gyro_monitor --bag`` uses it, and its
 answers are the same whatever the machine's speed.
@@ -88,15 +96,18 @@ class InlineFitter:
         pass
 
 
-def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str, Any]]) -> None:
+def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str, Any]],
+            lockstep: bool = False) -> None:
     """The worker process: samples and requests in, fits out, until the pipe closes.
 
     It runs at a lower priority (nice 10): the run it watches comes first, the refits take
-    what CPU is left (on a machine with a core to spare, all of one)."""
-    try:
-        os.nice(WORKER_NICE)
-    except OSError:
-        pass
+    what CPU is left (on a machine with a core to spare, all of one).  ``lockstep``: every
+    request is fitted, in order, at the caller's priority (the caller waits for each)."""
+    if not lockstep:
+        try:
+            os.nice(WORKER_NICE)
+        except OSError:
+            pass
     from .cycle_fit import CycleFitter
 
     fitter = CycleFitter(values, options)
@@ -107,7 +118,7 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
             return
         # take everything already waiting: samples are all kept, only the newest request is fitted
         batch = [msg]
-        while conn.poll():
+        while not lockstep and conn.poll():
             try:
                 batch.append(conn.recv())
             except (EOFError, OSError):
@@ -145,10 +156,16 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
 class BackgroundFitter:
     """The same interface as :class:`InlineFitter`, fitting in a worker process."""
 
-    def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None):
+    def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,
+                 lag: Optional[int] = None):
+        """``lag``: None, the newest fit the worker has answered with; ``k``: every k-th
+        request fitted, each used from k requests later on, waited for (see the module)."""
+        if lag is not None and lag < 1:
+            raise ValueError(f"lag must be None or at least 1, not {lag}")
+        self._lag = lag
         ctx = multiprocessing.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_worker, args=(child, dict(values), dict(options or {})),
+        self._proc = ctx.Process(target=_worker, args=(child, dict(values), dict(options or {}), lag is not None),
                                  name="gyro_monitor fit", daemon=True)
         # one thread of BLAS in the worker: it is one background job, not a second parallel program
         saved = {k: os.environ.get(k) for k in _THREAD_VARS}
@@ -171,8 +188,15 @@ class BackgroundFitter:
         self._sender.start()
         from .cycle_fit import CycleFitter
 
-        #: the same samples in this process, for a last fit the worker has not caught up with (final)
-        self._mirror = CycleFitter(values, options)
+        #: the same samples in this process, for a last fit the worker has not caught up with (final);
+        #: in lockstep the worker's is waited for instead
+        self._mirror = CycleFitter(values, options) if lag is None else None
+        #: lockstep: requests since the last reset; (request number, ticket) of those sent; answers
+        #: not used yet
+        self._requests = 0
+        self._refits: List[Tuple[int, int]] = []
+        self._answers: Dict[int, Any] = {}
+        self._latest_ticket = 0
         self._pending: List[Sample] = []
         self._ticket = 0
         #: samples added in all, and how many each request's fit covers (by ticket)
@@ -186,7 +210,8 @@ class BackgroundFitter:
 
     def add(self, tau: float, alpha1: float, alpha2: float) -> None:
         self._pending.append((tau, alpha1, alpha2))
-        self._mirror.add(tau, alpha1, alpha2)
+        if self._mirror is not None:
+            self._mirror.add(tau, alpha1, alpha2)
         self._added += 1
 
     def _send_loop(self) -> None:
@@ -213,11 +238,49 @@ class BackgroundFitter:
 
     def request(self) -> None:
         """Ship the samples so far and ask for a refit; returns at once."""
+        self._requests += 1
+        if self._lag is not None and self._requests % self._lag:
+            return  # lockstep: not one of the requests fitted
         try:
-            self._send("refit")
+            ticket = self._send("refit")
         except (BrokenPipeError, OSError) as exc:
             self.error = f"the fit worker is gone: {exc}"
+            return
+        if self._lag is not None:
+            self._refits.append((self._requests, ticket))
+            return
         self._collect()
+
+    def _wait_for(self, ticket: int) -> bool:
+        """Lockstep: take the worker's answers until the one to ``ticket`` has come (False: the
+        worker is gone)."""
+        while ticket not in self._answers:
+            try:
+                if not self._conn.poll(1.0):
+                    if not self._proc.is_alive():
+                        self.error = f"the fit worker is gone (exit code {self._proc.exitcode})"
+                        return False
+                    continue
+                answered, result = self._conn.recv()
+            except (EOFError, OSError) as exc:
+                self.error = f"the fit worker is gone: {exc}"
+                return False
+            if answered > self._reset_ticket:
+                self._answers[answered] = result
+        return True
+
+    def _use(self, ticket: int) -> Any:
+        """Lockstep: the fit answered to ``ticket`` becomes the latest (older answers go)."""
+        if ticket != self._latest_ticket and self._wait_for(ticket):
+            result = self._answers.pop(ticket)
+            for old in [t for t in self._answers if t < ticket]:
+                del self._answers[old]
+            if isinstance(result, tuple) and result and result[0] == "error":
+                self.error = result[1]
+            else:
+                self._latest, self._latest_covers = result, self._covers.get(ticket, -1)
+            self._latest_ticket = ticket
+        return self._latest
 
     def _collect(self) -> None:
         """Take every answer already waiting (never blocks)."""
@@ -235,14 +298,27 @@ class BackgroundFitter:
             self.error = f"the fit worker is gone: {exc}"
 
     def latest(self) -> Any:
-        """The newest fit the worker has answered with (None before the first)."""
+        """The newest fit the worker has answered with (None before the first); in lockstep
+        (``lag`` k) the fit of the request k requests back, waited for."""
+        if self._lag is not None:
+            due = [ticket for n, ticket in self._refits if n <= self._requests - self._lag]
+            return self._use(due[-1]) if due else self._latest
         self._collect()
         return self._latest
 
     def final(self) -> Any:
         """A fit of every sample so far: the worker's newest answer if it covers them all, else one
         fitted here, at the caller's priority (a cold start, as the worker's first fit), and the
-        worker stops (the end of the data: nothing is asked of it after this)."""
+        worker stops (the end of the data: nothing is asked of it after this).  In lockstep the
+        worker's fit of every sample, waited for (asked for if the last request left some out)."""
+        if self._lag is not None:
+            if not self._refits or self._covers.get(self._refits[-1][1], -1) != self._added:
+                try:
+                    self._refits.append((self._requests, self._send("refit")))
+                except (BrokenPipeError, OSError) as exc:
+                    self.error = f"the fit worker is gone: {exc}"
+                    return self._latest
+            return self._use(self._refits[-1][1])
         self._collect()
         if self._latest is not None and self._latest_covers == self._added:
             return self._latest
@@ -253,9 +329,11 @@ class BackgroundFitter:
     def reset(self, values: Optional[Mapping[str, Any]] = None) -> None:
         self._pending = []
         self._latest, self._latest_covers = None, -1
-        if values is not None:
-            self._mirror.set_nominal(values)
-        self._mirror.reset()
+        self._requests, self._refits, self._answers, self._latest_ticket = 0, [], {}, 0
+        if self._mirror is not None:
+            if values is not None:
+                self._mirror.set_nominal(values)
+            self._mirror.reset()
         try:
             self._reset_ticket = self._send("reset", None if values is None else dict(values))
         except (BrokenPipeError, OSError) as exc:
@@ -279,9 +357,10 @@ class BackgroundFitter:
 
 
 def make_fitter(mode: str, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,
-                background_ok: bool = True) -> Any:
-    """``mode``: ``inline``, ``background``, or ``auto`` (background where the caller allows it)."""
+                background_ok: bool = True, lag: Optional[int] = None) -> Any:
+    """``mode``: ``inline``, ``background``, or ``auto`` (background where the caller allows it);
+    ``lag``: a background fitter's lockstep lag (:class:`BackgroundFitter`)."""
     if mode == "background" or (mode == "auto" and background_ok):
-        return BackgroundFitter(values, options)
+        return BackgroundFitter(values, options, lag=lag)
     return InlineFitter(values, options)
 

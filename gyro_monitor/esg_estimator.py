@@ -88,12 +88,16 @@ class EsgEstimator:
     """
 
     def __init__(self, values: Mapping[str, Any], options: Optional[Mapping[str, Any]] = None,
-                 predictor: Optional[Predictor] = None, background_ok: bool = False):
+                 predictor: Optional[Predictor] = None, background_ok: bool = False,
+                 fit_lag: Optional[int] = None):
         """``background_ok``: the fitted cycle may be refitted in a worker process
-        (option ``fit_mode: auto``; a live node says so, offline analysis does not)."""
+        (option ``fit_mode: auto``; a live node says so, offline analysis does not);
+        ``fit_lag``: that worker's lockstep lag (:class:`gyro_monitor.background.BackgroundFitter`:
+        None, the newest fit it has answered with; k, the fit of k revolutions back, waited for)."""
         self.options = resolve_options(options or {})
         self._predictor: Predictor = predictor or predict
         self._background_ok = background_ok
+        self._fit_lag = fit_lag
         self._fitter: Any = None
         self.counters: Dict[str, int] = {name: 0 for name in COUNTERS}
         self.last_reset: Optional[str] = None
@@ -182,7 +186,8 @@ class EsgEstimator:
         if self.options["fit_mode"] != "disabled":
             fit_options = {"tolerance_deg": self.options["tolerance_deg"],
                            "window_revolutions": self.options["fit_window_revolutions"]}
-            self._fitter = make_fitter(self.options["fit_mode"], self.values, fit_options, self._background_ok)
+            self._fitter = make_fitter(self.options["fit_mode"], self.values, fit_options, self._background_ok,
+                                       lag=self._fit_lag)
 
     def close(self) -> None:
         """Stop the fitted cycle's worker, if any (the estimator still answers from what it has)."""

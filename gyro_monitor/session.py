@@ -118,13 +118,15 @@ class MonitorSession:
     def __init__(self, options: Mapping[str, Any], own_values: Optional[Mapping[str, Any]] = None,
                  outputs: Optional[Outputs] = None, pending_limit: Optional[int] = None,
                  observe: Optional[Callable[[int, Tuple[float, ...], Estimator], None]] = None,
-                 strict: bool = False, background_ok: bool = False, gaps_are_errors: bool = False):
+                 strict: bool = False, background_ok: bool = False, gaps_are_errors: bool = False,
+                 fit_lag: Optional[int] = None):
         """``options``: the monitor's parameters; ``own_values``: simulator parameters that
         override the configuration's; ``observe(t_ns, positions, estimator)``: called after
         every sample the estimator took; ``strict``: a configuration that cannot be used
         raises (GyroSimError) instead of being logged and ignored (offline, it is the bag's
         fault; live, the next one may be good); ``background_ok``: the estimator may refit its
-        fitted cycle on another core (a live node; offline it refits in line, the same every time);
+        fitted cycle on another core (a live node; offline it refits in line, the same every time),
+        ``fit_lag`` revolutions behind in lockstep if given (:mod:`gyro_monitor.background`);
         ``gaps_are_errors``: a gap makes the verdict ERROR (live; see the module)."""
         self.options: Dict[str, Any] = resolve_options(options)
         self.own_values: Dict[str, Any] = sim_overrides(own_values or {})
@@ -137,6 +139,7 @@ class MonitorSession:
         self.observe = observe
         self.strict = strict
         self.background_ok = background_ok
+        self.fit_lag = fit_lag
         self.gaps_are_errors = gaps_are_errors
         self.estimator: Optional[Estimator] = None
         self.values: Optional[Dict[str, Any]] = None
@@ -183,7 +186,7 @@ class MonitorSession:
             try:
                 if self.estimator is not None:
                     self.estimator.close()
-                self.estimator = make_estimator(values, self.options, self.background_ok)
+                self.estimator = make_estimator(values, self.options, self.background_ok, self.fit_lag)
             except (ValueError, GyroSimError) as exc:
                 if self.strict:
                     raise GyroSimError(f"cannot monitor this configuration: {exc}") from None

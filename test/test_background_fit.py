@@ -120,3 +120,51 @@ def test_a_stopped_worker_never_holds_up_the_run():
         os.kill(fitter._proc.pid, signal.SIGCONT)
         fitter.close()
     assert not fitter._proc.is_alive()
+
+
+@pytest.mark.parametrize("lag", [1, 3])
+def test_in_lockstep_the_fits_are_those_made_in_line_whatever_the_workers_speed(lag):
+    """``lag=k`` (gyro_stack): every k-th request is fitted and used from k requests later on,
+    waited for, so each revolution is judged on the same fit however fast the worker is.  Here
+    the worker is stopped (SIGSTOP) over three requests: every answer must still be the fit an
+    in-line fitter makes at the same request (the same samples; the same torques to rounding:
+    the worker's BLAS may sum in another order), and the last one its fit of every sample.
+    (With the newest answer instead, which fit a revolution saw, and so when gyro_stack's
+    verdict settled, depended on the load: moscow_realistic_noisy ended INCONCLUSIVE once.)"""
+    values, taus = _data()  # four revolutions: the window of ten never fills, each fit has more samples
+    fitter = BackgroundFitter(values, OPTIONS, lag=lag)
+    ref = CycleFitter(values, OPTIONS)
+    made = {}  # request number -> the in-line fit made at it
+    seen = []  # (request, the in-line fit latest() should give, what it gave)
+    requests = 0
+    try:
+        for i, s in enumerate(taus, 1):
+            fitter.add(*s)
+            ref.add(*s)
+            if i % (SPR // 3) == 0:  # 12 requests
+                requests += 1
+                if requests == 4:
+                    os.kill(fitter._proc.pid, signal.SIGSTOP)
+                fitter.request()
+                if requests % lag == 0:
+                    made[requests] = ref.refit()
+                if requests == 6:
+                    os.kill(fitter._proc.pid, signal.SIGCONT)
+                if requests in (4, 5):
+                    continue  # latest() would wait for the stopped worker
+                due = max((n for n in made if n <= requests - lag), default=None)
+                seen.append((requests, None if due is None else made[due], fitter.latest()))
+        last = fitter.final()
+        full = ref.refit()
+    finally:
+        os.kill(fitter._proc.pid, signal.SIGCONT)
+        fitter.close()
+    assert sum(want is not None for _, want, _ in seen) >= 12 // lag - 3
+    for request, want, got in seen:
+        if want is None:
+            assert got is None, request
+            continue
+        assert got.samples_used == want.samples_used, (request, got.samples_used, want.samples_used)
+        assert got.torques == pytest.approx(want.torques, rel=1e-6, abs=1e-12), request
+    assert last.samples_used == full.samples_used == len(taus), last.message
+    assert last.torques == pytest.approx(full.torques, rel=1e-6, abs=1e-12)

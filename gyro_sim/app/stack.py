@@ -36,6 +36,12 @@ DEFAULT_SCENARIO = "moscow_stable"
 DEFAULT_MAX_REVOLUTIONS = 200
 #: how often the run loop looks at the verdict, wall s
 VERDICT_PERIOD_S = 0.05
+#: The fitted cycle's worker in lockstep, this many revolutions behind (gyro_monitor.background):
+#: the run ends when the verdict settles, and with the worker's newest fit, whichever that was,
+#: when it settled depended on the machine's load (moscow_realistic_noisy: CONVERGED after 222
+#: revolutions, or INCONCLUSIVE much later, in a loaded test run).  Every 4th revolution is
+#: refitted, beside the next 4 (a refit costs about as much CPU as 4 revolutions at full speed).
+FIT_LAG_REVOLUTIONS = 4
 
 
 def _parser() -> ArgumentParser:
@@ -136,7 +142,8 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         gimbal_topic = sim.resolve_topic_name(GIMBAL.name)
         # The monitor's stamps come from the samples and its timers are wall-clock:
         # it needs no /clock of its own.
-        monitor = GyroMonitorNode(bus, parameter_overrides=[Parameter("use_sim_time", value=False)] + [
+        monitor = GyroMonitorNode(bus, fit_lag=FIT_LAG_REVOLUTIONS, parameter_overrides=[
+            Parameter("use_sim_time", value=False)] + [
             Parameter(k, value=v) for k, v in monitor_options.items()])
         nodes.append(monitor)
         recorder = None
