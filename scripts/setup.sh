@@ -12,8 +12,10 @@ case "${1:-}" in
   "") ;;
   *) echo "usage: scripts/setup.sh [--test]" >&2; exit 2 ;;
 esac
+fresh=0
 if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
+  fresh=1
 fi
 # pip's status is kept (pipefail); only its noise about absent local indexes is dropped.
 pip_install() {
@@ -21,6 +23,10 @@ pip_install() {
     | { grep -v "^WARNING: Location .* is ignored" || true; }
 }
 pip_install -r requirements-ros.txt "${extra[@]}" .
-pip_install --force-reinstall --no-deps .
+# An existing venv may hold gyro_sim of the same version from an older tree, which pip keeps:
+# replace it with this tree's (a new venv has just had it installed).
+if [ "$fresh" = 0 ]; then
+  pip_install --force-reinstall --no-deps .
+fi
 "$venv/bin/python" -c "import rclpy, gyro_sim" || { echo "setup: the venv $venv cannot import rclpy and gyro_sim" >&2; exit 1; }
 echo "setup: ready in $venv" >&2
