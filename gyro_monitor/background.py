@@ -191,8 +191,8 @@ class BackgroundFitter:
         #: the same samples in this process, for a last fit the worker has not caught up with (final);
         #: in lockstep the worker's is waited for instead
         self._mirror = CycleFitter(values, options) if lag is None else None
-        #: lockstep: requests since the last reset; (request number, ticket) of those sent; answers
-        #: not used yet
+        #: lockstep: requests since the last reset; (request number, ticket) of those sent and not
+        #: yet behind the one in use; answers not used yet
         self._requests = 0
         self._refits: List[Tuple[int, int]] = []
         self._answers: Dict[int, Any] = {}
@@ -239,17 +239,11 @@ class BackgroundFitter:
     def request(self) -> None:
         """Ship the samples so far and ask for a refit; returns at once."""
         self._requests += 1
-        if self._lag is not None and self._requests % self._lag:
-            return  # lockstep: not one of the requests fitted
-        try:
-            ticket = self._send("refit")
-        except (BrokenPipeError, OSError) as exc:
-            self.error = f"the fit worker is gone: {exc}"
-            return
-        if self._lag is not None:
-            self._refits.append((self._requests, ticket))
-            return
-        self._collect()
+        if self._lag is None:
+            self._send("refit")
+            self._collect()
+        elif self._requests % self._lag == 0:  # lockstep: one of the requests fitted
+            self._refits.append((self._requests, self._send("refit")))
 
     def _wait_for(self, ticket: int) -> bool:
         """Lockstep: take the worker's answers until the one to ``ticket`` has come (False: the
@@ -270,17 +264,24 @@ class BackgroundFitter:
         return True
 
     def _use(self, ticket: int) -> Any:
-        """Lockstep: the fit answered to ``ticket`` becomes the latest (older answers go)."""
+        """Lockstep: the fit answered to ``ticket`` becomes the latest (older answers and their
+        bookkeeping go)."""
         if ticket != self._latest_ticket and self._wait_for(ticket):
-            result = self._answers.pop(ticket)
+            self._accept(self._answers.pop(ticket), self._covers.pop(ticket, -1))
             for old in [t for t in self._answers if t < ticket]:
                 del self._answers[old]
-            if isinstance(result, tuple) and result and result[0] == "error":
-                self.error = result[1]
-            else:
-                self._latest, self._latest_covers = result, self._covers.get(ticket, -1)
+            for old in [t for t in self._covers if t < ticket]:
+                del self._covers[old]
+            self._refits = [r for r in self._refits if r[1] >= ticket]
             self._latest_ticket = ticket
         return self._latest
+
+    def _accept(self, result: Any, covers: int) -> None:
+        """A worker's answer: the latest fit (covering ``covers`` samples), or its error."""
+        if isinstance(result, tuple) and result and result[0] == "error":
+            self.error = result[1]
+        else:
+            self._latest, self._latest_covers = result, covers
 
     def _collect(self) -> None:
         """Take every answer already waiting (never blocks)."""
@@ -290,10 +291,7 @@ class BackgroundFitter:
                 covers = self._covers.pop(ticket, -1)
                 if ticket <= self._reset_ticket:
                     continue  # a fit of the samples before the reset
-                if isinstance(result, tuple) and result and result[0] == "error":
-                    self.error = result[1]
-                else:
-                    self._latest, self._latest_covers = result, covers
+                self._accept(result, covers)
         except (EOFError, OSError) as exc:
             self.error = f"the fit worker is gone: {exc}"
 
@@ -312,13 +310,12 @@ class BackgroundFitter:
         worker stops (the end of the data: nothing is asked of it after this).  In lockstep the
         worker's fit of every sample, waited for (asked for if the last request left some out)."""
         if self._lag is not None:
-            if not self._refits or self._covers.get(self._refits[-1][1], -1) != self._added:
-                try:
-                    self._refits.append((self._requests, self._send("refit")))
-                except (BrokenPipeError, OSError) as exc:
-                    self.error = f"the fit worker is gone: {exc}"
-                    return self._latest
-            return self._use(self._refits[-1][1])
+            newest = self._refits[-1][1] if self._refits else self._latest_ticket
+            covered = self._latest_covers if newest == self._latest_ticket else self._covers.get(newest, -1)
+            if not newest or covered != self._added:
+                newest = self._send("refit")
+                self._refits.append((self._requests, newest))
+            return self._use(newest)
         self._collect()
         if self._latest is not None and self._latest_covers == self._added:
             return self._latest
@@ -334,10 +331,7 @@ class BackgroundFitter:
             if values is not None:
                 self._mirror.set_nominal(values)
             self._mirror.reset()
-        try:
-            self._reset_ticket = self._send("reset", None if values is None else dict(values))
-        except (BrokenPipeError, OSError) as exc:
-            self.error = f"the fit worker is gone: {exc}"
+        self._reset_ticket = self._send("reset", None if values is None else dict(values))
 
     def _stop_worker(self) -> None:
         self._outbox.put(("stop", None, 0))
