@@ -144,6 +144,12 @@ def teardown(nodes: Iterable) -> None:
     """
     import faulthandler
 
+    # Loaded before the watchdog starts, which times DDS's teardown, not an import (under load,
+    # importing rclpy alone has taken longer than a short timeout)
+    import rclpy  # noqa: F401
+
+    import gyro_sim.ros.internals  # noqa: F401
+
     faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT_S, exit=True)
     try:
         for node in nodes:
