@@ -12,6 +12,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from support import wait_until
 
 from gyro_sim.ros.cdr import cdr_size
 from gyro_sim.ros.internals import serialize
@@ -89,3 +90,50 @@ def test_sizes_of_messages_whose_fields_start_anywhere():
             assert len(data) == cdr_size(msg)
             store.deserialize_cdr(data, msgtype)
             assert deserialize_message(data, type(msg)) == msg
+
+
+class _Counting:
+    """A real rclpy publisher, counting what is handed to it."""
+
+    def __init__(self, pub):
+        self.pub, self.handed = pub, 0
+
+    def publish(self, msg):
+        self.handed += 1
+        self.pub.publish(msg)
+
+    def __getattr__(self, name):
+        return getattr(self.pub, name)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("recorded", [False, True], ids=["no recorder", "a recorder on the bus"])
+def test_a_volatile_topic_goes_to_dds_only_once_a_subscription_has_matched(rclpy_node, recorded):
+    """The bus's listeners get every message; DDS gets those of a volatile topic only while a DDS
+    subscription is matched (which receives them all), and every one of a latched topic."""
+    from std_msgs.msg import Float64
+
+    from gyro_sim.ros.local import LocalBus
+    from gyro_sim.ros.qos import DATA_QOS, LATCHED_QOS
+
+    bus = LocalBus()
+    data = bus.create_publisher(rclpy_node, Float64, "local_test/data", DATA_QOS)
+    latched = bus.create_publisher(rclpy_node, Float64, "local_test/latched", LATCHED_QOS)
+    data._pub, latched._pub = _Counting(data._pub), _Counting(latched._pub)
+    heard, recorded_topics, received = [], [], []
+    bus.subscribe(rclpy_node, "local_test/data", lambda m: heard.append(m.data))
+    if recorded:
+        bus.subscribe_serialized(lambda topic, _data: recorded_topics.append(topic))
+    for i in range(5):
+        data.publish(Float64(data=float(i)))
+        latched.publish(Float64(data=float(i)))
+    assert (data._pub.handed, latched._pub.handed) == (0, 5)
+    sub = rclpy_node.create_subscription(Float64, "local_test/data", lambda m: received.append(m.data), DATA_QOS)
+    wait_until(rclpy_node, lambda: data.get_subscription_count() == 1, 30, "the subscription to match")
+    for i in range(5, 10):
+        data.publish(Float64(data=float(i)))
+    wait_until(rclpy_node, lambda: len(received) == 5, 30, "the matched subscription's five messages")
+    assert data._pub.handed == 5 and received == [5.0, 6.0, 7.0, 8.0, 9.0]
+    assert heard == [float(i) for i in range(10)]
+    assert recorded_topics.count(data.topic_name) == (10 if recorded else 0)
+    rclpy_node.destroy_subscription(sub)

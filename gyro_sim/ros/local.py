@@ -6,7 +6,12 @@ it back, one executor callback per delivery, all on one core.  A
 :class:`LocalBus` does for them what rclcpp's intra-process manager does:
 a publisher made through the bus sends every message over DDS as usual (so
 ``ros2 topic echo``, PlotJuggler, Foxglove and a second recorder see the
-same topics) and hands it, in the same call, to the in-process listeners:
+same topics) and hands it, in the same call, to the in-process listeners.
+A message of a volatile topic that no DDS subscription has matched yet is
+not handed to DDS at all: DDS would send it to no one, since a subscription
+of a volatile topic that matches later gets only what is written after it
+(that hand-over was a fifth of ``gyro_stack``'s CPU time in a run without a
+bag and without outside subscribers).  The bus's listeners are:
 
 * :meth:`LocalBus.subscribe`: a callback that gets the message object, as a
   DDS subscription callback would (it must not keep the object: the
@@ -51,13 +56,14 @@ class LocalPublisher:
         serialized = self._bus._serialized
         if serialized or self._latched:
             data = serialize(msg)
-            self._pub.publish(data)  # rclpy publishes bytes as they are: one serialization in all
+            if self._latched or self._pub.get_subscription_count():
+                self._pub.publish(data)  # rclpy publishes bytes as they are: one serialization in all
             if self._latched:
                 # what DDS's transient local does for a late subscriber; depth 1 (flow.LATCHED_QOS)
                 self._bus._latched[self.topic_name] = (msg, data)
             for callback in serialized:
                 callback(self.topic_name, data)  # recorded before what the listeners make of it
-        else:
+        elif self._pub.get_subscription_count():
             self._pub.publish(msg)
         for callback in self._bus._listeners.get(self.topic_name, ()):
             callback(msg)
