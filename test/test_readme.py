@@ -152,13 +152,14 @@ def test_every_scenario_has_a_row():
 
 
 @pytest.mark.parametrize("name", sorted(_scenario_rows()))
-def test_scenario_table_says_what_the_run_prints(name, tmp_path, ros_env):
+def test_scenario_table_says_what_the_run_prints(name, ros_env):
     """The row's verdict and every angle it quotes come out of ``gyro_stack --scenario NAME``."""
     import json
 
     cell = _scenario_rows()[name]
+    # without a bag, which does not change what the run prints (test_stack checks the bag of moscow_stable)
     proc = subprocess.run([sys.executable, "-m", "gyro_sim.app.stack", "--scenario", name, "--json", "--quiet",
-                           "--no-plot", "-o", str(tmp_path / name)], cwd=REPO, env=ros_env, capture_output=True,
+                           "--no-plot", "--no-bag"], cwd=REPO, env=ros_env, capture_output=True,
                           text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout)
