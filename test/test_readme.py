@@ -165,6 +165,7 @@ def test_scenario_table_says_what_the_run_prints(name, ros_env):
     out = json.loads(proc.stdout)
     state = cell.split()[0]
     assert out["verdict"] == state, (cell, out["verdict"], out["message"])
+    assert out["samples_monitored"] == out["samples_published"] > 0  # the in-process hand-over lost nothing
     pred = out.get("predicted") or {}
     figures = [out.get("rho_mean_deg")]
     figures += [c["mean_rho_deg"] for c in (pred.get("exact") or {}).get("cycles", [])]

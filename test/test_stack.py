@@ -203,20 +203,6 @@ def test_an_existing_bag_directory_is_refused(ros_env, tmp_path):
     assert proc.returncode == 2 and "already exists" in proc.stderr
 
 
-@pytest.mark.parametrize("scenario,verdict", [
-    ("moscow_unstable", "DIVERGING"),
-    ("equatorial_fig2_1", "NO_CYCLE"),
-    ("gyrocompass_equator_17h", "CONVERGED"),
-    ("moscow_rig", "CONVERGED"),  # noisy, quantised, biased angles without velocities
-])
-def test_other_scenarios_settle_with_their_verdicts(ros_env, scenario, verdict):
-    proc = _stack(ros_env, "--scenario", scenario, "--no-bag", "--json")
-    assert proc.returncode == 0, proc.stderr
-    result = json.loads(proc.stdout)
-    assert result["verdict"] == verdict, result["message"]
-    assert result["samples_monitored"] == result["samples_published"]
-
-
 @pytest.mark.parametrize("alpha0_deg,attractor", [(150.0, "south"), (100.0, "north"), (-100.0, "north"),
                                                   (-135.0, "south")])
 def test_gyrocompass_starts_on_both_sides_of_a_separatrix(ros_env, alpha0_deg, attractor):
