@@ -8,6 +8,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 from reference import MOSCOW_STABLE
 from support import keep_all_qos, wait_until
@@ -217,3 +218,62 @@ def test_gyrocompass_starts_on_both_sides_of_a_separatrix(ros_env, alpha0_deg, a
     assert result["verdict"] == "CONVERGED", result["message"]
     assert result["values"]["attractor"] == attractor
     assert attractor in result["message"]
+
+
+#: run_stack with a RunTrace, its figure drawn from the live run, then gyro_plot's figure of the
+#: same bag (the offline monitor): each drawn artist's data as JSON (``gid: [[x...], [y...]], ...``)
+FIGURES_OF_A_RUN = """
+import json, sys
+from pathlib import Path
+import numpy as np
+from gyro_sim.app.plot import RunTrace, plot_bag, plot_run
+from gyro_sim.app.stack import run_stack
+from gyro_sim.params import load_params_file, resolve
+from gyro_sim.resources import scenario_file
+
+def drawn(fig):
+    out = {}
+    for ax in fig.axes:
+        for artist in ax.get_children():
+            gid = artist.get_gid() if hasattr(artist, "get_gid") else None
+            if gid and hasattr(artist, "get_ydata"):
+                out.setdefault(gid, []).append([np.asarray(artist.get_xdata(), float).tolist(),
+                                                np.asarray(artist.get_ydata(), float).tolist()])
+    return out
+
+if __name__ == "__main__":  # the fit's worker process imports this module
+    bag = Path(sys.argv[1])
+    values = resolve(dict(load_params_file(scenario_file(sys.argv[2])), discovery_wait_s=0.0))
+    trace = RunTrace()
+    result = run_stack(values, {}, bag, int(sys.argv[3]), observe=trace)
+    trace.bag = bag
+    live = plot_run(result, trace, bag.name)
+    offline = plot_bag(bag)
+    print(json.dumps({"samples": len(trace.t_ns), "samples_monitored": result["samples_monitored"],
+                      "adev": (result["fitted_cycle"] or {}).get("residual_adev") or [],
+                      "live": drawn(live), "live_title": live.get_suptitle(),
+                      "bag": drawn(offline), "bag_title": offline.get_suptitle()}))
+"""
+
+
+@pytest.mark.parametrize("scenario,revolutions", [("moscow_stable", 6), ("gyrocompass_equator_17h", 3)])
+def test_the_run_figure_is_gyro_plots_figure_of_its_bag(ros_env, tmp_path, scenario, revolutions):
+    """gyro_stack draws its figure from what its live monitor saw: every sample it took and its
+    result, with no second analysis of the bag; gyro_plot bag draws the same from the bag."""
+    script = tmp_path / "figures.py"
+    script.write_text(FIGURES_OF_A_RUN)
+    proc = subprocess.run([sys.executable, str(script), str(tmp_path / "bag"), scenario, str(revolutions)],
+                          env=ros_env, capture_output=True, text=True, timeout=HANG_S)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.splitlines()[-1])
+    assert out["samples"] == out["samples_monitored"] > 0
+    live, bag = out["live"], out["bag"]
+    assert sorted(live) == sorted(bag) and live, (sorted(live), sorted(bag))
+    for gid in live:
+        for (x1, y1), (x2, y2) in zip(live[gid], bag[gid], strict=True):
+            assert x1 == x2, gid
+            if gid.startswith("adev"):  # the residuals of the run's own fit, as its result says
+                assert y1 == out["adev"][int(gid[-1]) - 1]["adev_rad"], gid
+            else:  # the fitted cycle: the run's last fit and an offline refit (the same optimum)
+                assert np.allclose(y1, y2, rtol=0.0, atol=1e-6 if gid.startswith("fitted") else 0.0), gid
+    assert out["live_title"] == out["bag_title"]

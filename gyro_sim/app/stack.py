@@ -19,7 +19,7 @@ import sys
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, TextIO, Tuple
 
 from gyro_monitor.residual_noise import noise_terms_text
 from gyro_monitor.verdict import SETTLED_STATES, Z95, Held, settled
@@ -105,11 +105,12 @@ StackResult = Dict[str, Any]
 def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Optional[Path],
               max_revolutions: int, progress: Optional[Progress] = None,
               ros_args: Sequence[str] = (), foxglove: Optional[Tuple[str, int]] = None,
-              announce: Optional[TextIO] = None) -> StackResult:
+              announce: Optional[TextIO] = None, observe: Optional[Callable[..., None]] = None) -> StackResult:
     """Run the three nodes in one executor; return the result keys (docs/outputs.md).
 
     ``foxglove``: (host, port) to serve the run on (:mod:`gyro_sim.ros.live_view`);
-    its address goes to ``announce``."""
+    its address goes to ``announce``.  ``observe``: the monitor session's observer of
+    every sample it takes (a :class:`gyro_sim.app.plot.RunTrace` for the run's figure)."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -119,12 +120,12 @@ def run_stack(values: Dict[str, Any], monitor_options: Dict[str, Any], bag: Opti
     sim_values = dict(values, revolutions=max_revolutions)
     with stop_signals() as stop:
         rclpy.init(args=["gyro_stack", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-        return _run_nodes(sim_values, monitor_options, writer, bag, progress, stop, foxglove, announce)
+        return _run_nodes(sim_values, monitor_options, writer, bag, progress, stop, foxglove, announce, observe)
 
 
 def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writer: Any, bag: Optional[Path],
                progress: Optional[Progress], stop: List[int], foxglove: Optional[Tuple[str, int]] = None,
-               announce: Optional[TextIO] = None) -> StackResult:
+               announce: Optional[TextIO] = None, observe: Optional[Callable[..., None]] = None) -> StackResult:
     from rclpy.parameter import Parameter
 
     from gyro_sim.ros.local import LocalBus
@@ -142,7 +143,7 @@ def _run_nodes(sim_values: Dict[str, Any], monitor_options: Dict[str, Any], writ
         gimbal_topic = sim.resolve_topic_name(GIMBAL.name)
         # The monitor's stamps come from the samples and its timers are wall-clock:
         # it needs no /clock of its own.
-        monitor = GyroMonitorNode(bus, fit_lag=FIT_LAG_REVOLUTIONS, parameter_overrides=[
+        monitor = GyroMonitorNode(bus, fit_lag=FIT_LAG_REVOLUTIONS, observe=observe, parameter_overrides=[
             Parameter("use_sim_time", value=False)] + [
             Parameter(k, value=v) for k, v in monitor_options.items()])
         nodes.append(monitor)
@@ -356,16 +357,28 @@ def _main_body(args, ros: Sequence[str]) -> int:
         from gyro_sim.ros.live_view import parse_address
 
         foxglove = parse_address(args.foxglove)
+    namespace = "/"
     if args.namespace is not None:
         from gyro_sim.recording.instrument import normalise_namespace
 
-        ros = [*ros, "--ros-args", "-r", f"__ns:={normalise_namespace(args.namespace)}"]
-    result = run_stack(values, monitor_options, bag, max_revs, progress, ros, foxglove, sys.stderr)
+        namespace = normalise_namespace(args.namespace)
+        ros = [*ros, "--ros-args", "-r", f"__ns:={namespace}"]
+    # The figure is drawn from what the live monitor saw (every sample it took, its estimator and
+    # result: the table's numbers), not from a second, offline analysis of the bag, which took
+    # longer than the run itself; gyro_plot bag draws the same figure from the bag.
+    trace = None
     if bag is not None and not args.no_plot:
-        from gyro_sim.app.plot import plot_bag
+        from gyro_sim.app.plot import RunTrace
 
+        trace = RunTrace()
+    result = run_stack(values, monitor_options, bag, max_revs, progress, ros, foxglove, sys.stderr, observe=trace)
+    if trace is not None:
+        from gyro_sim.app.plot import plot_run
+
+        trace.bag = bag  # the truth's rho(t), when the bag holds /gyro/gimbal_truth
+        trace.namespace = namespace
         figure = bag.parent / f"{bag.name}.png"
-        plot_bag(bag, figure, summary=result)
+        plot_run(result, trace, bag.name, figure)
         result["figure"] = str(figure)
     if args.json:
         print(json.dumps(json_safe(result), indent=2, allow_nan=False))

@@ -40,7 +40,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from typing import TYPE_CHECKING, Any, Dict, List, Optional, Tuple
+from typing import TYPE_CHECKING, Any, Callable, Dict, List, Optional, Tuple
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -90,10 +90,12 @@ def diagnostic_status(verdict: Verdict, hardware_id: str = "gyro_sim", name: str
 class GyroMonitorNode(Node, Outputs):
     """Feeds gyro/gimbal to a :class:`~gyro_monitor.session.MonitorSession` and publishes what it says."""
 
-    def __init__(self, bus: Optional[LocalBus] = None, fit_lag: Optional[int] = None, **kwargs: Any):
+    def __init__(self, bus: Optional[LocalBus] = None, fit_lag: Optional[int] = None,
+                 observe: Optional[Callable[[int, Tuple[float, ...], Any], None]] = None, **kwargs: Any):
         """``bus``: take the simulator's messages from it and publish through it
         (:mod:`gyro_sim.ros.local`, one process); no acknowledgements are needed then.
-        ``fit_lag``: the fitted cycle's worker in lockstep (:mod:`gyro_monitor.background`)."""
+        ``fit_lag``: the fitted cycle's worker in lockstep (:mod:`gyro_monitor.background`).
+        ``observe``: the session's observer of every sample it takes (``gyro_stack``'s figure)."""
         created = time.monotonic()  # discovery starts with the node's participant (OutputsMatched's t0)
         super().__init__(MONITOR_NODE, **kwargs)
         # Sim time by default: the stamps are sim time and timers should follow /clock.
@@ -117,7 +119,8 @@ class GyroMonitorNode(Node, Outputs):
         # rig's, whose revolution is a day: in line, as offline, so each revolution is judged on its own fit
         feed = _rig_feed(options, own, bus)
         self.session = MonitorSession(options, own, outputs=self, pending_limit=DATA_DEPTH,
-                                      gaps_are_errors=feed is None, background_ok=feed is None, fit_lag=fit_lag)
+                                      gaps_are_errors=feed is None, background_ok=feed is None, fit_lag=fit_lag,
+                                      observe=observe)
         #: a rig driver's topic into the session, or None (the simulator's)
         self.rig: Optional["LiveRig"] = None
         if feed is not None:

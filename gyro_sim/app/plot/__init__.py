@@ -57,7 +57,7 @@ from typing import List, Optional, Sequence
 from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
 from gyro_sim.errors import GyroSimError
 
-from .bag import plot_bag
+from .bag import RunTrace, plot_bag, plot_run
 from .common import (
     DOCS_BAG,
     DOCS_FIGURES,
@@ -78,6 +78,8 @@ __all__ = [
     "plot_fmu",
     "plot_seed_figure",
     "plot_bag",
+    "plot_run",
+    "RunTrace",
     "plot_phase",
     "plot_sweep",
     "grid_maps",

@@ -1,4 +1,8 @@
-"""A recorded run against the theory: rho(t) (gyroscope) or alpha, beta (gyrocompass), from the offline monitor."""
+"""A run against the theory: rho(t) (gyroscope) or alpha, beta (gyrocompass).
+
+A recorded run is analysed by the offline monitor (:func:`plot_bag`); a live one
+(``gyro_stack``) is drawn from what its own monitor saw (:func:`plot_run`).
+"""
 
 from __future__ import annotations
 
@@ -29,8 +33,10 @@ from .common import (
 
 
 # -- a recorded run ------------------------------------------------------------
-class _Trace:
-    """What :func:`analyse_bag` shows the observer: every sample, and the estimator at the end."""
+class RunTrace:
+    """What a monitor session shows its observer (``MonitorSession(observe=...)``): every
+    sample it took, and the estimator at the end.  :func:`plot_bag` collects one offline;
+    ``gyro_stack`` collects one from its live monitor."""
 
     def __init__(self) -> None:
         self.t_ns: List[int] = []
@@ -51,10 +57,10 @@ class _Trace:
         return np.asarray(self.t_ns, dtype=float) * 1e-9 * earth_rate / (2.0 * math.pi)
 
 
-def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], _Trace]:
+def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], RunTrace]:
     from gyro_sim.app.monitor import analyse_bag  # the offline monitor: one bag analysis for every front end
 
-    trace = _Trace()
+    trace = RunTrace()
     trace.bag = Path(bag_dir)
     summary = analyse_bag(Path(bag_dir), observe=trace)
     trace.namespace = summary.get("namespace", "/")
@@ -142,7 +148,7 @@ def _revolution_means(ax: Axes, history: Sequence[Any], earth_rate: float) -> No
     dots.set_gid("revolution_means")
 
 
-def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: str) -> None:
+def _plot_esg_bag(fig: Figure, summary: Mapping[str, Any], trace: RunTrace, name: str) -> None:
     est = trace.estimator
     values = est.values
     rate = float(values["earth_rate"])
@@ -219,7 +225,7 @@ def _unwrap_near(target: float, data: np.ndarray) -> float:
     return target + 2.0 * math.pi * round((data[-1] - target) / (2.0 * math.pi))
 
 
-def _plot_compass_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, name: str) -> None:
+def _plot_compass_bag(fig: Figure, summary: Mapping[str, Any], trace: RunTrace, name: str) -> None:
     est = trace.estimator
     values = est.values
     p = est.params
@@ -257,25 +263,28 @@ def _plot_compass_bag(fig: Figure, summary: Mapping[str, Any], trace: _Trace, na
                  color=_LEVEL_COLOURS.get(summary.get("level"), "black"))
 
 
-def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None,
-             summary: Optional[Mapping[str, Any]] = None) -> Figure:
-    """The figure of a recorded run; written to ``out`` (PNG) if given.
+def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None) -> Figure:
+    """The figure of a recorded run (:func:`plot_run`); written to ``out`` (PNG) if given.
 
     The bag is analysed by the offline monitor (:func:`gyro_sim.app.monitor.analyse_bag`),
-    which also yields every sample.  ``summary``, if given (``gyro_stack``'s
-    live result), is the verdict shown in the title; otherwise the offline one.
-    Gyroscope: rho(t), per-revolution means, predictions; gyrocompass:
-    alpha(t), beta(t), distance to the attractor.
+    which also yields every sample.
     """
     offline, trace = _analyse(bag_dir)
-    shown = dict(offline)
-    if summary is not None:
-        shown.update({k: summary[k] for k in ("verdict", "level", "message") if k in summary})
-    name = Path(bag_dir).name
-    fig = _figure(9.0, 8.8 if _residual_adev(shown) else 6.6)
+    return plot_run(offline, trace, Path(bag_dir).name, out)
+
+
+def plot_run(summary: Mapping[str, Any], trace: RunTrace, name: str, out: Optional[_PathLike] = None) -> Figure:
+    """The figure of a run: ``summary`` the monitor's result (docs/outputs.md), ``trace`` what
+    it saw; written to ``out`` (PNG) if given.  Gyroscope: rho(t) (and the truth's, from
+    ``trace.bag`` when it holds /gyro/gimbal_truth), per-revolution means, predictions, the
+    residuals' Allan deviation; gyrocompass: alpha(t), beta(t), distance to the attractor.
+    """
+    if trace.estimator is None:
+        raise GyroSimError(f"{name}: no gimbal sample the monitor could use")
+    fig = _figure(9.0, 8.8 if _residual_adev(summary) else 6.6)
     if trace.estimator.values.get("model") == "gyrocompass":
-        _plot_compass_bag(fig, shown, trace, name)
+        _plot_compass_bag(fig, summary, trace, name)
     else:
-        _plot_esg_bag(fig, shown, trace, name)
+        _plot_esg_bag(fig, summary, trace, name)
     _save(fig, out)
     return fig
