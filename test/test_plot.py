@@ -219,21 +219,23 @@ def test_fig2_reproduces_the_seed(tmp_path):
 
 # -- bags ---------------------------------------------------------------------------
 def _bag_figure(tmp_path: Path, bag: Path):
-    """``gyro_plot bag`` writes a sound PNG; the same figure, drawn here, to look into."""
-    from gyro_sim.app.plot import plot_bag
+    """``gyro_plot bag`` writes a sound PNG; the same figure, drawn here to look into, with the
+    offline monitor's summary it was drawn from (what ``plot_bag`` does, in its two steps)."""
+    from gyro_sim.app.monitor import analyse_bag
+    from gyro_sim.app.plot import RunTrace, plot_run
 
     out = tmp_path / f"{bag.name}.png"
     gyro_plot("bag", bag, "-o", out)
     check_png(out)
-    return plot_bag(bag)
+    trace = RunTrace()
+    trace.bag = bag
+    summary = analyse_bag(bag, observe=trace)
+    return plot_run(summary, trace, bag.name), summary
 
 
 @pytest.mark.ros
 def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
-    from gyro_sim.app.monitor import analyse_bag
-
-    fig = _bag_figure(tmp_path, esg_bag)
-    summary = analyse_bag(esg_bag)
+    fig, summary = _bag_figure(tmp_path, esg_bag)
     assert summary["verdict"] == "CONVERGED"
     assert "CONVERGED" in fig.get_suptitle() and "m21 = 0.1" in fig.get_suptitle()
     # per-revolution means: one dot per complete revolution, the last is the monitor's rho_mean_deg
@@ -276,7 +278,7 @@ def _bag_positions(path: Path):
 
 @pytest.mark.ros
 def test_bag_figure_of_the_gyrocompass(tmp_path, compass_bag):
-    fig = _bag_figure(tmp_path, compass_bag)
+    fig, _summary = _bag_figure(tmp_path, compass_bag)
     pos = _bag_positions(compass_bag)
     (alpha,) = by_gid(fig, "alpha")
     (beta,) = by_gid(fig, "beta")
