@@ -62,14 +62,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from itertools import combinations
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.optimize import brentq, nnls
+from scipy.optimize import brentq
 
 __all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
            "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
-           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text"]
+           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text",
+           "nonnegative_quadratic_minimum"]
 
 
 def _allantools() -> Any:
@@ -282,22 +284,29 @@ class _Likelihood:
         self.v = avar / np.max(avar)
         self.nu = edf
 
-    def __call__(self, c: np.ndarray) -> float:
-        mu = self.x @ c
-        if np.any(mu <= 0.0):
+    def value(self, mu: np.ndarray) -> float:
+        """-log L at the model variances ``mu`` (``x @ c``)."""
+        if mu.min() <= 0.0:
             return math.inf
-        return float(np.sum(0.5 * self.nu * (np.log(mu) + self.v / mu)))
+        return 0.5 * float(self.nu @ (np.log(mu) + self.v / mu))
+
+    def __call__(self, c: np.ndarray) -> float:
+        return self.value(self.x @ c)
 
     def best(self, fixed: Optional[Tuple[int, float]] = None, start: Optional[np.ndarray] = None) -> \
             Tuple[float, np.ndarray]:
         """The minimum over ``c >= 0`` (with ``c[j] = value`` held for ``fixed = (j, value)``).
 
-        Fisher scoring, which for this likelihood (a gamma model with identity link) is iteratively
-        reweighted least squares, weights ``nu / (2 mu^2)``, each step a non-negative least-squares
-        problem; a step that does not lower -log L is halved."""
+        Newton's method with the bounds, each step the minimum over ``c >= 0`` of the quadratic model
+        of -log L (:func:`nonnegative_quadratic_minimum`).  Where the Hessian is not positive definite
+        (far from the minimum) the step is Fisher scoring's instead, the expected Hessian, which for
+        this likelihood (a gamma model with identity link) is iteratively reweighted least squares
+        with weights ``nu / (2 mu^2)``.  A step that does not lower -log L is halved."""
         n = self.x.shape[1]
         free = [j for j in range(n) if fixed is None or j != fixed[0]]
+        x = self.x[:, free]
         held = np.zeros(len(self.v)) if fixed is None else self.x[:, fixed[0]] * fixed[1]
+        y = self.v - held
 
         def whole(z: np.ndarray) -> np.ndarray:
             c = np.zeros(n)
@@ -306,19 +315,35 @@ class _Likelihood:
                 c[fixed[0]] = fixed[1]
             return c
 
-        mu = self.v if start is None else np.maximum(self.x @ whole(start[free]), 1e-12)
-        z = nnls_step(self.x[:, free], self.v - held, self.nu / (2.0 * mu * mu))
-        value = self(whole(z))
+        def step_from(z: Optional[np.ndarray], mu: np.ndarray) -> np.ndarray:
+            # Fisher scoring's quadratic model: sum nu / (2 mu^2) (y - x z)^2 / 2
+            w = self.nu / (2.0 * mu * mu)
+            xw = x.T * w
+            if z is not None:
+                # Newton's: the Hessian x' diag(nu (2 v - mu) / (2 mu^3)) x, the gradient x' nu (mu - v) / (2 mu^2)
+                hessian = (x.T * (w * (2.0 * self.v - mu) / mu)) @ x
+                newton = nonnegative_quadratic_minimum(hessian, hessian @ z - xw @ (mu - self.v))
+                if newton is not None:
+                    return newton
+            fisher = nonnegative_quadratic_minimum(xw @ x, xw @ y)
+            return np.zeros(x.shape[1]) if fisher is None else fisher
+
+        if start is None:
+            z = step_from(None, self.v)
+        else:
+            z = np.array(start[free], dtype=float)  # >= 0: a point of this problem too
+        value = self.value(x @ z + held)
         for _ in range(200):
-            mu = np.maximum(self.x @ whole(z), 1e-12)  # the data are scaled to a largest variance of 1
-            step = nnls_step(self.x[:, free], self.v - held, self.nu / (2.0 * mu * mu))
-            new = self(whole(step))
+            mu = np.maximum(x @ z + held, 1e-12)  # the data are scaled to a largest variance of 1
+            step = step_from(z, mu)
+            new = self.value(x @ step + held)
+            tolerance = 1e-12 * abs(value) + 1e-15
             for _ in range(30):
-                if new <= value:
+                if new <= value + tolerance:  # not worse but for rounding: no halving (it could not tell)
                     break
                 step = 0.5 * (z + step)
-                new = self(whole(step))
-            done = value - new <= 1e-12 * abs(value) + 1e-15
+                new = self.value(x @ step + held)
+            done = value - new <= tolerance
             if new <= value:
                 z, value = step, new
             if done:
@@ -326,19 +351,87 @@ class _Likelihood:
         return value, whole(z)
 
 
-def nnls_step(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``argmin_{z >= 0} sum w (y - x z)^2``."""
-    if x.shape[1] == 0:
-        return np.zeros(0)  # nothing free (scipy's nnls would crash on an empty matrix)
-    root = np.sqrt(w)
-    return nnls(x * root[:, None], y * root, maxiter=50 * x.shape[1])[0]
+def _subsets(p: int) -> Tuple[Tuple[int, ...], ...]:
+    """Every non-empty subset of ``range(p)``, the largest first."""
+    return tuple(sorted((s for k in range(1, p + 1) for s in combinations(range(p), k)), key=len, reverse=True))
+
+
+#: the subsets of unknowns nonnegative_quadratic_minimum tries, for each number of unknowns it serves
+_SUBSETS = {p: _subsets(p) for p in range(1, len(_ALPHAS) + 1)}
+
+
+def _cholesky_solve(a: List[List[float]], b: List[float]) -> Optional[List[float]]:
+    """``a z = b`` for a small symmetric ``a``, in floats (a numpy call costs more than the whole of it
+    at this size); None unless ``a`` is positive definite."""
+    n = len(b)
+    if n == 1:
+        return [b[0] / a[0][0]] if a[0][0] > 0.0 else None
+    if n == 2:
+        det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+        if not (a[0][0] > 0.0 and det > 1e-14 * a[0][0] * a[1][1]):
+            return None
+        return [(a[1][1] * b[0] - a[0][1] * b[1]) / det, (a[0][0] * b[1] - a[1][0] * b[0]) / det]
+    low = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+            if i == j:
+                if not s > 1e-14 * abs(a[i][i]):
+                    return None
+                low[i][i] = math.sqrt(s)
+            else:
+                low[i][j] = s / low[j][j]
+    y = [0.0] * n
+    for i in range(n):
+        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+    z = [0.0] * n
+    for i in reversed(range(n)):
+        z[i] = (y[i] - sum(low[k][i] * z[k] for k in range(i + 1, n))) / low[i][i]
+    return z
+
+
+def nonnegative_quadratic_minimum(g: np.ndarray, b: np.ndarray) -> Optional[np.ndarray]:
+    """``argmin_{z >= 0} z' g z / 2 - b' z`` for a positive definite ``g`` of three unknowns or fewer,
+    exactly; None if ``g`` is not positive definite.
+
+    The problem is convex, so its minimum is the unconstrained one over the unknowns where it is
+    nonzero: of the subsets whose unconstrained minimum is >= 0, the one lowering the objective the
+    most (by ``b . z / 2`` from z = 0), or z = 0 if none does.  For ``g = x' W x``, ``b = x' W y`` it
+    is the non-negative least squares ``argmin_{z >= 0} sum w (y - x z)^2``; in floats, it costs a
+    fifth of scipy.optimize.nnls on the same problem (most of which checks its input)."""
+    p = len(b)
+    if p == 0:
+        return np.zeros(0)
+    gl, bl = g.tolist(), b.tolist()
+    best, gain = [0.0] * p, 0.0
+    for cols in _SUBSETS[p]:
+        z = _cholesky_solve([[gl[i][j] for j in cols] for i in cols], [bl[i] for i in cols])
+        if z is None:
+            if len(cols) == p:
+                return None  # not positive definite
+            continue
+        if min(z) < 0.0:
+            continue
+        new = sum(bl[i] * zi for i, zi in zip(cols, z))
+        if new > gain:
+            best, gain = [0.0] * p, new
+            for i, zi in zip(cols, z):
+                best[i] = zi
+            if len(cols) == p:
+                break  # the unconstrained minimum is >= 0: nothing constrained does better
+    return np.array(best)
 
 
 def _profile_interval(lik: _Likelihood, j: int, best: float, c: np.ndarray) -> Tuple[float, float, float]:
     """The 95% profile-likelihood interval of coefficient ``j`` (scaled units; lower 0 if it reaches 0)
-    and the likelihood-ratio statistic of ``c[j] = 0``."""
+    and the likelihood-ratio statistic of ``c[j] = 0``.  Each profile point starts from the solution
+    at the nearest point already worked out (Newton's method then takes two or three steps)."""
+    solved = {float(c[j]): c}
+
     def excess(value: float) -> float:
-        return 2.0 * (lik.best((j, value), c)[0] - best) - _LR95
+        start = solved[min(solved, key=lambda done: abs(done - value))]
+        minimum, solved[value] = lik.best((j, value), start)
+        return 2.0 * (minimum - best) - _LR95
 
     hat = c[j]
     at_zero = excess(0.0)

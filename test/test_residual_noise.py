@@ -13,12 +13,14 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import nnls
 
 from gyro_monitor.residual_noise import (
     FILL_MAX_SAMPLES,
     _basis,
     allan_variances,
     noise_key_values,
+    nonnegative_quadratic_minimum,
     noise_terms_text,
     residual_noise,
     sampled_stretches,
@@ -34,6 +36,32 @@ def _sensor_series(seed: int, n: int = N_SAMPLES, **levels) -> np.ndarray:
     """What gyro_sim's sensor adds to a zero truth, one sample every TAU0 (n x 2)."""
     sensor = Sensor(resolve(dict(levels, noise_seed=seed)))
     return np.array([sensor.measure((0.0, 0.0), TAU0) for _ in range(n)])
+
+
+# -- the bounded steps ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("columns", [1, 2, 3])
+def test_the_bounded_step_is_scipys_non_negative_least_squares(columns):
+    """The fit's step, the minimum over z >= 0 of a quadratic, on weighted least-squares problems of the
+    fit's size (10 rows) whose solutions are active on every subset of the columns: scipy's nnls agrees."""
+    rng = np.random.default_rng(columns)
+    active = set()
+    for _ in range(200):
+        x = rng.uniform(0.0, 1.0, (10, columns))
+        y = x @ rng.normal(0.0, 1.0, columns) + rng.normal(0.0, 0.1, 10)
+        w = rng.uniform(0.5, 2.0, 10)
+        xw = x.T * w
+        z = nonnegative_quadratic_minimum(xw @ x, xw @ y)
+        root = np.sqrt(w)
+        expected = nnls(x * root[:, None], y * root)[0]
+        np.testing.assert_allclose(z, expected, rtol=1e-9, atol=1e-12)
+        active.add(tuple(z > 0.0))
+    assert len(active) == 2 ** columns  # every pattern of bounds held and free was met
+
+
+def test_the_bounded_step_refuses_a_quadratic_without_a_minimum():
+    """An indefinite quadratic (Newton's step far from the likelihood's minimum) is refused: None."""
+    assert nonnegative_quadratic_minimum(np.array([[1.0, 0.0], [0.0, -1.0]]), np.array([1.0, 1.0])) is None
+    assert nonnegative_quadratic_minimum(np.array([[-2.0]]), np.array([1.0])) is None
 
 
 # -- the deviation's expectations -----------------------------------------------------------------------
