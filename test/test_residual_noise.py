@@ -20,8 +20,8 @@ from gyro_monitor.residual_noise import (
     _basis,
     allan_variances,
     noise_key_values,
-    nonnegative_quadratic_minimum,
     noise_terms_text,
+    nonnegative_quadratic_minimum,
     residual_noise,
     sampled_stretches,
 )
