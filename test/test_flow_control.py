@@ -620,6 +620,16 @@ def test_a_new_factor_paces_from_the_current_sample(clock):
     assert pacer.limit(50, 7) == 2
 
 
+def test_the_tick_period_is_the_wall_time_between_due_samples_within_its_bounds(clock):
+    assert Pacer(0.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.001  # unpaced: the window decides
+    assert Pacer(100.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == pytest.approx(0.005)  # 200 samples/s
+    assert Pacer(1e6, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.001  # faster than the fastest tick
+    pacer = Pacer(2.0, DT_S, clock.s)  # 4 samples/s: looked for every 10 ms, not every 250
+    assert pacer.tick_period_s(0.001, 0.01) == 0.01
+    pacer.set_factor(0.0)
+    assert pacer.tick_period_s(0.001, 0.01) == 0.001
+
+
 def test_forget_clears_what_was_known_of_every_acknowledger(graph, log, clock):
     ledger = begun(graph, log, clock, MONITOR)
     ack(ledger, MONITOR, 30)

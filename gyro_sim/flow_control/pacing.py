@@ -31,6 +31,14 @@ class Pacer:
         self._factor = float(real_time_factor)
         self._t0_s = None
 
+    def tick_period_s(self, fastest_s: float, slowest_s: float) -> float:
+        """How often to look for due samples: the wall time between two of them, within
+        ``[fastest_s, slowest_s]``; ``fastest_s`` when not paced (the acknowledgement window
+        decides).  Looking more often only wakes the process for nothing."""
+        if self._factor <= 0.0:
+            return fastest_s
+        return min(max(self._dt_s / self._factor, fastest_s), slowest_s)
+
     def limit(self, n: int, published: int) -> int:
         """``n`` samples wanted after ``published``: as many of them as are due now."""
         if self._factor <= 0.0:

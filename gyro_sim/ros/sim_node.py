@@ -58,6 +58,11 @@ __all__ = ["GyroSimNode", "main"]
 
 #: Timer period when running as fast as allowed, s.
 FAST_PERIOD_S = 0.001
+#: The longest timer period: before the first sample (the start gate), and when paced
+#: (:meth:`~gyro_sim.flow_control.pacing.Pacer.tick_period_s`), s.  A 1 ms timer costs half a
+#: core in rclpy's executor whether or not a sample is due (a run paced at 50 samples/s: 11 CPU-s
+#: in 19 s, measured).
+SLOW_PERIOD_S = 0.01
 #: How long the last samples may take to reach every matched reader at exit, s.
 DRAIN_TIMEOUT_S = 2.0
 
@@ -135,7 +140,7 @@ class GyroSimNode(Node):
                                discovery_wait_s=float(self.values["discovery_wait_s"]),
                                wait_for_ackers=int(self.values["wait_for_ackers"]),
                                acked_topic=self._pub_gimbal.topic_name)
-        self._timer = self.create_timer(FAST_PERIOD_S, self._tick, clock=self._wall)
+        self._timer = self.create_timer(SLOW_PERIOD_S, self._tick, clock=self._wall)
         self.get_logger().info(
             f"{self.values['model']} model, {self.samples_per_revolution} samples per revolution "
             f"(dt = {self.dt_s:.3f} s sim), "
@@ -170,6 +175,8 @@ class GyroSimNode(Node):
         self.stepper.set_values(changed)
         if "real_time_factor" in changed:
             self._pacer.set_factor(float(changed["real_time_factor"]))  # anchored anew at the current sample
+            if self.published > 0:
+                self._set_tick_period()
         self._publish_config()
         self._truth_if_sensing()
         self.get_logger().info("parameters changed at sample %d: %s" % (
@@ -200,8 +207,10 @@ class GyroSimNode(Node):
         if self.limit is not None and self.published >= self.limit:
             self._drain()
             return
-        if self.published == 0 and not self._gate.check(self._per_sample_topics()):
-            return
+        if self.published == 0:
+            if not self._gate.check(self._per_sample_topics()):
+                return
+            self._set_tick_period()
         if not self._truth_wait.done():
             return
         n = self._pacer.limit(self._window.allowed(), self.published)
@@ -216,6 +225,12 @@ class GyroSimNode(Node):
             self.error = f"stopped at sample {self.published}: {exc}"
             self.get_logger().error(self.error)
             self.request_stop()
+
+    def _set_tick_period(self) -> None:
+        """The timer's period from the first sample on: as the pacing needs it."""
+        period_ns = int(self._pacer.tick_period_s(FAST_PERIOD_S, SLOW_PERIOD_S) * 1e9)
+        if self._timer.timer_period_ns != period_ns:
+            self._timer.timer_period_ns = period_ns
 
     def request_stop(self) -> None:
         """Publish no further sample; finish once the acknowledging subscribers have them all."""
