@@ -2,21 +2,31 @@
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional
+from importlib import import_module
+from typing import Any, Mapping, Optional, Type
 
 from gyro_sim.model.gyrocompass import GyrocompassStepper
 from gyro_sim.model.stepper import EsgStepper
 
-from .compass_estimator import GyrocompassEstimator
-from .esg_estimator import EsgEstimator
 from .verdict import Estimator
 
-__all__ = ["make_estimator", "ESTIMATORS", "JOINTS"]
+__all__ = ["make_estimator", "estimator_class", "ESTIMATORS", "JOINTS"]
 
-#: estimator class per ``model``
-ESTIMATORS = {"esg": EsgEstimator, "gyrocompass": GyrocompassEstimator}
+#: the module and class of the estimator of each ``model``: imported when first used, since the
+#: estimators bring scipy (about a CPU-second of a process's start) and a monitor refusing its input
+#: (a damaged bag, a bad parameter) never builds one
+ESTIMATORS = {"esg": ("gyro_monitor.esg_estimator", "EsgEstimator"),
+              "gyrocompass": ("gyro_monitor.compass_estimator", "GyrocompassEstimator")}
 #: joint names per model, in the order the estimator wants them
 JOINTS = {"esg": EsgStepper.joint_names, "gyrocompass": GyrocompassStepper.joint_names}
+
+
+def estimator_class(model: str) -> Type[Estimator]:
+    """The estimator class of ``model`` (ValueError if there is none)."""
+    where = ESTIMATORS.get(model)
+    if where is None:
+        raise ValueError(f"unknown model {model!r}")
+    return getattr(import_module(where[0]), where[1])
 
 
 def make_estimator(values: Mapping[str, Any], options: Mapping[str, Any], background_ok: bool = False,
@@ -26,9 +36,7 @@ def make_estimator(values: Mapping[str, Any], options: Mapping[str, Any], backgr
     ``background_ok``: work that may run on another core (the fitted cycle) may;
     ``fit_lag``: that work in lockstep (:class:`EsgEstimator`)."""
     model = values.get("model", "esg")
-    cls = ESTIMATORS.get(model)
-    if cls is None:
-        raise ValueError(f"unknown model {model!r}")
-    if cls is EsgEstimator:
-        return EsgEstimator(values, options, background_ok=background_ok, fit_lag=fit_lag)
+    cls = estimator_class(model)
+    if model == "esg":
+        return cls(values, options, background_ok=background_ok, fit_lag=fit_lag)  # type: ignore[call-arg]
     return cls(values, options)

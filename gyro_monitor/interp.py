@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Any, Sequence, Tuple
 
 import numpy as np
-from scipy.optimize import brentq
 
 __all__ = ["cubic_integral", "cubic_root", "cubic_value"]
 
@@ -65,5 +64,7 @@ def cubic_root(x: Sequence[float], y: Sequence[float]) -> float:
         # rounding at a sample sitting on the section: the straight line is as good
         s = y[1] / (y[1] - y[2]) if y[1] != y[2] else 0.5
     else:
+        from scipy.optimize import brentq  # here: half a CPU-second of a start
+
         s = brentq(poly, 0.0, 1.0, xtol=1e-14)
     return float(x0[0] + h[0] * s)

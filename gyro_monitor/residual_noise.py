@@ -66,7 +66,6 @@ from itertools import combinations
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.optimize import brentq
 
 __all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
            "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
@@ -426,6 +425,8 @@ def _profile_interval(lik: _Likelihood, j: int, best: float, c: np.ndarray) -> T
     """The 95% profile-likelihood interval of coefficient ``j`` (scaled units; lower 0 if it reaches 0)
     and the likelihood-ratio statistic of ``c[j] = 0``.  Each profile point starts from the solution
     at the nearest point already worked out (Newton's method then takes two or three steps)."""
+    from scipy.optimize import brentq  # here: half a CPU-second of a start
+
     solved = {float(c[j]): c}
 
     def excess(value: float) -> float:

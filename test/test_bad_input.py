@@ -526,6 +526,39 @@ def test_every_kind_of_damage_through_the_real_executable(small_bag, ros_env, tm
         _check_refused(_run(argv(bag), ros_env), prog, bag)
 
 
+#: what refusing an input must not load: the estimators and scipy's optimisers, about a CPU-second
+#: of a process's start that a refusal (or --help) has no use for
+HEAVY = ("scipy.optimize", "scipy.stats", "gyro_monitor.esg_estimator", "gyro_monitor.compass_estimator")
+#: a front end's module run as ``python -m`` would run it, then the heavy modules it loaded
+_RUN_AND_LIST = f"""
+import runpy, sys
+sys.argv = sys.argv[1:]
+try:
+    runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
+except SystemExit as exc:
+    code = exc.code
+print(code, ",".join(m for m in {HEAVY!r} if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("argv", [
+    ["gyro_sim.app.monitor", "--bag", "{empty}"],
+    ["gyro_sim.app.monitor", "--help"],
+    ["gyro_sim.app.stack", "--scenario", "nonexistent"],
+    ["gyro_sim.app.predict", "--scenario", "nonexistent"],
+    ["gyro_sim.app.sweep", "{empty}/campaign.yaml", "-o", "{empty}/out"],
+    ["gyro_sim.app.rig_import", "{empty}/log.csv", "--params", "examples/rig7_instrument.yaml",
+     "--columns", "time=time,alpha1=outer_deg,alpha2=inner_deg", "-o", "{empty}/bag"],
+], ids=lambda argv: " ".join(argv[:2]))
+def test_a_refusal_loads_no_estimator(ros_env, tmp_path, argv):
+    """A front end refusing its input (or printing its help) imports only what it needs for that."""
+    args = [a.format(empty=tmp_path) for a in argv]
+    proc = _run(["-c", _RUN_AND_LIST, *args], ros_env)
+    code, _, loaded = proc.stdout.strip().splitlines()[-1].partition(" ")
+    assert code == ("0" if "--help" in args else "2"), (proc.stdout[-2000:], proc.stderr[-2000:])
+    assert loaded == "", f"{' '.join(args)} loaded {loaded}"
+
+
 @pytest.mark.parametrize("case", ["empty_dir", "no_storage_file", "empty_storage_file", "not_mcap"])
 def test_recover_refuses_what_it_cannot_recover(small_bag, ros_env, tmp_path, case):
     bag = _storage_damaged(small_bag, tmp_path / "small", case)

@@ -39,7 +39,6 @@ from collections import defaultdict
 from typing import Callable, Dict, Hashable, Iterable, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from gyro_sim.model.esg import TORQUE_NAMES, EsgParams
 
@@ -172,6 +171,8 @@ def _dip_brackets(params: EsgParams, mus: Sequence[float],
         if not (left * mid > 0.0 and mid * right > 0.0 and abs(mid) < abs(left) and abs(mid) < abs(right)):
             continue
         sign = 1.0 if mid > 0.0 else -1.0
+        from scipy.optimize import minimize_scalar  # here: half a CPU-second of a start
+
         try:
             res = minimize_scalar(lambda m: sign * g(m), bounds=(mus[i - 1], mus[i + 1]), method="bounded",
                                   options={"xatol": 1e-10})

@@ -22,7 +22,6 @@ import math
 from typing import List, Optional, Tuple, Union, overload
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from gyro_sim.model.esg import U_XI, EsgParams, EsgRhs, k_from_rho_sigma, mat_vec
 
@@ -202,6 +201,8 @@ def _cycles(params: EsgParams, points: Optional[int]) -> Tuple[FirstOrderCycle, 
     vals = np.asarray(f(params, mus), dtype=float)
     if not np.any(np.abs(vals) > tol):
         return ()
+    from scipy.optimize import brentq, minimize_scalar  # here: half a CPU-second of a start
+
     fn = lambda m: float(f(params, m))  # noqa: E731
     roots: List[float] = []
     tangents: List[float] = []

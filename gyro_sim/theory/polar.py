@@ -26,7 +26,6 @@ import math
 from typing import Tuple
 
 import numpy as np
-from scipy.optimize import root
 
 from gyro_sim.errors import ModelError, ParamsError
 from gyro_sim.model.esg import EsgParams, EsgRhs
@@ -93,6 +92,8 @@ def focus_exact(params: EsgParams) -> PolarFocus:
     lam and nu from the eigenvalues ``-lam +- i nu`` of the Jacobian there.
     Differs from :func:`focus` by O(eps^2) in the torques.
     """
+    from scipy.optimize import root  # here: half a CPU-second of a start
+
     first = focus(params)
     rate = EsgRhs(params).alpha_rate_fn(0)
     sol = root(lambda a: rate(a[0], a[1]), [first.alpha1c, first.alpha2c], method="hybr", tol=1e-15)
