@@ -10,7 +10,7 @@ from gyro_sim.model.stepper import EsgStepper
 
 from .verdict import Estimator
 
-__all__ = ["make_estimator", "estimator_class", "ESTIMATORS", "JOINTS"]
+__all__ = ["make_estimator", "estimator_class", "load_estimators", "ESTIMATORS", "JOINTS"]
 
 #: the module and class of the estimator of each ``model``: imported when first used, since the
 #: estimators bring scipy (about a CPU-second of a process's start) and a monitor refusing its input
@@ -19,6 +19,13 @@ ESTIMATORS = {"esg": ("gyro_monitor.esg_estimator", "EsgEstimator"),
               "gyrocompass": ("gyro_monitor.compass_estimator", "GyrocompassEstimator")}
 #: joint names per model, in the order the estimator wants them
 JOINTS = {"esg": EsgStepper.joint_names, "gyrocompass": GyrocompassStepper.joint_names}
+
+
+def load_estimators() -> None:
+    """Import every estimator now: a live monitor does at its start what it will need when its
+    first /gyro/config comes, rather than hold up its first samples for it."""
+    for module, _ in ESTIMATORS.values():
+        import_module(module)
 
 
 def estimator_class(model: str) -> Type[Estimator]:

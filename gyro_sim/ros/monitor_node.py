@@ -53,6 +53,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, ColorRGBA, Float64, String
 from visualization_msgs.msg import Marker, MarkerArray
 
+from gyro_monitor.estimators import load_estimators
 from gyro_monitor.params import MONITOR_NODE, MONITOR_PARAMS
 from gyro_monitor.session import MonitorSession, Outputs
 from gyro_monitor.verdict import Estimator, Verdict, format_value
@@ -96,6 +97,7 @@ class GyroMonitorNode(Node, Outputs):
         (:mod:`gyro_sim.ros.local`, one process); no acknowledgements are needed then.
         ``fit_lag``: the fitted cycle's worker in lockstep (:mod:`gyro_monitor.background`).
         ``observe``: the session's observer of every sample it takes (``gyro_stack``'s figure)."""
+        load_estimators()  # before the node is on the graph, as an import at the top would be
         created = time.monotonic()  # discovery starts with the node's participant (OutputsMatched's t0)
         super().__init__(MONITOR_NODE, **kwargs)
         # Sim time by default: the stamps are sim time and timers should follow /clock.
