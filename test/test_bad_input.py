@@ -526,9 +526,9 @@ def test_every_kind_of_damage_through_the_real_executable(small_bag, ros_env, tm
         _check_refused(_run(argv(bag), ros_env), prog, bag)
 
 
-#: what refusing an input must not load: the estimators and scipy's optimisers, about a CPU-second
-#: of a process's start that a refusal (or --help) has no use for
-HEAVY = ("scipy.optimize", "scipy.stats", "gyro_monitor.esg_estimator", "gyro_monitor.compass_estimator")
+#: what refusing an input must not load: the estimators, scipy's optimisers and matplotlib, each about
+#: a CPU-second of a process's start that a refusal (or --help) has no use for
+HEAVY = ("scipy.optimize", "scipy.stats", "matplotlib", "gyro_monitor.esg_estimator", "gyro_monitor.compass_estimator")
 #: a front end's module run as ``python -m`` would run it, then the heavy modules it loaded
 _RUN_AND_LIST = f"""
 import runpy, sys
@@ -547,6 +547,8 @@ print(code, ",".join(m for m in {HEAVY!r} if m in sys.modules))
     ["gyro_sim.app.stack", "--scenario", "nonexistent"],
     ["gyro_sim.app.predict", "--scenario", "nonexistent"],
     ["gyro_sim.app.sweep", "{empty}/campaign.yaml", "-o", "{empty}/out"],
+    ["gyro_sim.app.plot", "bag", "{empty}", "-o", "{empty}/figure.png"],
+    ["gyro_sim.app.plot", "--help"],
     ["gyro_sim.app.rig_import", "{empty}/log.csv", "--params", "examples/rig7_instrument.yaml",
      "--columns", "time=time,alpha1=outer_deg,alpha2=inner_deg", "-o", "{empty}/bag"],
 ], ids=lambda argv: " ".join(argv[:2]))

@@ -51,8 +51,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from importlib import import_module
 from pathlib import Path
-from typing import List, Optional, Sequence
+from typing import Any, List, Optional, Sequence
 
 from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
 from gyro_sim.errors import GyroSimError
@@ -66,12 +67,22 @@ from .common import (
     DPI,
     PROG,
     SEED_FIGURES,
+    SWEEP_FIGURE,
     _check_output,
     _PathLike,
 )
-from .fmu import plot_fmu, plot_seed_figure
-from .phase import plot_phase
-from .sweep import QUANTILES, SWEEP_FIGURE, boundary_m22, grid_maps, plot_sweep, quantile_interval
+
+#: the figures that bring the theory's solvers or a campaign's reader with them, by module:
+#: imported when first asked for (module ``__getattr__``), so that a gyro_plot that refuses its
+#: input, prints its help or draws something else loads none of them
+_LAZY = {"plot_fmu": "fmu", "plot_seed_figure": "fmu", "plot_phase": "phase", "plot_sweep": "sweep",
+         "grid_maps": "sweep", "boundary_m22": "sweep", "QUANTILES": "sweep", "quantile_interval": "sweep"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "main",
@@ -98,6 +109,9 @@ def write_docs_figures(directory: _PathLike = Path("docs/figures"), bag_dir: _Pa
     """Every figure of :data:`DOCS_FIGURES` into ``directory``; returns the paths written."""
     from gyro_sim.params import load_params_file
     from gyro_sim.resources import scenario_file
+
+    from .fmu import plot_seed_figure
+    from .phase import plot_phase
 
     directory = Path(directory)
     if not Path(bag_dir).exists():
@@ -158,14 +172,22 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         if args.command != "docs":
             _check_output(args.output)
         if args.command == "fmu":
+            from .fmu import plot_fmu
+
             plot_fmu(scenario_values(args), args.output, with_exact=not args.no_exact)
         elif args.command.startswith("fig"):
+            from .fmu import plot_seed_figure
+
             plot_seed_figure(int(args.command[3:]), args.output)
         elif args.command == "bag":
             plot_bag(args.bag, args.output)
         elif args.command == "sweep":
+            from .sweep import plot_sweep
+
             plot_sweep(args.directory, args.output)
         elif args.command == "phase":
+            from .phase import plot_phase
+
             plot_phase(scenario_values(args), args.output, bag_dir=args.bag)
         else:
             for path in write_docs_figures(args.directory, args.bag):

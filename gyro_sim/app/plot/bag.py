@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
 
 from gyro_sim.errors import GyroSimError
+
+if TYPE_CHECKING:  # matplotlib loads with the first figure (common._figure): a bag refused loads none
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 from .common import (
     _DATA_COLOUR,

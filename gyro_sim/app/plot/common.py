@@ -5,13 +5,9 @@ from __future__ import annotations
 import math
 import textwrap
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import TYPE_CHECKING, Any, Dict, Mapping, Optional, Tuple, Union
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from PIL import Image
 
 from gyro_monitor.verdict import LEVEL_NAMES
 from gyro_sim.errors import GyroSimError, ParamsError
@@ -21,6 +17,11 @@ from gyro_sim.theory.compass_equilibria import (
     critical_period_s,
     period_north_s,
 )
+
+if TYPE_CHECKING:  # matplotlib and Pillow load when a figure is made (_figure, _save), not with the
+    # package: a gyro_plot that refuses its input or prints its help has no use for them
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 PROG = "gyro_plot"
 #: Resolution of every PNG: ~900 x 600 px figures stay well below 200 kB.
@@ -55,6 +56,8 @@ DOCS_BAG = Path("bags/moscow_stable")
 DOCS_PHASE_SCENARIO = "gyrocompass_equator_17h"
 #: overlaid on the docs' phase portrait when present (the same scenario, recorded)
 DOCS_PHASE_BAG = Path("bags/gyrocompass_equator_17h")
+#: ``gyro_plot sweep``: the figure's name in the campaign's directory unless -o names one
+SWEEP_FIGURE = "sweep.png"
 
 _LEVEL_COLOURS = {0: "#1a7f37", 1: "#b35900", 2: "#c62828"}
 _EXACT_COLOUR = "#c62828"
@@ -65,6 +68,9 @@ _FIELD_COLOUR = "#4f8fc7"
 
 # -- common pieces -----------------------------------------------------------
 def _figure(width: float, height: float) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -87,6 +93,8 @@ def _save(fig: Figure, out: Optional[_PathLike]) -> None:
     # Line art needs far fewer than 2^24 colours: a 128-colour palette
     # (no dithering, which would only add noise) makes the PNGs 3-4 times
     # smaller with no visible change; Pillow comes with matplotlib.
+    from PIL import Image
+
     fig.canvas.draw()
     image = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).convert("RGB")
     image = image.quantize(colors=128, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)

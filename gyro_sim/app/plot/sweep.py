@@ -22,8 +22,6 @@ from .common import (
 
 # -- gyro_sweep's maps -----------------------------------------------------------------
 QUANTILES = (0.05, 0.5, 0.95)
-#: default figure beside the results
-SWEEP_FIGURE = "sweep.png"
 _CYCLE_LABELS = ("no cycle", "unstable only", "stable")
 _CYCLE_COLOURS = ("#d9d9d9", "#ef8a62", "#67a9cf")
 _VERDICTS = ("CONVERGED", "DIVERGING", "NO_CYCLE", "POLAR_FOCUS", "GIMBAL_LOCK", "CONVERGING", "WAITING")
