@@ -174,22 +174,50 @@ def scenario(name: str, **overrides: Any) -> Dict[str, Any]:
     return resolve(values)
 
 
+#: how long a service call waits for its answer before it asks again, s
+RESEND_S = 2.0
+
+
+def service_result(node, send: Callable[[], Any], what: str, timeout: float = 10.0) -> Any:
+    """The answer to ``send()`` (a call returning an rclpy Future), asked again every RESEND_S s
+    until one of the calls is answered, within ``timeout`` s.
+
+    A service drops an answer that it cannot deliver yet: Fast DDS's server waits only 100 ms for
+    the client's reply reader to be discovered before it gives the response up (ros2/rmw_fastrtps
+    #390 and #467), and a client that has found the service (``wait_for_services``) may still be
+    unknown to it, for seconds under load (a suite run: get_parameters unanswered for 10 s, the
+    simulator idle and alive).  Every call sent here may be repeated: it gets, describes, or sets
+    the same values again."""
+    futures = [send()]
+    sent = [time.monotonic()]
+
+    def answered() -> bool:
+        if any(f.done() for f in futures):
+            return True
+        if time.monotonic() - sent[0] >= RESEND_S:
+            futures.append(send())
+            sent[0] = time.monotonic()
+        return False
+
+    wait_until(node, answered, timeout, f"{what} ({len(futures)} calls sent)")
+    return next(f for f in futures if f.done()).result()
+
+
 def set_parameters(node, client, **params: Any) -> list:
     """``ros2 param set`` through an rclpy AsyncParameterClient: the SetParametersResult of each, in order."""
     from rclpy.parameter import Parameter
 
-    future = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
-    wait_until(node, future.done, 10, f"set_parameters {params}")
-    return list(future.result().results)
+    result = service_result(node, lambda: client.set_parameters([Parameter(k, value=v) for k, v in params.items()]),
+                            f"set_parameters {params}")
+    return list(result.results)
 
 
 def get_parameters(node, client, *names: str) -> list:
     """``ros2 param get`` through an rclpy AsyncParameterClient: the Python values, in order."""
     from rclpy.parameter import parameter_value_to_python
 
-    future = client.get_parameters(list(names))
-    wait_until(node, future.done, 10, f"get_parameters {names}")
-    return [parameter_value_to_python(v) for v in future.result().values]
+    result = service_result(node, lambda: client.get_parameters(list(names)), f"get_parameters {names}")
+    return [parameter_value_to_python(v) for v in result.values]
 
 
 def write_unsettled_params(path: Path, spr: int) -> Path:

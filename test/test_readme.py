@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from support import REPO, wait_until
+from support import REPO, service_result, wait_until
 
 README = (REPO / "README.md").read_text(encoding="utf-8")
 FIRST, SECOND = README.splitlines()[:2]
@@ -126,9 +126,9 @@ def test_parameter_tables_match_what_the_nodes_declare(rclpy_node, procs):
     for node, specs in (("gyro_sim", SIM_PARAMS), ("gyro_monitor", MONITOR_PARAMS)):
         client = rclpy_node.create_client(ListParameters, f"/{node}/list_parameters")
         assert client.wait_for_service(30.0), node
-        future = client.call_async(ListParameters.Request())
-        wait_until(rclpy_node, future.done, 30, f"{node} list_parameters")
-        declared = set(future.result().result.names) - {"use_sim_time", "start_type_description_service"}
+        answer = service_result(rclpy_node, lambda: client.call_async(ListParameters.Request()),
+                                f"{node} list_parameters", timeout=30)
+        declared = set(answer.result.names) - {"use_sim_time", "start_type_description_service"}
         assert declared == {s.name for s in specs}, node
         for s in specs:
             assert f"| `{s.name}` |" in README, s.name

@@ -248,7 +248,7 @@ def test_a_sensor_switched_on_during_the_run_starts_a_complete_truth(how, rclpy_
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
-    from support import Collector, wait_until
+    from support import Collector, service_result, wait_until
 
     from gyro_sim.ros.qos import DATA_QOS
 
@@ -267,10 +267,10 @@ def test_a_sensor_switched_on_during_the_run_starts_a_complete_truth(how, rclpy_
     wait_until(rclpy_node, lambda: len(gimbal.messages) >= 300 or sim.poll() is not None, 60, "300 samples")
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(10.0)
-    future = client.set_parameters([Parameter("noise_sigma_rad", value=[1e-3, 1e-3]),
-                                    Parameter("drop_probability", value=0.3)])
-    wait_until(rclpy_node, future.done, 10, "the parameters to be set")
-    assert all(r.successful for r in future.result().results), future.result()
+    result = service_result(rclpy_node, lambda: client.set_parameters([
+        Parameter("noise_sigma_rad", value=[1e-3, 1e-3]), Parameter("drop_probability", value=0.3)]),
+        "the parameters to be set")
+    assert all(r.successful for r in result.results), result
     assert procs.wait(sim, 120) == 0, procs.log(sim)[-3000:]
     if recorder is not None:
         recorder.send_signal(signal.SIGINT)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 import yaml
-from support import Collector, get_parameters, scenario, set_parameters, wait_until
+from support import Collector, get_parameters, scenario, service_result, set_parameters, wait_until
 
 from gyro_sim.model.stepper import EsgStepper, sample_period_s, sample_stamp_ns
 from gyro_sim.params import SIM_NODE, SIM_PARAMS
@@ -143,9 +143,8 @@ def test_parameter_refusals_through_the_parameter_service(rclpy_node, procs):
     from gyro_sim.ros.parameters import declared_type
 
     names = sorted({name for params, _ in REFUSALS for name in params})
-    future = client.describe_parameters(names)
-    wait_until(rclpy_node, future.done, 10, "describe_parameters")
-    described = {d.name: d for d in future.result().descriptors}
+    described = {d.name: d for d in service_result(rclpy_node, lambda: client.describe_parameters(names),
+                                                   "describe_parameters").descriptors}
     specs = {s.name: s for s in SIM_PARAMS}
     assert {n: described[n].type for n in names} == {n: declared_type(specs[n]).value for n in names}
     assert not any(described[n].dynamic_typing for n in names)
@@ -220,9 +219,9 @@ def test_every_parameter_has_a_descriptor_matching_the_table(rclpy_node, procs):
     procs.python("gyro_sim.ros.sim_node", *_sim_args("moscow_stable", "-p", "real_time_factor:=1.0"))
     client = rclpy_node.create_client(DescribeParameters, f"/{SIM_NODE}/describe_parameters")
     assert client.wait_for_service(20.0)
-    future = client.call_async(DescribeParameters.Request(names=[s.name for s in SIM_PARAMS]))
-    wait_until(rclpy_node, future.done, 10, "describe_parameters")
-    described = {d.name: d for d in future.result().descriptors}
+    answer = service_result(rclpy_node, lambda: client.call_async(
+        DescribeParameters.Request(names=[s.name for s in SIM_PARAMS])), "describe_parameters")
+    described = {d.name: d for d in answer.descriptors}
     for spec in SIM_PARAMS:
         d = described[spec.name]
         assert d.description == spec.description
@@ -280,8 +279,7 @@ def test_integers_given_for_doubles_are_stored_as_doubles(rclpy_node, procs):
     (result,) = set_parameters(rclpy_node, client, m22=1)
     assert result.successful, result.reason
     raw = rclpy_node.create_client(GetParameters, f"/{SIM_NODE}/get_parameters")
-    future = raw.call_async(GetParameters.Request(names=["latitude_deg", "real_time_factor", "m22"]))
-    wait_until(rclpy_node, future.done, 10, "get_parameters")
-    values = future.result().values
+    values = service_result(rclpy_node, lambda: raw.call_async(GetParameters.Request(
+        names=["latitude_deg", "real_time_factor", "m22"])), "get_parameters").values
     assert [v.type for v in values] == [ParameterType.PARAMETER_DOUBLE] * 3
     assert [v.double_value for v in values] == [55.0, 1.0, 1.0]
