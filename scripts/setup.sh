@@ -18,10 +18,8 @@ if [ ! -x "$venv/bin/python" ]; then
   fresh=1
 fi
 # pip's status is kept (pipefail); only its noise about absent local indexes is dropped.
-# --no-compile: Python compiles each module when it is first imported, and only those; pip would
-# compile every file of every package (sphinx's and babel's too), a third of the install's CPU time.
 pip_install() {
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-compile "$@" 2>&1 \
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$@" 2>&1 \
     | { grep -v "^WARNING: Location .* is ignored" || true; }
 }
 pip_install -r requirements-ros.txt "${extra[@]}" .
