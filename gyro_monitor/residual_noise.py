@@ -289,9 +289,6 @@ class _Likelihood:
             return math.inf
         return 0.5 * float(self.nu @ (np.log(mu) + self.v / mu))
 
-    def __call__(self, c: np.ndarray) -> float:
-        return self.value(self.x @ c)
-
     def best(self, fixed: Optional[Tuple[int, float]] = None, start: Optional[np.ndarray] = None) -> \
             Tuple[float, np.ndarray]:
         """The minimum over ``c >= 0`` (with ``c[j] = value`` held for ``fixed = (j, value)``).

@@ -199,7 +199,10 @@ def service_result(node, send: Callable[[], Any], what: str, timeout: float = 10
             sent[0] = time.monotonic()
         return False
 
-    wait_until(node, answered, timeout, f"{what} ({len(futures)} calls sent)")
+    try:
+        wait_until(node, answered, timeout, what)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc} ({len(futures)} calls sent)") from None
     return next(f for f in futures if f.done()).result()
 
 

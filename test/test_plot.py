@@ -221,15 +221,12 @@ def test_fig2_reproduces_the_seed(tmp_path):
 def _bag_figure(tmp_path: Path, bag: Path):
     """``gyro_plot bag`` writes a sound PNG; the same figure, drawn here to look into, with the
     offline monitor's summary it was drawn from (what ``plot_bag`` does, in its two steps)."""
-    from gyro_sim.app.monitor import analyse_bag
-    from gyro_sim.app.plot import RunTrace, plot_run
+    from gyro_sim.app.plot import analyse_run, plot_run
 
     out = tmp_path / f"{bag.name}.png"
     gyro_plot("bag", bag, "-o", out)
     check_png(out)
-    trace = RunTrace()
-    trace.bag = bag
-    summary = analyse_bag(bag, observe=trace)
+    summary, trace = analyse_run(bag)
     return plot_run(summary, trace, bag.name), summary
 
 

@@ -58,7 +58,7 @@ from typing import Any, List, Optional, Sequence
 from gyro_sim.cli import ArgumentParser, add_scenario_args, run, scenario_values
 from gyro_sim.errors import GyroSimError
 
-from .bag import RunTrace, plot_bag, plot_run
+from .bag import RunTrace, analyse_run, plot_bag, plot_run
 from .common import (
     DOCS_BAG,
     DOCS_FIGURES,
@@ -91,6 +91,7 @@ __all__ = [
     "plot_bag",
     "plot_run",
     "RunTrace",
+    "analyse_run",
     "plot_phase",
     "plot_sweep",
     "grid_maps",

@@ -59,7 +59,8 @@ class RunTrace:
         return np.asarray(self.t_ns, dtype=float) * 1e-9 * earth_rate / (2.0 * math.pi)
 
 
-def _analyse(bag_dir: _PathLike) -> Tuple[Dict[str, Any], RunTrace]:
+def analyse_run(bag_dir: _PathLike) -> Tuple[Dict[str, Any], RunTrace]:
+    """The offline monitor's summary of a bag and its :class:`RunTrace`: what :func:`plot_run` draws."""
     from gyro_sim.app.monitor import analyse_bag  # the offline monitor: one bag analysis for every front end
 
     trace = RunTrace()
@@ -271,7 +272,7 @@ def plot_bag(bag_dir: _PathLike, out: Optional[_PathLike] = None) -> Figure:
     The bag is analysed by the offline monitor (:func:`gyro_sim.app.monitor.analyse_bag`),
     which also yields every sample.
     """
-    offline, trace = _analyse(bag_dir)
+    offline, trace = analyse_run(bag_dir)
     return plot_run(offline, trace, Path(bag_dir).name, out)
 
 

@@ -23,7 +23,7 @@ from gyro_sim.theory.compass_equilibria import (
 from gyro_sim.theory.compass_phase import saddle_separatrices, time_scales, trajectory
 
 from .bag import (
-    _analyse,
+    analyse_run,
 )
 from .common import (
     _FIELD_COLOUR,
@@ -135,7 +135,7 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
     p = compass_params(values)
     recorded = None
     if bag_dir is not None:
-        _summary, trace = _analyse(bag_dir)
+        _summary, trace = analyse_run(bag_dir)
         if trace.estimator.values.get("model") != "gyrocompass":
             raise ParamsError(f"{bag_dir}: a bag of model {trace.estimator.values.get('model')!r}, "
                               "not of the gyrocompass")
