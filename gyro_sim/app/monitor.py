@@ -76,7 +76,8 @@ def parse_settings(items: Sequence[str]) -> Tuple[Dict[str, Any], Dict[str, Any]
 
 def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides: Optional[Dict[str, Any]] = None,
                 salvage: bool = False, namespace: Optional[str] = None,
-                observe: Optional[Callable[[int, Tuple[float, ...], Any], None]] = None) -> Dict[str, Any]:
+                observe: Optional[Callable[[int, Tuple[float, ...], Any], None]] = None,
+                model: Optional[str] = None) -> Dict[str, Any]:
     """The monitor session's summary over a bag, plus ``samples_published``, ``samples_recorded``, ``bag``.
 
     The bag's ``/gyro/config`` and ``/gyro/gimbal`` messages go, in recorded
@@ -93,6 +94,9 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
 
     The instrument read is the bag's only one, whatever its namespace, or the one in
     ``namespace`` (:func:`gyro_sim.recording.instrument.instrument_namespace`).
+
+    With ``model``, a bag whose configuration is of another model is refused at its first
+    ``/gyro/config``, before any sample is analysed.
     """
     from rclpy.serialization import deserialize_message  # CDR only: no rclpy.init, no DDS
     from sensor_msgs.msg import JointState
@@ -114,6 +118,8 @@ def analyse_bag(path: Path, options: Optional[Dict[str, Any]] = None, overrides:
         for m in bag.messages([gimbal, config]):
             if m.topic == config:
                 session.on_config(deserialize_message(m.data, String).data)
+                if model is not None and session.values is not None and session.values["model"] != model:
+                    raise BagError(f"{path}: a bag of model {session.values['model']!r}, not of the {model}")
                 continue
             msg = deserialize_message(m.data, JointState)
             recorded += 1

@@ -59,13 +59,14 @@ class RunTrace:
         return np.asarray(self.t_ns, dtype=float) * 1e-9 * earth_rate / (2.0 * math.pi)
 
 
-def analyse_run(bag_dir: _PathLike) -> Tuple[Dict[str, Any], RunTrace]:
-    """The offline monitor's summary of a bag and its :class:`RunTrace`: what :func:`plot_run` draws."""
+def analyse_run(bag_dir: _PathLike, model: Optional[str] = None) -> Tuple[Dict[str, Any], RunTrace]:
+    """The offline monitor's summary of a bag and its :class:`RunTrace`: what :func:`plot_run` draws.
+    With ``model``, a bag of another model is refused before its samples are analysed."""
     from gyro_sim.app.monitor import analyse_bag  # the offline monitor: one bag analysis for every front end
 
     trace = RunTrace()
     trace.bag = Path(bag_dir)
-    summary = analyse_bag(Path(bag_dir), observe=trace)
+    summary = analyse_bag(Path(bag_dir), observe=trace, model=model)
     trace.namespace = summary.get("namespace", "/")
     if trace.estimator is None:
         raise GyroSimError(f"{bag_dir}: no gimbal sample the monitor could use")

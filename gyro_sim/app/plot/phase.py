@@ -135,10 +135,7 @@ def plot_phase(values: Mapping[str, Any], out: Optional[_PathLike] = None,
     p = compass_params(values)
     recorded = None
     if bag_dir is not None:
-        _summary, trace = analyse_run(bag_dir)
-        if trace.estimator.values.get("model") != "gyrocompass":
-            raise ParamsError(f"{bag_dir}: a bag of model {trace.estimator.values.get('model')!r}, "
-                              "not of the gyrocompass")
+        _summary, trace = analyse_run(bag_dir, model="gyrocompass")
         recorded = np.asarray(trace.positions, dtype=float)
     eqs = equilibria(p)
     rhs = CompassRhs(p)
