@@ -207,11 +207,13 @@ class Live(NamedTuple):
     tools: Tools  # the two processes' (their logs)
 
 
-@pytest.fixture
-def live(tools) -> Live:
+@pytest.fixture(scope="class")
+def live(ros2_env, tmp_path_factory) -> Live:
     """``ros2 run gyro_sim gyro_sim`` with a params file (paced at RATE_HZ, until stopped) and
-    ``ros2 run gyro_sim gyro_monitor``, for one test (a run shared by the module would still be on
-    the graph while the launch tests run theirs: two /gyro_sim on one domain)."""
+    ``ros2 run gyro_sim gyro_monitor``, for the tests of one class (:class:`TestOneLiveRun`): a run
+    shared by the module would still be on the graph while the launch tests run theirs (two
+    /gyro_sim on one domain)."""
+    tools = Tools(ros2_env, tmp_path_factory.mktemp("live"))
     values = load_params_file(scenario_file("moscow_stable"))
     dt_s = sample_period_s(resolve(values))
     values.update(real_time_factor=RATE_HZ * dt_s, revolutions=0, m22=0.08)
@@ -219,78 +221,84 @@ def live(tools) -> Live:
     params.write_text(yaml.safe_dump({SIM_NODE: {"ros__parameters": values}}))
     sim = tools.start("sim", "run", "gyro_sim", "gyro_sim", "--ros-args", "--params-file", str(params))
     monitor = tools.start("monitor", "run", "gyro_sim", "gyro_monitor")
-    wait_until(None, lambda: FIRST_SAMPLE.search(tools.log(sim)), TOOL_TIMEOUT_S, "the simulator's first sample")
-    return Live(sim, monitor, values, tools)
+    try:
+        wait_until(None, lambda: FIRST_SAMPLE.search(tools.log(sim)), TOOL_TIMEOUT_S, "the simulator's first sample")
+        yield Live(sim, monitor, values, tools)
+    finally:
+        tools.stop_all()
 
 
-def test_ros2_run_with_a_params_file_and_topic_echo_once_of_every_topic(tools, live):
-    sim, monitor, values, _ = live
-    published = [t for t in topics.TOPICS if not t.optional]
-    # With the type given, echo waits for the topic instead of giving up when discovery is slow;
-    # it then cannot adapt its QoS to a publisher it has not seen: latched topics need saying so.
-    latched = ["--qos-durability", "transient_local", "--qos-reliability", "reliable"]
-    echoes = {topics.full_name(t.name): tools.start(f"echo{i}", "topic", "echo", "--once", "--no-daemon",
-                                                    "--full-length",
-                                  *(latched if t.qos == topics.LATCHED else []), t.name, t.type)
-              for i, t in enumerate(published)}
-    for name, proc in echoes.items():
-        assert tools.wait(proc, TOOL_TIMEOUT_S) == 0, (name, tools.log(proc)[-2000:])
-    out = {name: tools.log(proc) for name, proc in echoes.items()}
-    # each printed one message of its type
-    assert "position:" in out["/gyro/gimbal"] and "alpha1" in out["/gyro/gimbal"]
-    assert "frame_id: earth" in out["/gyro/spin_axis"]
-    assert re.search(r"clock:\s+sec: \d+", out["/clock"])
-    assert "frame_id: /gyro_monitor" in out["/gyro/ack"]
-    assert re.search(r"^data: [-0-9.e]+$", out["/gyro/cone_angle"], re.M)
-    assert re.search(r"^data: [-0-9.e]+$", out["/gyro/cone_angle_mean"], re.M)
-    assert re.search(r"^data: (true|false)$", out["/gyro/converged"], re.M)
-    assert "name: gyro_monitor" in out["/diagnostics"] and "samples_received" in out["/diagnostics"]
-    assert "markers:" in out["/gyro/markers"]
-    # the latched configuration is the params file's
-    config = yaml.safe_load(yaml.safe_load(out["/gyro/config"].split("\n---")[0])["data"])
-    running = config[SIM_NODE]["ros__parameters"]
-    assert running["real_time_factor"] == values["real_time_factor"] and running["m22"] == 0.08
-    assert sim.poll() is None and monitor.poll() is None
+class TestOneLiveRun:
+    """Topics, rate and parameters of one paced run started with ``ros2 run``, seen through the CLI, in
+    any order: nothing here changes what another test checks (the parameter test sets m21, which the
+    others do not read)."""
 
+    def test_ros2_run_with_a_params_file_and_topic_echo_once_of_every_topic(self, tools, live):
+        sim, monitor, values, _ = live
+        published = [t for t in topics.TOPICS if not t.optional]
+        # With the type given, echo waits for the topic instead of giving up when discovery is slow;
+        # it then cannot adapt its QoS to a publisher it has not seen: latched topics need saying so.
+        latched = ["--qos-durability", "transient_local", "--qos-reliability", "reliable"]
+        echoes = {topics.full_name(t.name): tools.start(f"echo{i}", "topic", "echo", "--once", "--no-daemon",
+                                                        "--full-length",
+                                      *(latched if t.qos == topics.LATCHED else []), t.name, t.type)
+                  for i, t in enumerate(published)}
+        for name, proc in echoes.items():
+            assert tools.wait(proc, TOOL_TIMEOUT_S) == 0, (name, tools.log(proc)[-2000:])
+        out = {name: tools.log(proc) for name, proc in echoes.items()}
+        # each printed one message of its type
+        assert "position:" in out["/gyro/gimbal"] and "alpha1" in out["/gyro/gimbal"]
+        assert "frame_id: earth" in out["/gyro/spin_axis"]
+        assert re.search(r"clock:\s+sec: \d+", out["/clock"])
+        assert "frame_id: /gyro_monitor" in out["/gyro/ack"]
+        assert re.search(r"^data: [-0-9.e]+$", out["/gyro/cone_angle"], re.M)
+        assert re.search(r"^data: [-0-9.e]+$", out["/gyro/cone_angle_mean"], re.M)
+        assert re.search(r"^data: (true|false)$", out["/gyro/converged"], re.M)
+        assert "name: gyro_monitor" in out["/diagnostics"] and "samples_received" in out["/diagnostics"]
+        assert "markers:" in out["/gyro/markers"]
+        # the latched configuration is the params file's
+        config = yaml.safe_load(yaml.safe_load(out["/gyro/config"].split("\n---")[0])["data"])
+        running = config[SIM_NODE]["ros__parameters"]
+        assert running["real_time_factor"] == values["real_time_factor"] and running["m22"] == 0.08
+        assert sim.poll() is None and monitor.poll() is None
 
-def test_ros2_topic_hz_at_a_real_time_factor(tools, live):
-    """The simulator paces by wall clock without drift (samples due = elapsed * rtf / dt; after a
-    stall it catches up), so a window's rate is off only while a stall of either process sits at
-    the window's end, not yet caught up: one report, maybe two (hz reports every second).  The
-    median of five reports over 250-message windows (5 s) is within 15 % (seen here: single
-    reports at 38.6 after a 1.15 s stall on 2 loaded cores, the others at 50.0 +- 0.1)."""
-    hz = tools.start("hz", "topic", "hz", "--window", "250", "--wall-time", "/gyro/gimbal")
-    pattern = re.compile(r"average rate: ([0-9.]+)\n\s+min: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: (\d+)")
+    def test_ros2_topic_hz_at_a_real_time_factor(self, tools, live):
+        """The simulator paces by wall clock without drift (samples due = elapsed * rtf / dt; after a
+        stall it catches up), so a window's rate is off only while a stall of either process sits at
+        the window's end, not yet caught up: one report, maybe two (hz reports every second).  The
+        median of five reports over 250-message windows (5 s) is within 15 % (seen here: single
+        reports at 38.6 after a 1.15 s stall on 2 loaded cores, the others at 50.0 +- 0.1)."""
+        hz = tools.start("hz", "topic", "hz", "--window", "250", "--wall-time", "/gyro/gimbal")
+        pattern = re.compile(r"average rate: ([0-9.]+)\n\s+min: [0-9.]+s max: [0-9.]+s std dev: [0-9.]+s window: (\d+)")
 
-    def full() -> List[float]:
-        return [float(r) for r, w in pattern.findall(tools.log(hz)) if int(w) >= 250]
+        def full() -> List[float]:
+            return [float(r) for r, w in pattern.findall(tools.log(hz)) if int(w) >= 250]
 
-    wait_until(None, lambda: len(full()) >= 5, TOOL_TIMEOUT_S, "five reports of ros2 topic hz over full windows")
-    tools.interrupt(hz)  # (its exit status on Ctrl-C is ros2cli's business: 2 here)
-    rates = full()[:5]
-    assert abs(statistics.median(rates) - RATE_HZ) <= 0.15 * RATE_HZ, (rates, tools.log(hz)[-1500:])
+        wait_until(None, lambda: len(full()) >= 5, TOOL_TIMEOUT_S, "five reports of ros2 topic hz over full windows")
+        tools.interrupt(hz)  # (its exit status on Ctrl-C is ros2cli's business: 2 here)
+        rates = full()[:5]
+        assert abs(statistics.median(rates) - RATE_HZ) <= 0.15 * RATE_HZ, (rates, tools.log(hz)[-1500:])
 
-
-def test_ros2_param_set_and_describe_keep_the_declared_types(tools, live):
-    sim = live.sim
-    ok = param(tools, "set", "m21", "0.05")
-    assert "Set parameter successful" in ok, ok
-    assert "value is: 0.05" in param(tools, "get", "m21")
-    for name, value, words in [
-        ("m21", "abc", ("m21 must be a number", "'abc'")),
-        ("m22", "true", ("m22 must be a number", "True")),
-        ("real_time_factor", "-1.0", ("real_time_factor", "-1")),
-        ("latitude_deg", "10.0", ("read-only", "latitude_deg")),
-    ]:
-        out = param(tools, "set", name, value)
-        assert "Setting parameter failed" in out and all(w in out for w in words), (name, value, out)
-    names = ("m21", "m22", "real_time_factor")
-    described = param(tools, "describe", *names)  # one block per name, in order
-    blocks = described.split("Parameter name: ")[1:]
-    assert [b.split()[0] for b in blocks] == list(names), described
-    assert all("Type: double" in b for b in blocks), described
-    assert "value is: 0.05" in param(tools, "get", "m21")
-    assert "parameters changed at sample" in live.tools.log(sim) and sim.poll() is None
+    def test_ros2_param_set_and_describe_keep_the_declared_types(self, tools, live):
+        sim = live.sim
+        ok = param(tools, "set", "m21", "0.05")
+        assert "Set parameter successful" in ok, ok
+        assert "value is: 0.05" in param(tools, "get", "m21")
+        for name, value, words in [
+            ("m21", "abc", ("m21 must be a number", "'abc'")),
+            ("m22", "true", ("m22 must be a number", "True")),
+            ("real_time_factor", "-1.0", ("real_time_factor", "-1")),
+            ("latitude_deg", "10.0", ("read-only", "latitude_deg")),
+        ]:
+            out = param(tools, "set", name, value)
+            assert "Setting parameter failed" in out and all(w in out for w in words), (name, value, out)
+        names = ("m21", "m22", "real_time_factor")
+        described = param(tools, "describe", *names)  # one block per name, in order
+        blocks = described.split("Parameter name: ")[1:]
+        assert [b.split()[0] for b in blocks] == list(names), described
+        assert all("Type: double" in b for b in blocks), described
+        assert "value is: 0.05" in param(tools, "get", "m21")
+        assert "parameters changed at sample" in live.tools.log(sim) and sim.poll() is None
 
 
 # -- ros2 launch -----------------------------------------------------------------------------------
