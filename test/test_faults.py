@@ -130,9 +130,14 @@ def short_lease_env(ros_env) -> Dict[str, str]:
 
 
 def _start_stack(procs, ros_env, bag: Path, *sim_args: str, revolutions: int = REVS,
-                 envs: Optional[Dict[str, Dict[str, str]]] = None):
+                 envs: Optional[Dict[str, Dict[str, str]]] = None, fitting: bool = False):
+    """Simulator, monitor and recorder.  The monitor refits the cycle on its worker process only with
+    ``fitting``: where it is the one signalled, or signalled with the others (its worker must wind
+    down with it); a monitor that survives a fault only counts what it received, and its fits,
+    a worker's CPU-seconds per run, check nothing there."""
     envs = envs or {}
-    monitor = procs.python(MONITOR, name="monitor", env=envs.get("monitor", ros_env))
+    fit = () if fitting else ("--ros-args", "-p", "fit_mode:=disabled")
+    monitor = procs.python(MONITOR, *fit, name="monitor", env=envs.get("monitor", ros_env))
     recorder = procs.python(RECORD, "-o", str(bag), name="record", env=envs.get("record", ros_env))
     sim = procs.python(SIM, "--scenario", "moscow_stable", "--ros-args", "-p", f"revolutions:={revolutions}",
                        "-p", f"samples_per_revolution:={SPR}", "-p", "wait_for_ackers:=2", *sim_args,
@@ -150,7 +155,8 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
     envs = {victim: short_lease_env(ros_env)} if sig == signal.SIGKILL else {}
     # paced, so that the run lasts long enough for a signal "in the middle" however loaded the
     # machine is (at rate 0 a quiet machine would finish in about a second)
-    sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}", envs=envs)
+    sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}", envs=envs,
+                                          fitting=victim == "monitor")
     dt_s = sample_period_s(scenario("moscow_stable", samples_per_revolution=SPR))
     total = REVS * SPR
     # under way (the monitor reports each revolution; the simulator starts only once both ack)
@@ -231,7 +237,7 @@ def test_one_ctrl_c_to_all_three_loses_nothing(rclpy_node, procs, ros_env, tmp_p
     seed = rng.seed_value
     status = Status(rclpy_node)
     bag = tmp_path / "bag"
-    sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}")
+    sim, monitor, recorder = _start_stack(procs, ros_env, bag, "-p", f"real_time_factor:={PACED_RTF}", fitting=True)
     wait_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
     end = time.monotonic() + rng.uniform(0.0, 1.2)  # the random moment (not a synchronisation)
     wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the random moment")
