@@ -425,11 +425,15 @@ def _profile_interval(lik: _Likelihood, j: int, best: float, c: np.ndarray) -> T
     from scipy.optimize import brentq  # here: half a CPU-second of a start
 
     solved = {float(c[j]): c}
+    #: each point's excess, worked out once: the root finder asks again for its bracket's ends
+    known: Dict[float, float] = {}
 
     def excess(value: float) -> float:
-        start = solved[min(solved, key=lambda done: abs(done - value))]
-        minimum, solved[value] = lik.best((j, value), start)
-        return 2.0 * (minimum - best) - _LR95
+        if value not in known:
+            start = solved[min(solved, key=lambda done: abs(done - value))]
+            minimum, solved[value] = lik.best((j, value), start)
+            known[value] = 2.0 * (minimum - best) - _LR95
+        return known[value]
 
     hat = c[j]
     at_zero = excess(0.0)
