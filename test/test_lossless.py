@@ -228,6 +228,16 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
         assert "/gyro_monitor acknowledges again" in err[mark:], err[-3000:]
         assert sim.returncode == EXIT_SHORT, err[-3000:]
         assert "/gyro_monitor is short by" in err and "dropped: no acknowledgement for 5 s" in err, err[-3000:]
+        # The monitor can only see the gap in a sample published after it: Fast DDS 2.14 sometimes
+        # delivers nothing more to a reader thawed after its writer overwrote what it had not
+        # acknowledged (both transports: 1 run in 12 of each, 8 s freezes, the reader's queue empty
+        # at every look; it had not recovered 30 s later).  The simulator's own count tells that
+        # case apart: the monitor processed nothing published after the drop.
+        processed = int(re.search(r"/gyro_monitor is short by \d+ of \d+ samples \(processed (\d+)", err).group(1))
+        if processed <= at:
+            pytest.xfail(f"Fast DDS delivered the thawed monitor nothing published after the drop (processed "
+                         f"{processed}, dropped at sample {at}): a middleware stall, README 'Losses do not go "
+                         "unnoticed'")
         # and the monitor itself says so: a gap in a live run is an ERROR on /diagnostics
         wait_until(rclpy_node, lambda: _monitor_level(diags) == 2, 20, "the monitor's ERROR for the gap")
         assert _monitor_value(diags, "missing_samples") > 0
