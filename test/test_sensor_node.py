@@ -245,10 +245,9 @@ def test_a_sensor_switched_on_during_the_run_starts_a_complete_truth(how, rclpy_
     bag has every sample's truth once (the simulator holds until the new publisher has matched the
     recorder; in gyro_stack the recorder takes it from the in-process bus only), nothing stalls,
     and the measurement turns noisy from there."""
-    from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
-    from support import Collector, service_result, wait_until
+    from support import Collector, set_parameters, wait_until
 
     from gyro_sim.ros.qos import DATA_QOS
 
@@ -267,10 +266,8 @@ def test_a_sensor_switched_on_during_the_run_starts_a_complete_truth(how, rclpy_
     wait_until(rclpy_node, lambda: len(gimbal.messages) >= 300 or sim.poll() is not None, 60, "300 samples")
     client = AsyncParameterClient(rclpy_node, SIM_NODE)
     assert client.wait_for_services(10.0)
-    result = service_result(rclpy_node, lambda: client.set_parameters([
-        Parameter("noise_sigma_rad", value=[1e-3, 1e-3]), Parameter("drop_probability", value=0.3)]),
-        "the parameters to be set")
-    assert all(r.successful for r in result.results), result
+    results = set_parameters(rclpy_node, client, noise_sigma_rad=[1e-3, 1e-3], drop_probability=0.3)
+    assert all(r.successful for r in results), results
     assert procs.wait(sim, 120) == 0, procs.log(sim)[-3000:]
     if recorder is not None:
         recorder.send_signal(signal.SIGINT)
