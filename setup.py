@@ -47,6 +47,7 @@ setup(
     maintainer_email="dev@gyro-sim.invalid",
     description="Gyroscopes on the rotating Earth: simulator, monitor and recorder for ROS 2 Jazzy",
     license="Apache-2.0",
-    tests_require=["pytest"],
+    # what colcon test looks for (the ament_python convention; setuptools no longer knows tests_require)
+    extras_require={"test": ["pytest"]},
     entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
 )

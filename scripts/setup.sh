@@ -12,16 +12,22 @@ case "${1:-}" in
   "") ;;
   *) echo "usage: scripts/setup.sh [--test]" >&2; exit 2 ;;
 esac
+# pip's status is kept (pipefail); only its noise about absent local indexes is dropped.
+# --no-compile: a module is compiled to bytecode when it is first imported (the venv is the user's
+# own, so the .pyc is kept), not every file of every package at install, most of which nothing
+# imports (uv does the same by default). A fresh venv's pip install took 58 s with compiling, 33 s without.
+pip_install() {
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-compile "$@" 2>&1 \
+    | { grep -v "^WARNING: Location .* is ignored" || true; }
+}
 fresh=0
 if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
   fresh=1
+  # The pip that venv bundles (23.2 with Python 3.11) takes twice as long to resolve the ROS wheels'
+  # dependencies as a current one: 36 s against 17 s here.
+  pip_install --upgrade pip
 fi
-# pip's status is kept (pipefail); only its noise about absent local indexes is dropped.
-pip_install() {
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$@" 2>&1 \
-    | { grep -v "^WARNING: Location .* is ignored" || true; }
-}
 pip_install -r requirements-ros.txt "${extra[@]}" .
 # An existing venv may hold gyro_sim of the same version from an older tree, which pip keeps:
 # replace it with this tree's (a new venv has just had it installed).
