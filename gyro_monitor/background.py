@@ -34,7 +34,8 @@ answers are the same whatever the machine's speed.
 
 The worker is a ``spawn``-ed process (no fork of a process with DDS threads)
 that exits when its pipe closes, so it never outlives the monitor, even one
-killed with SIGKILL.
+killed with SIGKILL.  It starts at the first refit request (in lockstep, at
+once): a monitor that never sees a full revolution never starts one.
 """
 
 from __future__ import annotations
@@ -163,29 +164,13 @@ class BackgroundFitter:
         if lag is not None and lag < 1:
             raise ValueError(f"lag must be None or at least 1, not {lag}")
         self._lag = lag
-        ctx = multiprocessing.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_worker, args=(child, dict(values), dict(options or {}), lag is not None),
-                                 name="gyro_monitor fit", daemon=True)
-        # one thread of BLAS in the worker: it is one background job, not a second parallel program
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})
-        try:
-            self._proc.start()
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-        child.close()
-        # What goes to the worker is sent by a thread of its own: a send blocks once the pipe is full,
-        # and a worker starved of CPU (niced, beside busier processes) empties it only as fast as it
-        # runs.  Sent from the caller's thread, gyro_stack beside two CPU hogs ran at the worker's pace,
-        # blocked in the socket's send (221 s instead of 40 s for moscow_realistic).
+        #: what the worker starts with (a reset before it starts changes them)
+        self._values, self._options = dict(values), dict(options or {})
+        #: the worker, its pipe and the sender thread: None until the worker is needed (:meth:`start`)
+        self._proc: Any = None
+        self._conn: Any = None
+        self._sender: Optional[threading.Thread] = None
         self._outbox: "queue.SimpleQueue[Any]" = queue.SimpleQueue()
-        self._sender = threading.Thread(target=self._send_loop, name="gyro_monitor fit sender", daemon=True)
-        self._sender.start()
         from .cycle_fit import CycleFitter
 
         #: the same samples in this process, for a last fit the worker has not caught up with (final);
@@ -207,6 +192,38 @@ class BackgroundFitter:
         self._reset_ticket = 0
         self._latest: Any = None
         self.error: Optional[str] = None
+        if lag is not None:
+            self.start()  # lockstep (gyro_stack) fits from its first revolutions on: start it beside them
+
+    def start(self) -> None:
+        """Start the worker process, if it has not started: the first refit request does, in lockstep
+        the constructor.  A live monitor whose run ends, or whose configuration changes, before
+        its first full revolution never starts one (a spawned process importing the fit: about a
+        CPU-second)."""
+        if self._proc is not None:
+            return
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_worker, args=(child, self._values, self._options, self._lag is not None),
+                                 name="gyro_monitor fit", daemon=True)
+        # one thread of BLAS in the worker: it is one background job, not a second parallel program
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})
+        try:
+            self._proc.start()
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        child.close()
+        # What goes to the worker is sent by a thread of its own: a send blocks once the pipe is full,
+        # and a worker starved of CPU (niced, beside busier processes) empties it only as fast as it
+        # runs.  Sent from the caller's thread, gyro_stack beside two CPU hogs ran at the worker's pace,
+        # blocked in the socket's send (221 s instead of 40 s for moscow_realistic).
+        self._sender = threading.Thread(target=self._send_loop, name="gyro_monitor fit sender", daemon=True)
+        self._sender.start()
 
     def add(self, tau: float, alpha1: float, alpha2: float) -> None:
         self._pending.append((tau, alpha1, alpha2))
@@ -227,7 +244,10 @@ class BackgroundFitter:
                 return
 
     def _send(self, kind: str, payload: Any = None) -> int:
-        """Queue the samples not yet shipped, then the message; returns at once (the sender thread sends)."""
+        """Queue the samples not yet shipped, then the message; returns at once (the sender thread sends).
+        A refit starts the worker if it has not started (:meth:`start`)."""
+        if kind == "refit":
+            self.start()
         if self._pending:
             self._outbox.put(("samples", self._pending, 0))
             self._pending = []
@@ -285,6 +305,8 @@ class BackgroundFitter:
 
     def _collect(self) -> None:
         """Take every answer already waiting (never blocks)."""
+        if self._conn is None:
+            return  # no worker yet: nothing asked
         try:
             while self._conn.poll(0.0):
                 ticket, result = self._conn.recv()
@@ -331,12 +353,20 @@ class BackgroundFitter:
             if values is not None:
                 self._mirror.set_nominal(values)
             self._mirror.reset()
+        if self._proc is None:  # the worker will start with these values and no samples
+            if values is not None:
+                self._values = dict(values)
+            self._reset_ticket = self._ticket
+            return
         self._reset_ticket = self._send("reset", None if values is None else dict(values))
 
     def _stop_worker(self) -> None:
-        self._outbox.put(("stop", None, 0))
+        if self._proc is not None:
+            self._outbox.put(("stop", None, 0))
 
     def close(self) -> None:
+        if self._proc is None:
+            return  # never started: nothing to stop
         self._stop_worker()
         self._outbox.put(None)  # the sender's last message
         # an idle worker takes "stop" at once; a busy one would finish its refit first, niced, on a

@@ -93,6 +93,44 @@ def test_after_a_reset_the_last_fit_is_of_the_new_samples_only(fed):
     assert last.to_json() == _cold(values, taus[:3 * SPR]).to_json()
 
 
+def test_no_worker_starts_before_the_first_refit_request():
+    """A live monitor whose run ends before its first full revolution starts no worker: its last
+    fit is made in this process."""
+    values, taus = _data()
+    fitter = BackgroundFitter(values, OPTIONS)
+    try:
+        for s in taus[:2 * SPR]:
+            fitter.add(*s)
+        fitter.reset()  # a configuration change, say: still nothing to start
+        for s in taus[:3 * SPR]:
+            fitter.add(*s)
+        assert fitter._proc is None and fitter.latest() is None
+        last = fitter.final()
+        assert fitter._proc is None
+        assert last.to_json() == _cold(values, taus[:3 * SPR]).to_json()
+    finally:
+        fitter.close()
+
+
+def test_a_worker_started_after_a_reset_fits_with_the_new_nominal_values():
+    values, taus = _data()
+    other = dict(values, m21=values["m21"] * 1.3)
+    fitter = BackgroundFitter(values, OPTIONS)
+    try:
+        fitter.reset(other)  # before the worker started: it must start with the new values
+        for s in taus:
+            fitter.add(*s)
+        fitter.request()
+        assert fitter._proc is not None
+        wait_until(None, lambda: fitter.latest() is not None, 60, "the worker's answer")
+        answered = fitter.latest().to_json()
+        assert answered == _cold(other, taus).to_json()
+        assert answered != _cold(values, taus).to_json()  # the nominal values tell the two fits apart
+    finally:
+        fitter.close()
+    assert not fitter._proc.is_alive()
+
+
 def test_a_stopped_worker_never_holds_up_the_run():
     """A worker that takes nothing (SIGSTOP: a niced worker beside busier processes, made exact):
     the samples and requests of 200 revolutions, far more than a pipe holds, go in without waiting
@@ -102,6 +140,7 @@ def test_a_stopped_worker_never_holds_up_the_run():
 
     values, taus = _data()
     fitter = BackgroundFitter(values, OPTIONS)
+    fitter.start()
     os.kill(fitter._proc.pid, signal.SIGSTOP)
     fed = threading.Event()
 
