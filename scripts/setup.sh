@@ -13,11 +13,10 @@ case "${1:-}" in
   *) echo "usage: scripts/setup.sh [--test]" >&2; exit 2 ;;
 esac
 # pip's status is kept (pipefail); only its noise about absent local indexes is dropped.
-# --no-compile: a module is compiled to bytecode when it is first imported (the venv is the user's
-# own, so the .pyc is kept), not every file of every package at install, most of which nothing
-# imports (uv does the same by default). A fresh venv's pip install took 58 s with compiling, 33 s without.
+# pip compiles every module at install, as it should: where PYTHONDONTWRITEBYTECODE is set (this
+# machine, many container images), a module left uncompiled is compiled again at every import.
 pip_install() {
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-compile "$@" 2>&1 \
+  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$@" 2>&1 \
     | { grep -v "^WARNING: Location .* is ignored" || true; }
 }
 fresh=0
