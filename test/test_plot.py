@@ -218,21 +218,25 @@ def test_fig2_reproduces_the_seed(tmp_path):
 
 
 # -- bags ---------------------------------------------------------------------------
-def _bag_figure(tmp_path: Path, bag: Path):
-    """``gyro_plot bag`` writes a sound PNG; the same figure, drawn here to look into, with the
-    offline monitor's summary it was drawn from (what ``plot_bag`` does, in its two steps)."""
+def _bag_figure(tmp_path: Path, bag: Path, cli: bool = True):
+    """``gyro_plot bag`` writes a sound PNG (``cli``); the same figure, drawn here to look into, with
+    the offline monitor's summary it was drawn from (what ``plot_bag`` does, in its two steps)."""
     from gyro_sim.app.plot import analyse_run, plot_run
 
-    out = tmp_path / f"{bag.name}.png"
-    gyro_plot("bag", bag, "-o", out)
-    check_png(out)
+    if cli:
+        out = tmp_path / f"{bag.name}.png"
+        gyro_plot("bag", bag, "-o", out)
+        check_png(out)
     summary, trace = analyse_run(bag)
     return plot_run(summary, trace, bag.name), summary
 
 
 @pytest.mark.ros
 def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
-    fig, summary = _bag_figure(tmp_path, esg_bag)
+    # The PNG that gyro_plot writes of this bag is checked by test_docs_command_writes_the_readme_figures
+    # (gyro_plot docs draws it with plot_bag), and ``gyro_plot bag`` itself by the gyrocompass's test:
+    # each offline analysis of these 30 revolutions costs about 17 CPU-s.
+    fig, summary = _bag_figure(tmp_path, esg_bag, cli=False)
     assert summary["verdict"] == "CONVERGED"
     assert "CONVERGED" in fig.get_suptitle() and "m21 = 0.1" in fig.get_suptitle()
     # per-revolution means: one dot per complete revolution, the last is the monitor's rho_mean_deg
