@@ -198,8 +198,8 @@ class BackgroundFitter:
     def start(self) -> None:
         """Start the worker process, if it has not started: the first refit request does, in lockstep
         the constructor.  A live monitor whose run ends, or whose configuration changes, before
-        its first full revolution never starts one (a spawned process importing the fit: about a
-        CPU-second)."""
+        its first full revolution never starts one (a spawned process importing the fit: 1.4 to
+        1.7 CPU-s here)."""
         if self._proc is not None:
             return
         ctx = multiprocessing.get_context("spawn")
@@ -305,7 +305,7 @@ class BackgroundFitter:
 
     def _collect(self) -> None:
         """Take every answer already waiting (never blocks)."""
-        if self._conn is None:
+        if self._proc is None:
             return  # no worker yet: nothing asked
         try:
             while self._conn.poll(0.0):

@@ -65,7 +65,7 @@ def stable_bag(tmp_path_factory):
 def test_bag_json_equals_the_in_process_estimate(stable_bag):
     path, values, data = stable_bag
     # The fitted cycle off on both sides, as run_estimator has it: the same estimator, like for like,
-    # and a third of the CPU (the refits are 13 of a 30-revolution analysis's 20 CPU-s).  The default
+    # and a third of the CPU (bags/moscow_stable, 24 revolutions: 3.2 s against 11.1 s).  The default
     # analysis, fit included, is test_bag_text_report's; gyro_monitor's JSON of a fit, test_rig_monitor's.
     out = json.loads(gyro_monitor("--bag", path, "--json", "--set", "fit_mode=disabled").stdout)
     ref = run_estimator(values, data)

@@ -235,7 +235,7 @@ def _bag_figure(tmp_path: Path, bag: Path, cli: bool = True):
 def test_bag_figure_of_the_gyroscope(tmp_path, esg_bag):
     # The PNG that gyro_plot writes of this bag is checked by test_docs_command_writes_the_readme_figures
     # (gyro_plot docs draws it with plot_bag), and ``gyro_plot bag`` itself by the gyrocompass's test:
-    # each offline analysis of these 30 revolutions costs about 17 CPU-s.
+    # one offline analysis of these 30 revolutions fewer took these tests from 54 to 38 CPU-s.
     fig, summary = _bag_figure(tmp_path, esg_bag, cli=False)
     assert summary["verdict"] == "CONVERGED"
     assert "CONVERGED" in fig.get_suptitle() and "m21 = 0.1" in fig.get_suptitle()
