@@ -161,7 +161,7 @@ def test_a_process_killed_at_a_random_moment(rclpy_node, procs, ros_env, tmp_pat
     total = REVS * SPR
     # under way (the monitor reports each revolution; the simulator starts only once both ack)
     wait_until(rclpy_node, lambda: status.monitored() > 0, 40, "the first samples at the monitor")
-    # the random moment of the fault (not a synchronisation): the run lasts REVS * SPR / PACED_RATE = 2.6 s
+    # the random moment of the fault (not a synchronisation): the run lasts REVS * SPR / PACED_RATE = 6.4 s
     end = time.monotonic() + rng.uniform(0.0, 1.2)
     wait_until(rclpy_node, lambda: time.monotonic() > end, 10, "the random moment")
     target = {"sim": sim, "monitor": monitor, "record": recorder}[victim]

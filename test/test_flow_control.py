@@ -620,14 +620,23 @@ def test_a_new_factor_paces_from_the_current_sample(clock):
     assert pacer.limit(50, 7) == 2
 
 
-def test_the_tick_period_is_the_wall_time_between_due_samples_within_its_bounds(clock):
+def test_the_tick_period_is_the_fastest_unpaced_and_the_slowest_paced_whatever_the_rate(clock):
     assert Pacer(0.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.001  # unpaced: the window decides
-    assert Pacer(100.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == pytest.approx(0.005)  # 200 samples/s
-    assert Pacer(1e6, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.001  # faster than the fastest tick
+    assert Pacer(100.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.01  # 200 samples/s: 2 per look
+    assert Pacer(1e6, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.01
     pacer = Pacer(2.0, DT_S, clock.s)  # 4 samples/s: looked for every 10 ms, not every 250
     assert pacer.tick_period_s(0.001, 0.01) == 0.01
     pacer.set_factor(0.0)
     assert pacer.tick_period_s(0.001, 0.01) == 0.001
+
+
+def test_samples_due_between_two_looks_go_out_at_the_second(clock):
+    pacer = Pacer(100.0, DT_S, clock.s)  # 200 samples/s (DT_S = 0.5 s sim)
+    assert pacer.limit(50, 0) == 0  # anchored at the first look
+    clock.advance(1.25 * pacer.tick_period_s(0.001, 0.01))  # a late look: 12.5 ms
+    assert pacer.limit(50, 0) == 2  # the two due since, together
+    clock.advance(0.01)
+    assert pacer.limit(50, 2) == 2  # 4.5 due by now
 
 
 def test_forget_clears_what_was_known_of_every_acknowledger(graph, log, clock):

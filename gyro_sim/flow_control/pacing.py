@@ -32,12 +32,14 @@ class Pacer:
         self._t0_s = None
 
     def tick_period_s(self, fastest_s: float, slowest_s: float) -> float:
-        """How often to look for due samples: the wall time between two of them, within
-        ``[fastest_s, slowest_s]``; ``fastest_s`` when not paced (the acknowledgement window
-        decides).  Looking more often only wakes the process for nothing."""
-        if self._factor <= 0.0:
-            return fastest_s
-        return min(max(self._dt_s / self._factor, fastest_s), slowest_s)
+        """How often to look for due samples: ``fastest_s`` when not paced (the acknowledgement
+        window decides), ``slowest_s`` when paced, whatever the rate: the samples that fell due
+        since the last look go out together (:meth:`limit`), each at most ``slowest_s`` late on
+        the wall clock and stamped on its own sim time as always.  Each look is a pass of the
+        executor in every process the samples reach, so one look per sample at a high rate
+        cost more than the samples (a run paced at 700 samples/s: 17.2 CPU-s of simulator,
+        monitor and recorder with a look every 1.4 ms, 12.0 with one every 10 ms)."""
+        return fastest_s if self._factor <= 0.0 else slowest_s
 
     def limit(self, n: int, published: int) -> int:
         """``n`` samples wanted after ``published``: as many of them as are due now."""

@@ -58,10 +58,10 @@ __all__ = ["GyroSimNode", "main"]
 
 #: Timer period when running as fast as allowed, s.
 FAST_PERIOD_S = 0.001
-#: The longest timer period: before the first sample (the start gate), and when paced
-#: (:meth:`~gyro_sim.flow_control.pacing.Pacer.tick_period_s`), s.  A 1 ms timer costs half a
-#: core in rclpy's executor whether or not a sample is due (a run paced at 50 samples/s: 11 CPU-s
-#: in 19 s, measured).
+#: The timer period before the first sample (the start gate) and when paced, s
+#: (:meth:`~gyro_sim.flow_control.pacing.Pacer.tick_period_s`: the samples due since the last
+#: tick go out together).  A 1 ms timer costs half a core in rclpy's executor whether or not a
+#: sample is due (a run paced at 50 samples/s: 11 CPU-s in 19 s, measured).
 SLOW_PERIOD_S = 0.01
 #: How long the last samples may take to reach every matched reader at exit, s.
 DRAIN_TIMEOUT_S = 2.0
