@@ -206,7 +206,8 @@ SIM_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec("samples_per_revolution", 360, "samples published per 2 pi of tau (one sidereal day)",
               4, 100000, read_only=True),
     ParamSpec("real_time_factor", 0.0, "sim seconds per wall second (the samples due go out "
-              "every 10 ms); 0 = as fast as the acknowledging subscribers keep up, losslessly", 0.0, 1e9),
+              "together every 10 ms, or as often as a high rate needs); 0 = as fast as the "
+              "acknowledging subscribers keep up, losslessly", 0.0, 1e9),
     ParamSpec("revolutions", 0, "stop after this many revolutions (2 pi of tau); 0 = run until stopped",
               0, 10_000_000, read_only=True),
     ParamSpec("max_step", DEFAULT_MAX_STEP, "largest integration step in tau (the steps are "

@@ -620,20 +620,22 @@ def test_a_new_factor_paces_from_the_current_sample(clock):
     assert pacer.limit(50, 7) == 2
 
 
-def test_the_tick_period_is_the_fastest_unpaced_and_the_slowest_paced_whatever_the_rate(clock):
-    assert Pacer(0.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.001  # unpaced: the window decides
-    assert Pacer(100.0, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.01  # 200 samples/s: 2 per look
-    assert Pacer(1e6, DT_S, clock.s).tick_period_s(0.001, 0.01) == 0.01
+def test_the_tick_period_is_the_slowest_paced_unless_a_look_would_have_half_a_batch_due(clock):
+    assert Pacer(0.0, DT_S, clock.s).tick_period_s(0.001, 0.01, 50) == 0.001  # unpaced: the window decides
+    assert Pacer(100.0, DT_S, clock.s).tick_period_s(0.001, 0.01, 50) == 0.01  # 200 samples/s: 2 per look
+    # 5,000 samples/s: 25 (half a batch of 50) due every 5 ms; 100,000/s: every 1 ms at most
+    assert Pacer(2500.0, DT_S, clock.s).tick_period_s(0.001, 0.01, 50) == pytest.approx(0.005)
+    assert Pacer(5e4, DT_S, clock.s).tick_period_s(0.001, 0.01, 50) == 0.001
     pacer = Pacer(2.0, DT_S, clock.s)  # 4 samples/s: looked for every 10 ms, not every 250
-    assert pacer.tick_period_s(0.001, 0.01) == 0.01
+    assert pacer.tick_period_s(0.001, 0.01, 50) == 0.01
     pacer.set_factor(0.0)
-    assert pacer.tick_period_s(0.001, 0.01) == 0.001
+    assert pacer.tick_period_s(0.001, 0.01, 50) == 0.001
 
 
 def test_samples_due_between_two_looks_go_out_at_the_second(clock):
     pacer = Pacer(100.0, DT_S, clock.s)  # 200 samples/s (DT_S = 0.5 s sim)
     assert pacer.limit(50, 0) == 0  # anchored at the first look
-    clock.advance(1.25 * pacer.tick_period_s(0.001, 0.01))  # a late look: 12.5 ms
+    clock.advance(1.25 * pacer.tick_period_s(0.001, 0.01, 50))  # a late look: 12.5 ms
     assert pacer.limit(50, 0) == 2  # the two due since, together
     clock.advance(0.01)
     assert pacer.limit(50, 2) == 2  # 4.5 due by now

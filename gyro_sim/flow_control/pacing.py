@@ -31,15 +31,19 @@ class Pacer:
         self._factor = float(real_time_factor)
         self._t0_s = None
 
-    def tick_period_s(self, fastest_s: float, slowest_s: float) -> float:
+    def tick_period_s(self, fastest_s: float, slowest_s: float, per_tick: int) -> float:
         """How often to look for due samples: ``fastest_s`` when not paced (the acknowledgement
-        window decides), ``slowest_s`` when paced, whatever the rate: the samples that fell due
-        since the last look go out together (:meth:`limit`), each at most ``slowest_s`` late on
-        the wall clock and stamped on its own sim time as always.  Each look is a pass of the
-        executor in every process the samples reach, so one look per sample at a high rate
-        cost more than the samples (a run paced at 700 samples/s: 17.2 CPU-s of simulator,
-        monitor and recorder with a look every 1.4 ms, 12.0 with one every 10 ms)."""
-        return fastest_s if self._factor <= 0.0 else slowest_s
+        window decides); paced, ``slowest_s``, the samples that fell due since the last look
+        going out together (:meth:`limit`), each at most that late on the wall clock and
+        stamped on its own sim time as always.  At a rate where a look would have more than
+        half of ``per_tick`` samples due (the most one look publishes), looks come as often as
+        that needs, down to ``fastest_s``: a late look then still catches up.  Each look is a
+        pass of the executor in every process the samples reach, so one look per sample at a
+        high rate cost more than the samples (a run paced at 700 samples/s: 17.2 CPU-s of
+        simulator, monitor and recorder with a look every 1.4 ms, 12.0 with one every 10 ms)."""
+        if self._factor <= 0.0:
+            return fastest_s
+        return min(max(0.5 * per_tick * self._dt_s / self._factor, fastest_s), slowest_s)
 
     def limit(self, n: int, published: int) -> int:
         """``n`` samples wanted after ``published``: as many of them as are due now."""

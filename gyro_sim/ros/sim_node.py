@@ -228,7 +228,7 @@ class GyroSimNode(Node):
 
     def _set_tick_period(self) -> None:
         """The timer's period from the first sample on: as the pacing needs it."""
-        period_ns = int(self._pacer.tick_period_s(FAST_PERIOD_S, SLOW_PERIOD_S) * 1e9)
+        period_ns = int(self._pacer.tick_period_s(FAST_PERIOD_S, SLOW_PERIOD_S, self._window.batch) * 1e9)
         if self._timer.timer_period_ns != period_ns:
             self._timer.timer_period_ns = period_ns
 
