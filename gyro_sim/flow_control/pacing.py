@@ -40,7 +40,7 @@ class Pacer:
         that needs, down to ``fastest_s``: a late look then still catches up.  Each look is a
         pass of the executor in every process the samples reach, so one look per sample at a
         high rate cost more than the samples (a run paced at 700 samples/s: 17.2 CPU-s of
-        simulator, monitor and recorder with a look every 1.4 ms, 12.0 with one every 10 ms)."""
+        simulator, monitor and recorder with a look every 1.4 ms, 13.0 with one every 10 ms)."""
         if self._factor <= 0.0:
             return fastest_s
         return min(max(0.5 * per_tick * self._dt_s / self._factor, fastest_s), slowest_s)
