@@ -48,10 +48,10 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     acker, gimbal_stamps = None, []
 
     def ack() -> None:
-        # with the count: the cone angle's collector and this node's second reader of it run in
-        # either order (Jazzy's executor is not FIFO), so n can grow by 2 in one call, and one
-        # count per new stamp then fell a sample short (the simulator waited for 10,800 of
-        # 10,799 once, and exited 3)
+        # with the count: the collector's reader of /gyro/cone_angle and this node's second one
+        # are separate DDS readers, and either may take a cone angle before the other has it,
+        # so n can grow by 2 in one call; one count per new stamp then fell a sample short
+        # (the simulator once waited for the 10,800th of 10,799 acked, and exited 3)
         n = min(len(gimbal_stamps), len(cone.messages))
         if n and acker is not None:
             acker.processed(gimbal_stamps[n - 1], n)
