@@ -110,11 +110,18 @@ def keep_all_qos(latched: bool = False):
 
 
 class Collector:
-    """Subscribes in the test's node and keeps every message (with its arrival order)."""
+    """Subscribes in the test's node and keeps every message (with its arrival order); ``then(msg)``,
+    if given, runs after each is kept (one reader of the topic, not a second one beside it)."""
 
-    def __init__(self, node, msg_type, topic: str, qos):
+    def __init__(self, node, msg_type, topic: str, qos, then: Optional[Callable[[Any], None]] = None):
         self.messages: list = []
-        self.sub = node.create_subscription(msg_type, topic, self.messages.append, qos)
+        self._then = then
+        self.sub = node.create_subscription(msg_type, topic, self._on, qos)
+
+    def _on(self, msg) -> None:
+        self.messages.append(msg)
+        if self._then is not None:
+            self._then(msg)
 
 
 def wait_until(nodes, predicate: Callable[[], bool], timeout: float, what: str = "condition",

@@ -35,7 +35,7 @@ def diag_values(array: DiagnosticArray):
 
 def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     node = rclpy_node
-    cone = Collector(node, Float64, "/gyro/cone_angle", ALL)
+    cone = Collector(node, Float64, "/gyro/cone_angle", ALL, then=lambda _m: ack())
     # The probe takes part in the flow control too: it acknowledges a sample once it also
     # holds the monitor's cone angle for it, so the monitor's keep-last(1000) writer can
     # never get a thousand messages ahead of the probe (it would overwrite them).
@@ -48,17 +48,16 @@ def test_monitor_converges_live_on_moscow_stable(rclpy_node, procs, ros_env):
     acker, gimbal_stamps = None, []
 
     def ack() -> None:
-        # with the count: the collector's reader of /gyro/cone_angle and this node's second one
-        # are separate DDS readers, and either may take a cone angle before the other has it,
-        # so n can grow by 2 in one call; one count per new stamp then fell a sample short
-        # (the simulator once waited for the 10,800th of 10,799 acked, and exited 3)
+        # the count said, not one per new stamp: with a second reader of /gyro/cone_angle beside
+        # the collector's (it was so), either could take a cone angle first, n could grow by 2 in
+        # one call, and the acks fell a sample short (the simulator once waited for the 10,800th
+        # of 10,799 acked, and exited 3)
         n = min(len(gimbal_stamps), len(cone.messages))
         if n and acker is not None:
             acker.processed(gimbal_stamps[n - 1], n)
 
     node.create_subscription(JointState, "/gyro/gimbal", lambda m: (gimbal_stamps.append(stamp_ns(m.header.stamp)),
                                                                     ack()), DATA_QOS)
-    node.create_subscription(Float64, "/gyro/cone_angle", lambda m: ack(), ALL)
     mean = Collector(node, Float64, "/gyro/cone_angle_mean", ALL)
     conv = Collector(node, Bool, "/gyro/converged", LATCHED_QOS)
     diag = Collector(node, DiagnosticArray, "/diagnostics", ALL)
