@@ -58,7 +58,7 @@ __all__ = ["GyroSimNode", "main"]
 
 #: Timer period when running as fast as allowed, s.
 FAST_PERIOD_S = 0.001
-#: The timer period before the first sample (the start gate) and when paced, s
+#: The timer period before the first sample (the start gate), and the longest when paced, s
 #: (:meth:`~gyro_sim.flow_control.pacing.Pacer.tick_period_s`: the samples due since the last
 #: tick go out together).  A 1 ms timer costs half a core in rclpy's executor whether or not a
 #: sample is due (a run paced at 50 samples/s: 11 CPU-s in 19 s, measured).
