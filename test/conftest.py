@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Dict, Sequence, Set
+from typing import Dict, Sequence, Set, Tuple
 
 import pytest
 
@@ -52,6 +52,43 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 _MPLCONFIGDIR = os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="gyro_test_mpl_")
 import matplotlib.font_manager  # noqa: E402, F401 - builds the font cache now, outside any test's guard
+
+
+def _compile_the_tree() -> Tuple[list, list]:
+    """Byte-compile the tree's own modules once, for every process the session starts: the files and the
+    ``__pycache__`` directories made.
+
+    The tests run the packages from the source tree.  Where PYTHONDONTWRITEBYTECODE is set (as on the
+    machines this suite runs on) Python never writes that tree's ``__pycache__``, so each of the
+    session's 500-odd processes compiled every module it imported again: about 0.2 CPU-s a process,
+    some 4% of the suite's CPU time (py-spy over a whole run).  Only the controller compiles (xdist's
+    workers and the processes they start find the files); what it wrote goes at the end
+    (:func:`pytest_unconfigure`), so a tree that had no bytecode has none afterwards.  A Python that
+    writes bytecode itself, or a file already there, is left alone.
+    """
+    if not sys.dont_write_bytecode or os.environ.get("PYTEST_XDIST_WORKER"):
+        return [], []
+    import importlib.util
+    import py_compile
+
+    made, new_dirs = [], []
+    sources = [p for pkg in ("gyro_sim", "gyro_monitor") for p in sorted((support.REPO / pkg).rglob("*.py"))]
+    sources += [p for p in sorted(Path(__file__).parent.glob("*.py")) if not p.name.startswith(("test_", "conftest"))]
+    for src in sources:
+        pyc = Path(importlib.util.cache_from_source(str(src)))
+        if pyc.exists():
+            continue
+        if not pyc.parent.exists():
+            new_dirs.append(pyc.parent)
+        try:
+            py_compile.compile(str(src), cfile=str(pyc), doraise=True)
+        except (OSError, py_compile.PyCompileError):
+            continue  # a read-only tree, or a module that does not compile: the import will say so
+        made.append(pyc)
+    return made, new_dirs
+
+
+_BYTECODE, _BYTECODE_DIRS = _compile_the_tree()
 
 # The fixtures (below) that start DDS in this process or hand out processes and their environment.
 ROS_FIXTURES = frozenset({"ros_env", "rclpy_node", "procs"})
@@ -148,6 +185,13 @@ def pytest_sessionfinish(session, exitstatus):
 
 def pytest_unconfigure(config):
     shutil.rmtree(_MPLCONFIGDIR, ignore_errors=True)
+    for pyc in _BYTECODE:
+        pyc.unlink(missing_ok=True)
+    for directory in _BYTECODE_DIRS:
+        try:
+            directory.rmdir()  # only if nothing else was put there meanwhile
+        except OSError:
+            pass
 
 
 class TierError(AssertionError):
