@@ -40,7 +40,9 @@ def _monitor_counts(diag: Collector) -> dict:
 
 
 def _start_receivers(procs, ros_env, bag):
-    monitor = procs.python("gyro_sim.app.monitor", name="monitor", env=ros_env)
+    # the fitted cycle off (its worker's start and refits): the test counts samples, not verdicts
+    monitor = procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "fit_mode:=disabled", name="monitor",
+                           env=ros_env)
     recorder = procs.python("gyro_sim.ros.record_node", "-o", str(bag), name="recorder", env=ros_env)
     return monitor, recorder
 
