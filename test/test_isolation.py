@@ -41,7 +41,10 @@ def _start(tmp_path, name: str, peers_dir, peers: int, domain=None, workers: int
         env["GYRO_PROBE_DOMAIN"] = str(domain)
     env["GYRO_PROBE_COPIES"] = str(max(1, workers))
     log = open(tmp_path / f"{name}.log", "w")
-    return subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", str(workers), PROBE],
+    # without hypothesis's plugin, which the probe does not use (it imported hypothesis at each probe
+    # session's end: about 1 CPU-s of a process, 5 processes)
+    return subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                             "-p", "no:hypothesispytest", "-n", str(workers), PROBE],
                             cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
