@@ -8,6 +8,9 @@ held and that no live process holds (test/shm_ledger.py).  Matplotlib gets a
 configuration directory of the session's own, its font cache built here,
 before any test: no result depends on a cache that a first run builds (the
 build runs ``fc-list``, a subprocess the quick tier's guard would refuse).
+Where Python is told not to write bytecode, the session compiles the tree's
+own modules once for its processes and removes that bytecode at the end
+(:func:`_compile_the_tree`): only speed depends on it.
 
 Parallel runs (pytest.ini runs pytest-xdist workers): tests that share
 something costly -- a module- or session-scoped fixture (the colcon build, a
