@@ -14,6 +14,10 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 from shm_ledger import LEDGER
 
 REPO = Path(__file__).resolve().parent.parent
+#: gyro_monitor's arguments for a run without its fitted cycle: for the tests that count samples,
+#: gaps or topics and never read a verdict, where the fit worker's start and refits (a spawned
+#: process, a refit every revolution) would be most of their CPU time
+NO_FIT_ARGS = ("--ros-args", "-p", "fit_mode:=disabled")
 _LOCK_DIR = Path("/tmp/gyro_sim_test_domains")
 _held_locks: list = []
 

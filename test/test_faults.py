@@ -31,7 +31,7 @@ from typing import Dict, List, Optional
 import pytest
 from reference import EQUATORIAL_FIG2_4, MOSCOW_STABLE
 from shm_ledger import LEDGER, shm_files
-from support import Collector, keep_all_qos, scenario, wait_until
+from support import NO_FIT_ARGS, Collector, keep_all_qos, scenario, wait_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.recording import BagReader
@@ -136,7 +136,7 @@ def _start_stack(procs, ros_env, bag: Path, *sim_args: str, revolutions: int = R
     down with it); a monitor that survives a fault only counts what it received, and its fits,
     a worker's CPU-seconds per run, check nothing there."""
     envs = envs or {}
-    fit = () if fitting else ("--ros-args", "-p", "fit_mode:=disabled")
+    fit = () if fitting else NO_FIT_ARGS
     monitor = procs.python(MONITOR, *fit, name="monitor", env=envs.get("monitor", ros_env))
     recorder = procs.python(RECORD, "-o", str(bag), name="record", env=envs.get("record", ros_env))
     sim = procs.python(SIM, "--scenario", "moscow_stable", "--ros-args", "-p", f"revolutions:={revolutions}",

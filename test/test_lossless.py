@@ -15,7 +15,7 @@ import sys
 import time
 
 import pytest
-from support import Collector, wait_until
+from support import NO_FIT_ARGS, Collector, wait_until
 
 from gyro_sim.model.stepper import sample_period_s, sample_stamp_ns
 from gyro_sim.params import load_params_file, resolve
@@ -188,10 +188,8 @@ def test_a_frozen_monitor_is_named_once_then_dropped_or_waited_for(rclpy_node, p
         published[0] = max(published[0], stamp_ns(msg.clock))
 
     rclpy_node.create_subscription(Clock, "/clock", on_clock, DATA_QOS)
-    # the fitted cycle off: this test is about delivery, and 60 refits in the monitor's worker
-    # were most of its CPU time
-    monitor = procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "fit_mode:=disabled", name="monitor",
-                           env=ros_env)
+    # the fitted cycle off: this test is about delivery (60 refits in the monitor's worker otherwise)
+    monitor = procs.python("gyro_sim.app.monitor", *NO_FIT_ARGS, name="monitor", env=ros_env)
     revs = 60
     # paced at about 400 samples per wall second, so that the run outlasts the freeze
     rtf = 400 * 86164.0905 / SPR

@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from support import REPO, service_result, wait_until
+from support import NO_FIT_ARGS, REPO, service_result, wait_until
 
 README = (REPO / "README.md").read_text(encoding="utf-8")
 FIRST, SECOND = README.splitlines()[:2]
@@ -88,7 +88,7 @@ def test_topic_table_matches_the_live_graph(rclpy_node, procs, tmp_path):
     table = [(full_name(t.name), t.type, ", ".join(t.publishers), t.qos_text) for t in TOPICS]
 
     # the fitted cycle off: every topic is published without it, and its refits are not what this checks
-    procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "fit_mode:=disabled", name="monitor")
+    procs.python("gyro_sim.app.monitor", *NO_FIT_ARGS, name="monitor")
     procs.python("gyro_sim.ros.record_node", "-o", str(tmp_path / "bag"), name="record")
     # a sensor term on: the optional /gyro/gimbal_truth is published too
     procs.python("gyro_sim.ros.sim_node", "--scenario", "moscow_stable", "--ros-args", "-p", "real_time_factor:=3e4",

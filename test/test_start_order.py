@@ -14,7 +14,7 @@ import signal
 import pytest
 from bag_support import every_sample_missing
 from diagnostic_msgs.msg import DiagnosticArray
-from support import Collector, keep_all_qos, wait_until
+from support import NO_FIT_ARGS, Collector, keep_all_qos, wait_until
 
 from gyro_sim.model.stepper import sample_period_s
 from gyro_sim.params import load_params_file, resolve
@@ -40,9 +40,8 @@ def _monitor_counts(diag: Collector) -> dict:
 
 
 def _start_receivers(procs, ros_env, bag):
-    # the fitted cycle off (its worker's start and refits): the test counts samples, not verdicts
-    monitor = procs.python("gyro_sim.app.monitor", "--ros-args", "-p", "fit_mode:=disabled", name="monitor",
-                           env=ros_env)
+    # the fitted cycle off: the test counts samples, not verdicts
+    monitor = procs.python("gyro_sim.app.monitor", *NO_FIT_ARGS, name="monitor", env=ros_env)
     recorder = procs.python("gyro_sim.ros.record_node", "-o", str(bag), name="recorder", env=ros_env)
     return monitor, recorder
 
