@@ -63,11 +63,11 @@ def _compile_the_tree() -> Tuple[list, list]:
 
     The tests run the packages from the source tree.  Where PYTHONDONTWRITEBYTECODE is set (as on the
     machines this suite runs on) Python never writes that tree's ``__pycache__``, so each of the
-    session's 500-odd processes compiled every module it imported again: about 0.2 CPU-s a process,
-    some 4% of the suite's CPU time (py-spy over a whole run).  Only the controller compiles (xdist's
-    workers and the processes they start find the files); what it wrote goes at the end
-    (:func:`pytest_unconfigure`), so a tree that had no bytecode has none afterwards.  A Python that
-    writes bytecode itself, or a file already there, is left alone.
+    session's 500-odd processes compiled every module it imported again: 0.04 to 0.07 CPU-s a process
+    (``gyro_stack --help`` 0.356 -> 0.288), about 3% of a whole run's py-spy samples.  Only the
+    controller compiles (xdist's workers and the processes they start find the files); what it wrote
+    goes at the end (:func:`pytest_unconfigure`), so a tree that had no bytecode has none afterwards.
+    A Python that writes bytecode itself, or a file already there, is left alone.
     """
     if not sys.dont_write_bytecode or os.environ.get("PYTEST_XDIST_WORKER"):
         return [], []
