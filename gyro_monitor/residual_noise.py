@@ -324,11 +324,13 @@ class _Likelihood:
             fisher = nonnegative_quadratic_minimum(xw @ x, xw @ y)
             return np.zeros(x.shape[1]) if fisher is None else fisher
 
-        if start is None:
+        z = None if start is None else np.array(start[free], dtype=float)  # >= 0: a point of this problem too
+        value = math.inf if z is None else self.value(x @ z + held)
+        if not math.isfinite(value):
+            # no start, or one where a model variance is 0 (the white term held at 0 from a solution
+            # without the others): the steps below could not be compared with it
             z = step_from(None, self.v)
-        else:
-            z = np.array(start[free], dtype=float)  # >= 0: a point of this problem too
-        value = self.value(x @ z + held)
+            value = self.value(x @ z + held)
         for _ in range(200):
             mu = np.maximum(x @ z + held, 1e-12)  # the data are scaled to a largest variance of 1
             step = step_from(z, mu)

@@ -16,8 +16,12 @@ import pytest
 from scipy.optimize import nnls
 
 from gyro_monitor.residual_noise import (
+    _ALPHAS,
+    _LR95,
     FILL_MAX_SAMPLES,
     _basis,
+    _fit,
+    _profile_interval,
     allan_variances,
     noise_key_values,
     noise_terms_text,
@@ -125,6 +129,40 @@ def test_on_white_noise_with_the_simulators_random_walk_bias_the_walk_term_is_wi
         assert other is None or other < WALK / 3.0, f"seed {seed}: {other}"
         assert abs(result.noise_terms[0].white_rad.value / SIGMA - 1.0) <= 0.25, f"seed {seed}"
     assert sum(hits) >= 6, hits
+
+
+@pytest.mark.parametrize("levels", [dict(noise_sigma_rad=[SIGMA, SIGMA]),
+                                    dict(noise_sigma_rad=[SIGMA, SIGMA], bias_random_walk=[WALK, WALK]),
+                                    dict(noise_sigma_rad=[SIGMA, SIGMA], bias_instability=[SIGMA, SIGMA],
+                                         bias_correlation_s=5000.0)], ids=["white", "walk", "instability"])
+def test_each_end_of_a_profile_interval_is_where_the_likelihood_ratio_crosses_3_84(levels):
+    """The interval's ends are the points where twice the profile's rise above the minimum is chi^2_1's
+    95% point: below it 0.1% inside each end, above it 0.1% outside (each profile point fitted from a cold
+    start here, not from the neighbouring solutions the interval's search starts from)."""
+    ends = 0
+    for seed in range(3):
+        r = _sensor_series(seed, **levels)[:, 0]
+        variances = allan_variances([r], TAU0)
+        basis = np.stack([_basis(variances.m, TAU0), np.broadcast_to(np.array(_ALPHAS, dtype=float),
+                                                                      (len(variances.m), 3))], axis=2)
+        lik, best, c = _fit(variances, basis)
+        for j in range(3):
+            lo, hi, stat = _profile_interval(lik, j, best, c)
+
+            def ratio(value, j=j):
+                return 2.0 * (lik.best((j, value))[0] - best)
+
+            assert stat == pytest.approx(ratio(0.0), rel=1e-9)
+            assert lo <= c[j] <= hi
+            if lo > 0.0:
+                assert ratio(lo * 1.001) < _LR95 < ratio(lo * 0.999), (seed, j, lo)
+                ends += 1
+            else:
+                assert stat <= _LR95 or c[j] == 0.0
+            if math.isfinite(hi):
+                assert ratio(hi * 0.999) < _LR95 < ratio(hi * 1.001), (seed, j, hi)
+                ends += 1
+    assert ends >= 9  # every kind of end was tried: at least the white term's two and an upper one per term
 
 
 def test_the_deviations_95_percent_interval_brackets_it_and_widens_at_long_tau():
