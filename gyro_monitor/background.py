@@ -142,7 +142,7 @@ def _worker(conn: Any, values: Mapping[str, Any], options: Optional[Mapping[str,
             try:
                 result = fitter.refit()
                 # the residuals' noise terms too, here: the monitor reports them with every fit it
-                # takes (/diagnostics once a revolution), and they cost a third of a refit; worked
+                # takes (/diagnostics once a revolution), and they cost a fifth of a refit; worked
                 # out in the monitor's process, they held gyro_stack's run for 44 of its 150 s
                 # (moscow_realistic_noisy, cProfile).  Computed, the value is pickled with the fit.
                 getattr(result, "residual_noise", None)

@@ -62,15 +62,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from itertools import combinations
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .noise_likelihood import NoiseLikelihood, profile_interval
+
 __all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
            "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
-           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text",
-           "nonnegative_quadratic_minimum"]
+           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text"]
 
 
 def _allantools() -> Any:
@@ -83,9 +83,9 @@ def _allantools() -> Any:
 
 #: IEEE Std 952-1997: a flicker (bias instability) coefficient B gives the flat Allan deviation 0.664 B
 FLICKER_FLOOR = 0.664
-#: the 95% level, and the likelihood-ratio bound of a 95% profile interval (chi^2, one degree of freedom)
+#: the level of every interval here (the deviations' chi^2 intervals; the terms' profile intervals,
+#: noise_likelihood.LR95)
 LEVEL = 0.95
-_LR95 = 3.841458820694124
 #: times within this fraction of tau0 of the grid are on it
 _GRID_TOLERANCE = 1e-3
 #: gaps of up to this many missing samples are filled (linear in the neighbours); longer ones split the series
@@ -274,189 +274,13 @@ def _basis(m: np.ndarray, tau0: float) -> np.ndarray:
 
 # -- the fit -----------------------------------------------------------------------------------------------
 
-class _Likelihood:
-    """-log L of the variance coefficients ``c >= 0`` (scaled to order 1), up to a constant."""
-
-    def __init__(self, avar: np.ndarray, basis: np.ndarray, edf: np.ndarray):
-        self.scale = np.max(avar) / np.max(basis, axis=0)
-        self.x = basis * self.scale / np.max(avar)
-        self.v = avar / np.max(avar)
-        self.nu = edf
-
-    def value(self, mu: np.ndarray) -> float:
-        """-log L at the model variances ``mu`` (``x @ c``)."""
-        if mu.min() <= 0.0:
-            return math.inf
-        return 0.5 * float(self.nu @ (np.log(mu) + self.v / mu))
-
-    def best(self, fixed: Optional[Tuple[int, float]] = None, start: Optional[np.ndarray] = None) -> \
-            Tuple[float, np.ndarray]:
-        """The minimum over ``c >= 0`` (with ``c[j] = value`` held for ``fixed = (j, value)``).
-
-        Newton's method with the bounds, each step the minimum over ``c >= 0`` of the quadratic model
-        of -log L (:func:`nonnegative_quadratic_minimum`).  Where the Hessian is not positive definite
-        (far from the minimum) the step is Fisher scoring's instead, the expected Hessian, which for
-        this likelihood (a gamma model with identity link) is iteratively reweighted least squares
-        with weights ``nu / (2 mu^2)``.  A step that does not lower -log L is halved."""
-        n = self.x.shape[1]
-        free = [j for j in range(n) if fixed is None or j != fixed[0]]
-        x = self.x[:, free]
-        held = np.zeros(len(self.v)) if fixed is None else self.x[:, fixed[0]] * fixed[1]
-        y = self.v - held
-
-        def whole(z: np.ndarray) -> np.ndarray:
-            c = np.zeros(n)
-            c[free] = z
-            if fixed is not None:
-                c[fixed[0]] = fixed[1]
-            return c
-
-        def step_from(z: Optional[np.ndarray], mu: np.ndarray) -> np.ndarray:
-            # Fisher scoring's quadratic model: sum nu / (2 mu^2) (y - x z)^2 / 2
-            w = self.nu / (2.0 * mu * mu)
-            xw = x.T * w
-            if z is not None:
-                # Newton's: the Hessian x' diag(nu (2 v - mu) / (2 mu^3)) x, the gradient x' nu (mu - v) / (2 mu^2)
-                hessian = (x.T * (w * (2.0 * self.v - mu) / mu)) @ x
-                newton = nonnegative_quadratic_minimum(hessian, hessian @ z - xw @ (mu - self.v))
-                if newton is not None:
-                    return newton
-            fisher = nonnegative_quadratic_minimum(xw @ x, xw @ y)
-            return np.zeros(x.shape[1]) if fisher is None else fisher
-
-        z = None if start is None else np.array(start[free], dtype=float)  # >= 0: a point of this problem too
-        value = math.inf if z is None else self.value(x @ z + held)
-        if not math.isfinite(value):
-            # no start, or one where a model variance is 0 (the white term held at 0 from a solution
-            # without the others): the steps below could not be compared with it
-            z = step_from(None, self.v)
-            value = self.value(x @ z + held)
-        for _ in range(200):
-            mu = np.maximum(x @ z + held, 1e-12)  # the data are scaled to a largest variance of 1
-            step = step_from(z, mu)
-            new = self.value(x @ step + held)
-            tolerance = 1e-12 * abs(value) + 1e-15
-            for _ in range(30):
-                if new <= value + tolerance:  # not worse but for rounding: no halving (it could not tell)
-                    break
-                step = 0.5 * (z + step)
-                new = self.value(x @ step + held)
-            done = value - new <= tolerance
-            if new <= value:
-                z, value = step, new
-            if done:
-                break
-        return value, whole(z)
-
-
-def _subsets(p: int) -> Tuple[Tuple[int, ...], ...]:
-    """Every non-empty subset of ``range(p)``, the largest first."""
-    return tuple(sorted((s for k in range(1, p + 1) for s in combinations(range(p), k)), key=len, reverse=True))
-
-
-#: the subsets of unknowns nonnegative_quadratic_minimum tries, for each number of unknowns it serves
-_SUBSETS = {p: _subsets(p) for p in range(1, len(_ALPHAS) + 1)}
-
-
-def _cholesky_solve(a: List[List[float]], b: List[float]) -> Optional[List[float]]:
-    """``a z = b`` for a small symmetric ``a``, in floats (a numpy call costs more than the whole of it
-    at this size); None unless ``a`` is positive definite."""
-    n = len(b)
-    if n == 1:
-        return [b[0] / a[0][0]] if a[0][0] > 0.0 else None
-    if n == 2:
-        det = a[0][0] * a[1][1] - a[0][1] * a[1][0]
-        if not (a[0][0] > 0.0 and det > 1e-14 * a[0][0] * a[1][1]):
-            return None
-        return [(a[1][1] * b[0] - a[0][1] * b[1]) / det, (a[0][0] * b[1] - a[1][0] * b[0]) / det]
-    low = [[0.0] * n for _ in range(n)]
-    for i in range(n):
-        for j in range(i + 1):
-            s = a[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
-            if i == j:
-                if not s > 1e-14 * abs(a[i][i]):
-                    return None
-                low[i][i] = math.sqrt(s)
-            else:
-                low[i][j] = s / low[j][j]
-    y = [0.0] * n
-    for i in range(n):
-        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
-    z = [0.0] * n
-    for i in reversed(range(n)):
-        z[i] = (y[i] - sum(low[k][i] * z[k] for k in range(i + 1, n))) / low[i][i]
-    return z
-
-
-def nonnegative_quadratic_minimum(g: np.ndarray, b: np.ndarray) -> Optional[np.ndarray]:
-    """``argmin_{z >= 0} z' g z / 2 - b' z`` for a positive definite ``g`` of three unknowns or fewer,
-    exactly; None if ``g`` is not positive definite.
-
-    The problem is convex, so its minimum is the unconstrained one over the unknowns where it is
-    nonzero: of the subsets whose unconstrained minimum is >= 0, the one lowering the objective the
-    most (by ``b . z / 2`` from z = 0), or z = 0 if none does.  For ``g = x' W x``, ``b = x' W y`` it
-    is the non-negative least squares ``argmin_{z >= 0} sum w (y - x z)^2``; in floats, it costs a
-    fifth of scipy.optimize.nnls on the same problem (most of which checks its input)."""
-    p = len(b)
-    if p == 0:
-        return np.zeros(0)
-    gl, bl = g.tolist(), b.tolist()
-    best, gain = [0.0] * p, 0.0
-    for cols in _SUBSETS[p]:
-        z = _cholesky_solve([[gl[i][j] for j in cols] for i in cols], [bl[i] for i in cols])
-        if z is None:
-            if len(cols) == p:
-                return None  # not positive definite
-            continue
-        if min(z) < 0.0:
-            continue
-        new = sum(bl[i] * zi for i, zi in zip(cols, z))
-        if new > gain:
-            best, gain = [0.0] * p, new
-            for i, zi in zip(cols, z):
-                best[i] = zi
-            if len(cols) == p:
-                break  # the unconstrained minimum is >= 0: nothing constrained does better
-    return np.array(best)
-
-
-def _profile_interval(lik: _Likelihood, j: int, best: float, c: np.ndarray) -> Tuple[float, float, float]:
-    """The 95% profile-likelihood interval of coefficient ``j`` (scaled units; lower 0 if it reaches 0)
-    and the likelihood-ratio statistic of ``c[j] = 0``.  Each profile point starts from the solution
-    at the nearest point already worked out (Newton's method then takes two or three steps)."""
-    from scipy.optimize import brentq  # here: half a CPU-second of a start
-
-    solved = {float(c[j]): c}
-    #: each point's excess, worked out once: the root finder asks again for its bracket's ends
-    known: Dict[float, float] = {}
-
-    def excess(value: float) -> float:
-        if value not in known:
-            start = solved[min(solved, key=lambda done: abs(done - value))]
-            minimum, solved[value] = lik.best((j, value), start)
-            known[value] = 2.0 * (minimum - best) - _LR95
-        return known[value]
-
-    hat = c[j]
-    at_zero = excess(0.0)
-    lower = 0.0
-    if at_zero > 0.0 and hat > 0.0:
-        lower = brentq(excess, 0.0, hat, rtol=1e-4)
-    upper = max(hat, 1e-6) * 2.0
-    while excess(upper) < 0.0:
-        upper *= 2.0
-        if upper > 1e12:
-            return lower, math.inf, at_zero + _LR95
-    return lower, brentq(excess, hat, upper, rtol=1e-4), at_zero + _LR95
-
-
-def _fit(variances: AllanVariances, basis: np.ndarray) -> Tuple[_Likelihood, float, np.ndarray]:
+def _fit(variances: AllanVariances, basis: np.ndarray) -> Tuple[NoiseLikelihood, float, np.ndarray]:
     """The maximum-likelihood fit of the columns ``basis``; the noise type behind each tau's degrees of
     freedom follows the fitted model (its dominant term), iterated."""
     alphas = [0] * len(variances.m)
     c = None
     for _ in range(4):
-        lik = _Likelihood(variances.avar, basis[:, :, 0], variances.edf(alphas))
+        lik = NoiseLikelihood(variances.avar, basis[:, :, 0], variances.edf(alphas))
         best, c = lik.best(start=c)
         new = [int(basis[0, i, 1]) for i in np.argmax(lik.x * c, axis=1)]
         if new == alphas:
@@ -484,7 +308,7 @@ def fit_noise_terms(variances: AllanVariances, tau0: float,
         lik, best, c = _fit(variances, full[:, keep, :])
         found = {}
         for j, term in enumerate(keep):
-            lo, hi, stat = _profile_interval(lik, j, best, c)
+            lo, hi, stat = profile_interval(lik, j, best, c)
             unit = lik.scale[j]  # scaled coefficient -> variance coefficient; sqrt -> the term's unit
             value = None if lo <= 0.0 else math.sqrt(c[j] * unit)
             found[term] = (stat, NoiseTerm(value, (math.sqrt(lo * unit), math.sqrt(hi * unit))))

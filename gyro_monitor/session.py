@@ -132,7 +132,7 @@ class MonitorSession:
         self.own_values: Dict[str, Any] = sim_overrides(own_values or {})
         self.outputs = outputs or Outputs()
         #: whether the outputs do anything with a verdict: building one after every revolution
-        #: costs the newest fit's noise terms (a third of a refit), which an offline analysis or a
+        #: costs the newest fit's noise terms (a fifth of a refit), which an offline analysis or a
         #: campaign's run that reads only the end would pay once a revolution for nothing
         self._takes_verdicts = (type(self.outputs).verdict is not Outputs.verdict
                                 or type(self.outputs).converged is not Outputs.converged)

@@ -57,7 +57,7 @@ class Estimator(Protocol):
     @property
     def state(self) -> str:
         """The verdict's state alone: ``verdict().state`` without building the verdict's values
-        (those include the fitted cycle's noise terms, a third of a refit)."""
+        (those include the fitted cycle's noise terms, a fifth of a refit)."""
 
     def update(self, t_ns: int, positions: Tuple[float, float]) -> bool:
         """One sample: sim time in ns and the two joint positions (rad).  True if it was

@@ -241,3 +241,24 @@ def test_the_architecture_page_names_every_subpackage_and_layer():
     assert not missing, f"docs/architecture.md does not name: {missing}"
     unnamed = [name for name, _ in LAYERS if name.split(" and ")[0] not in page]
     assert not unnamed, f"docs/architecture.md does not name the layers {unnamed}"
+
+
+#: the longest a module may be (issue 18: a module a newcomer can read); data tables aside
+MAX_MODULE_LINES = 600
+#: modules that are data, not code
+DATA_MODULES = {"gyro_sim/model/dop853_tableau.py"}
+
+
+def test_no_module_is_longer_than_600_lines():
+    long = {path.relative_to(REPO).as_posix(): n for pkg in PACKAGES for path in sorted((REPO / pkg).rglob("*.py"))
+            if (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES
+            and path.relative_to(REPO).as_posix() not in DATA_MODULES}
+    assert not long, f"longer than {MAX_MODULE_LINES} lines: {long}"
+
+
+def test_the_architecture_page_names_every_module_of_gyro_monitor():
+    """Its module-by-module table of the estimation layer has a row (or a mention) for each module."""
+    page = (REPO / "docs" / "architecture.md").read_text(encoding="utf-8")
+    missing = [path.relative_to(REPO).as_posix() for path in sorted((REPO / "gyro_monitor").rglob("*.py"))
+               if path.name != "__init__.py" and f"`{path.name}`" not in page]
+    assert not missing, f"docs/architecture.md does not name: {missing}"

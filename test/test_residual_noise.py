@@ -15,17 +15,15 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
+from gyro_monitor.noise_likelihood import LR95, nonnegative_quadratic_minimum, profile_interval
 from gyro_monitor.residual_noise import (
     _ALPHAS,
-    _LR95,
     FILL_MAX_SAMPLES,
     _basis,
     _fit,
-    _profile_interval,
     allan_variances,
     noise_key_values,
     noise_terms_text,
-    nonnegative_quadratic_minimum,
     residual_noise,
     sampled_stretches,
 )
@@ -147,7 +145,7 @@ def test_each_end_of_a_profile_interval_is_where_the_likelihood_ratio_crosses_3_
                                                                       (len(variances.m), 3))], axis=2)
         lik, best, c = _fit(variances, basis)
         for j in range(3):
-            lo, hi, stat = _profile_interval(lik, j, best, c)
+            lo, hi, stat = profile_interval(lik, j, best, c)
 
             def ratio(value, j=j):
                 return 2.0 * (lik.best((j, value))[0] - best)
@@ -155,12 +153,12 @@ def test_each_end_of_a_profile_interval_is_where_the_likelihood_ratio_crosses_3_
             assert stat == pytest.approx(ratio(0.0), rel=1e-9)
             assert lo <= c[j] <= hi
             if lo > 0.0:
-                assert ratio(lo * 1.001) < _LR95 < ratio(lo * 0.999), (seed, j, lo)
+                assert ratio(lo * 1.001) < LR95 < ratio(lo * 0.999), (seed, j, lo)
                 ends += 1
             else:
-                assert stat <= _LR95 or c[j] == 0.0
+                assert stat <= LR95 or c[j] == 0.0
             if math.isfinite(hi):
-                assert ratio(hi * 0.999) < _LR95 < ratio(hi * 1.001), (seed, j, hi)
+                assert ratio(hi * 0.999) < LR95 < ratio(hi * 1.001), (seed, j, hi)
                 ends += 1
     assert ends >= 9  # every kind of end was tried: at least the white term's two and an upper one per term
 
