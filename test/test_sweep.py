@@ -578,3 +578,68 @@ def test_quantile_intervals_of_the_monte_carlo_figure_cover_at_their_level(n):
         # binomial standard error at 95 %: 0.5 %; allow 3 of them below the nominal level
         assert rate >= 0.95 - 3 * 0.0049, (q, n, rate, f"seed {seed}")
         assert rate <= 0.999 or n == 16, (q, n, rate, f"seed {seed}")
+
+
+def _results_in_process(tmp_path: Path, doc: Dict[str, Any]) -> Path:
+    """A theory campaign run in this process and stored as gyro_sweep stores it (results.parquet with
+    its metadata): the figures' input without a cluster."""
+    import pyarrow.parquet as pq
+
+    from gyro_sim.campaign.store import RESULTS
+
+    camp = parse_campaign(yaml.safe_dump(doc), here=REPO / "examples")
+    rows_ = run_points([_point_dict(p) for p in camp.iter_points()], camp.mode, camp.monitor)
+    assert all(r["status"] == "ok" for r in rows_)
+    out = tmp_path / "results"
+    out.mkdir()
+    pq.write_table(rows_to_table(rows_, camp.metadata()), out / RESULTS)
+    return out
+
+
+def test_the_monte_carlo_figure_draws_each_quantile_with_its_interval(tmp_path):
+    """The example's Monte Carlo campaign (8 draws): a histogram of the stable cycles' rho*, and for each
+    quantile its line at the sample quantile and its band at quantile_interval's order statistics."""
+    from gyro_sim.app.plot import QUANTILES, plot_sweep, quantile_interval
+
+    doc = yaml.safe_load((REPO / "examples" / "polar_tolerance_mc.yaml").read_text())
+    doc["monte_carlo"] = {"count": 8, "seed": 3}
+    out = _results_in_process(tmp_path, doc)
+    fig = plot_sweep(out, tmp_path / "mc.png")
+    assert (tmp_path / "mc.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rho = np.array([r["summary.rho_star_deg"] for r in rows(out) if r["summary.rho_star_deg"] is not None])
+    assert 4 <= len(rho) <= 8  # m21, m22 = 0.1 +- 0.01: most draws have a stable cycle (7 of these 8)
+    (ax,) = fig.axes
+    (histogram,) = ax.containers
+    assert {bar.get_gid() for bar in histogram} == {"rho_histogram"}
+    assert sum(bar.get_height() for bar in histogram) == len(rho)
+    by_gid = {ln.get_gid(): ln for ln in ax.get_lines()}
+    bands = {p.get_gid(): p for p in ax.patches if p.get_gid() and p.get_gid().endswith("_ci")}
+    for q in QUANTILES:
+        pct = int(round(q * 100))
+        assert by_gid[f"quantile_{pct}"].get_xdata()[0] == pytest.approx(np.quantile(rho, q), rel=1e-12)
+        lo, hi = quantile_interval(rho, q)
+        band = bands[f"quantile_{pct}_ci"]  # axvspan's rectangle, its x in data units
+        assert (band.get_x(), band.get_x() + band.get_width()) == pytest.approx(
+            (rho.min() if lo is None else lo, rho.max() if hi is None else hi), rel=1e-12)
+    assert f"{len(rho)} of 8 points with a stable cycle (seed 3)" in ax.get_title()
+
+
+def test_a_campaign_of_one_grid_axis_is_drawn_as_rho_star_against_it(tmp_path):
+    """One grid axis (m22 over 4 values, m21 fixed): the exact and first-order rho* as lines over m22,
+    in the axis's order, equal to the table's columns (a point without a stable cycle left as a hole)."""
+    from gyro_sim.app.plot import plot_sweep
+
+    doc = {"base": {"scenario": "moscow_stable"}, "mode": "theory",
+           "axes": {"m22": {"list": [0.12, 0.06, 0.1, 0.08]}}}
+    out = _results_in_process(tmp_path, doc)
+    fig = plot_sweep(out)
+    (ax,) = fig.axes
+    table = sorted(rows(out), key=lambda r: r["params.m22"])
+    lines = {ln.get_gid(): ln for ln in ax.get_lines()}
+    for gid, col in (("rho_star", "summary.rho_star_deg"),
+                     ("rho_star_first_order", "summary.rho_star_first_order_deg")):
+        x, y = lines[gid].get_data()
+        assert list(x) == [r["params.m22"] for r in table]
+        np.testing.assert_allclose(y, [np.nan if r[col] is None else r[col] for r in table], rtol=1e-12)
+    assert any(r["summary.rho_star_deg"] is None for r in table)  # a point without a cycle: a hole in the line
+    assert ax.get_xlabel() == "m22"
