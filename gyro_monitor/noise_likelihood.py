@@ -6,7 +6,7 @@ its profile intervals (pure numpy; scipy's Brent root finder for the intervals' 
 ``chi^2_nu / nu`` (the taus taken as independent); :meth:`NoiseLikelihood.best` minimises it within
 the bounds, and :func:`profile_interval` gives a coefficient's 95% profile-likelihood interval.
 :mod:`gyro_monitor.residual_noise` builds the model (which terms, their basis, the degrees of
-freedom) and reads the terms off; docs/noise.md says why a likelihood and not a least-squares fit.
+freedom) and reads the terms off; docs/noise.md gives the model, the method and its calibration.
 """
 
 from __future__ import annotations
