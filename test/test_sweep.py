@@ -520,7 +520,10 @@ def test_local_cluster_dashboard_listens_on_loopback_only(tmp_path):
     processes listen on (scheduler, workers, nannies) are on 127.0.0.1."""
     import urllib.request
 
-    camp = compass_campaign(tmp_path / "c.yaml", "sim", [float(a) for a in range(-170, 171, 20)])
+    # 1,439 cheap points, about 50 s of work for the one worker, so that the cluster is still up when
+    # the test asks its dashboard: 18 points were done 0.6 s after the dashboard's line (idle), and a
+    # CI rehearsal's request was refused once.  The test kills the campaign when it is done.
+    camp = compass_campaign(tmp_path / "c.yaml", "sim", [a / 4.0 for a in range(-719, 720)])
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
         proc = NotedPopen([sys.executable, "-m", "gyro_sim.app.sweep", str(camp), "-o", str(tmp_path / "out"),
@@ -539,6 +542,7 @@ def test_local_cluster_dashboard_listens_on_loopback_only(tmp_path):
         # it is the scheduler's HTTP server (its pages need bokeh; /health answers without)
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=30) as reply:
             assert reply.read() == b"ok"
+        assert proc.poll() is None  # the campaign was running throughout
     finally:
         try:
             LEDGER.note(proc.pid)
