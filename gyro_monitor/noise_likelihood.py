@@ -42,6 +42,13 @@ class NoiseLikelihood:
             return math.inf
         return 0.5 * float(self.nu @ (np.log(mu) + self.v / mu))
 
+    def weights(self, mu: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Per tau, at the model variances ``mu``: Fisher scoring's weights ``nu / (2 mu^2)`` (the expected
+        information) and the observed information's ``nu (2 v - mu) / (2 mu^3)`` (-log L's Hessian is
+        ``x' diag(.) x``)."""
+        w = self.nu / (2.0 * mu * mu)
+        return w, w * (2.0 * self.v - mu) / mu
+
     def wald_sd(self, c: np.ndarray, j: int) -> Optional[float]:
         """The sd of ``c[j]`` from the observed information at ``c`` over the coefficients > 0 (and ``j``):
         the quadratic model of the profile, to bracket its interval; None where it has no minimum."""
@@ -50,7 +57,7 @@ class NoiseLikelihood:
             return None
         cols = [k for k in range(len(c)) if c[k] > 0.0 or k == j]
         x = self.x[:, cols]
-        hessian = (x.T * (self.nu * (2.0 * self.v - mu) / (2.0 * mu ** 3))) @ x
+        hessian = (x.T * self.weights(mu)[1]) @ x
         try:
             var = float(np.linalg.inv(hessian)[cols.index(j), cols.index(j)])
         except np.linalg.LinAlgError:
@@ -81,11 +88,11 @@ class NoiseLikelihood:
 
         def step_from(z: Optional[np.ndarray], mu: np.ndarray) -> np.ndarray:
             # Fisher scoring's quadratic model: sum nu / (2 mu^2) (y - x z)^2 / 2
-            w = self.nu / (2.0 * mu * mu)
+            w, observed = self.weights(mu)
             xw = x.T * w
             if z is not None:
-                # Newton's: the Hessian x' diag(nu (2 v - mu) / (2 mu^3)) x, the gradient x' nu (mu - v) / (2 mu^2)
-                hessian = (x.T * (w * (2.0 * self.v - mu) / mu)) @ x
+                # Newton's: the Hessian x' diag(observed) x, the gradient x' nu (mu - v) / (2 mu^2)
+                hessian = (x.T * observed) @ x
                 newton = nonnegative_quadratic_minimum(hessian, hessian @ z - xw @ (mu - self.v))
                 if newton is not None:
                     return newton
