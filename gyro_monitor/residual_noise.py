@@ -70,7 +70,7 @@ from .noise_likelihood import NoiseLikelihood, profile_interval
 
 __all__ = ["FILL_MAX_SAMPLES", "FLICKER_FLOOR", "LEVEL", "AllanDeviation", "AllanVariances", "Stretch",
            "NoiseTerm", "NoiseTerms", "ResidualNoise", "allan_deviation", "allan_variances", "fit_noise_terms",
-           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text"]
+           "residual_noise", "sampled_stretches", "noise_key_values", "noise_terms_text", "terms_basis"]
 
 
 def _allantools() -> Any:
@@ -272,6 +272,13 @@ def _basis(m: np.ndarray, tau0: float) -> np.ndarray:
     return np.column_stack([1.0 / m, tau0 * (2.0 * m * m + 1.0) / (6.0 * m), np.full(len(m), FLICKER_FLOOR ** 2)])
 
 
+def terms_basis(m: np.ndarray, tau0: float) -> np.ndarray:
+    """``(len(m), 3, 2)``: per tau and term, its Allan variance per unit coefficient (:func:`_basis`) and
+    its noise type (allantools' alpha, :data:`_ALPHAS`); the alpha rides along so that a dropped column
+    takes its noise type away."""
+    return np.stack([_basis(m, tau0), np.broadcast_to(np.array(_ALPHAS, dtype=float), (len(m), 3))], axis=2)
+
+
 # -- the fit -----------------------------------------------------------------------------------------------
 
 def _fit(variances: AllanVariances, basis: np.ndarray) -> Tuple[NoiseLikelihood, float, np.ndarray]:
@@ -299,9 +306,7 @@ def fit_noise_terms(variances: AllanVariances, tau0: float,
     if len(variances.m) < 4 or not np.all(variances.avar > 0.0):
         empty = NoiseTerm(None, None)
         return NoiseTerms(empty, empty, empty, q_part), variances.edf([0] * len(variances.m))
-    # (value, alpha) per column: the alpha rides along so that a dropped column takes its noise type away
-    full = np.stack([_basis(variances.m, tau0), np.broadcast_to(np.array(_ALPHAS, dtype=float),
-                                                               (len(variances.m), 3))], axis=2)
+    full = terms_basis(variances.m, tau0)
     keep = [0, 1, 2]
     terms: Dict[int, NoiseTerm] = {}
     while True:

@@ -17,7 +17,6 @@ from scipy.optimize import nnls
 
 from gyro_monitor.noise_likelihood import LR95, nonnegative_quadratic_minimum, profile_interval
 from gyro_monitor.residual_noise import (
-    _ALPHAS,
     FILL_MAX_SAMPLES,
     _basis,
     _fit,
@@ -26,6 +25,7 @@ from gyro_monitor.residual_noise import (
     noise_terms_text,
     residual_noise,
     sampled_stretches,
+    terms_basis,
 )
 from gyro_sim.model.sensor import Sensor
 from gyro_sim.params import resolve
@@ -141,9 +141,7 @@ def test_each_end_of_a_profile_interval_is_where_the_likelihood_ratio_crosses_3_
     for seed in range(3):
         r = _sensor_series(seed, **levels)[:, 0]
         variances = allan_variances([r], TAU0)
-        basis = np.stack([_basis(variances.m, TAU0), np.broadcast_to(np.array(_ALPHAS, dtype=float),
-                                                                      (len(variances.m), 3))], axis=2)
-        lik, best, c = _fit(variances, basis)
+        lik, best, c = _fit(variances, terms_basis(variances.m, TAU0))
         for j in range(3):
             lo, hi, stat = profile_interval(lik, j, best, c)
 
