@@ -44,7 +44,7 @@ from support import NotedPopen, wait_until
 from gyro_sim.app.sweep import DEFAULT_MAX_POINTS, _point_dict, default_batch
 from gyro_sim.campaign.evaluate import flatten, run_points
 from gyro_sim.campaign.spec import DEFAULT_MAX_REVOLUTIONS, load_campaign, parse_campaign, point_id
-from gyro_sim.campaign.store import JOURNAL, read_results, rows_to_table
+from gyro_sim.campaign.store import JOURNAL, ResultsDir, read_results, rows_to_table
 from gyro_sim.errors import ParamsError
 from gyro_sim.params import resolve
 from gyro_sim.theory.first_order import existence_ratio
@@ -585,19 +585,19 @@ def test_quantile_intervals_of_the_monte_carlo_figure_cover_at_their_level(n):
 
 
 def _results_in_process(tmp_path: Path, doc: Dict[str, Any]) -> Path:
-    """A theory campaign run in this process and stored as gyro_sweep stores it (results.parquet with
-    its metadata): the figures' input without a cluster."""
-    import pyarrow.parquet as pq
-
-    from gyro_sim.campaign.store import RESULTS
-
-    camp = parse_campaign(yaml.safe_dump(doc), here=REPO / "examples")
+    """A theory campaign run in this process and stored through gyro_sweep's own store (its journal,
+    then results.parquet with the metadata): the figures' input without a cluster."""
+    text = yaml.safe_dump(doc)
+    camp = parse_campaign(text, here=REPO / "examples")
     rows_ = run_points([_point_dict(p) for p in camp.iter_points()], camp.mode, camp.monitor)
     assert all(r["status"] == "ok" for r in rows_)
-    out = tmp_path / "results"
-    out.mkdir()
-    pq.write_table(rows_to_table(rows_, camp.metadata()), out / RESULTS)
-    return out
+    store = ResultsDir(tmp_path / "results", text)
+    try:
+        store.append(rows_)
+        store.compact(camp.metadata())
+    finally:
+        store.close()
+    return store.path
 
 
 def test_the_monte_carlo_figure_draws_each_quantile_with_its_interval(tmp_path):
